@@ -1,0 +1,37 @@
+cmake_minimum_required(VERSION 3.25)
+project(isostream VERSION 0.1.0 LANGUAGES CXX)
+
+# Release (-O3) unless the caller chose otherwise. The "asan" build type is
+# Debug-level optimisation plus AddressSanitizer and UndefinedBehaviorSanitizer.
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+set(CMAKE_CXX_FLAGS_ASAN "-O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=undefined")
+set(CMAKE_EXE_LINKER_FLAGS_ASAN "-fsanitize=address,undefined")
+set(CMAKE_SHARED_LINKER_FLAGS_ASAN "-fsanitize=address,undefined")
+
+add_compile_options(-Wall -Wextra -Wpedantic)
+
+option(ISOSTREAM_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(ISOSTREAM_BUILD_BENCH "Build bench/ (Google Benchmark; VTK baseline when found)" ON)
+
+find_package(Threads REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(PNG REQUIRED)
+
+add_subdirectory(core)
+add_subdirectory(proto)
+add_subdirectory(server)
+add_subdirectory(client)
+if(ISOSTREAM_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(ISOSTREAM_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,86 @@
+// isostream extract: one isosurface with normals from a volume or a field,
+// written as PLY (or GLB by extension); counts on stderr.
+#include <chrono>
+#include <iostream>
+#include <memory>
+
+#include "commands.hpp"
+#include "isostream/cli/estimator_options.hpp"
+#include "isostream/cli/source_options.hpp"
+#include "isostream/marching_cubes.hpp"
+#include "isostream/mesh_io.hpp"
+#include "isostream/parallel.hpp"
+#include "isostream/sparse.hpp"
+
+namespace iso::cli {
+
+namespace {
+struct ExtractArgs {
+  SourceOptions source;
+  float iso = 0;
+  std::string normals = "spline";
+  NormalOptions opt;
+  bool sparse = false;
+  double dropout = 0;
+  std::uint64_t seed = 1;
+  std::string out;
+  int threads = hardware_threads();
+};
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+void run(const ExtractArgs& a) {
+  const auto t0 = std::chrono::steady_clock::now();
+  Grid grid = load_source(a.source);
+  if (a.dropout > 0) grid = dropout_d2(grid, a.dropout, a.seed);
+  Classes cls;
+  if (a.sparse) {
+    SparseGrid sp = sparse_convert(grid, a.iso);
+    grid = std::move(sp.grid);
+    cls = std::move(sp.classes);
+  } else {
+    cls = classify(grid, a.iso);
+  }
+  ExtractStats es;
+  Mesh mesh = extract(grid, cls, a.iso, a.threads, &es);
+  NormalOptions opt = a.opt;
+  finish_estimator_options(opt, a.normals);
+  NormalStats ns;
+  estimate_mesh_normals(grid, cls, a.iso, mesh, opt, a.threads, &ns);
+  if (ends_with(a.out, ".glb")) write_glb(mesh, a.out);
+  else write_ply(mesh, a.out);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::cerr << "grid " << grid.dims[0] << "x" << grid.dims[1] << "x" << grid.dims[2] << " iso " << a.iso
+            << " normals " << a.normals << (a.sparse ? " (sparse)" : "") << "\n"
+            << "vertices " << mesh.vertex_count() << "\n"
+            << "triangles " << mesh.triangle_count() << "\n"
+            << "undefined_normals " << ns.undefined << "\n"
+            << "fallbacks " << ns.apex_fallbacks << " (axis terms " << ns.axis_fallbacks << ")\n"
+            << "degenerate_triangles " << count_degenerate(mesh, grid.min_spacing()) << "\n"
+            << "hole_cells " << es.hole_cells << "\n"
+            << "wrote " << a.out << " in " << secs << " s\n";
+}
+}  // namespace
+
+void add_extract(CLI::App& app) {
+  auto args = std::make_shared<ExtractArgs>();
+  CLI::App* cmd = app.add_subcommand("extract", "extract one isosurface with normals to PLY or GLB");
+  cmd->footer(
+      "Examples:\n"
+      "  isostream extract ../shared/data/lobster_kvs_120x120x34_uint8.nhdr --iso 60 --sparse -o lobster.ply\n"
+      "  isostream extract --field marschner-lobb --n 128 --iso 0 --normals lsn -o ml.ply");
+  add_source_options(*cmd, args->source, true);
+  cmd->add_option("--iso", args->iso, "isovalue")->capture_default_str();
+  add_estimator_options(*cmd, args->opt, args->normals);
+  cmd->add_flag("--sparse", args->sparse, "keep only the endpoints of intersected edges (spec §3)");
+  cmd->add_option("--dropout", args->dropout, "drop each sample with this probability (sensor failures)")
+      ->check(CLI::Range(0.0, 1.0));
+  cmd->add_option("--seed", args->seed, "seed of the dropout model")->capture_default_str();
+  cmd->add_option("-o,--output", args->out, "output mesh (.ply or .glb)")->required();
+  cmd->add_option("--threads", args->threads, "worker threads")->capture_default_str()->check(CLI::Range(1, 256));
+  cmd->callback([args] { run(*args); });
+}
+
+}  // namespace iso::cli

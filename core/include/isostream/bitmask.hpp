@@ -1,0 +1,41 @@
+// bitmask.hpp: a dense bit set over grid samples (validity, classification).
+// One bit per sample keeps a 512^3 mask at 16 MiB.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace iso {
+
+class BitMask {
+ public:
+  BitMask() = default;
+  explicit BitMask(std::size_t n, bool value = false) { assign(n, value); }
+  void assign(std::size_t n, bool value) {
+    n_ = n;
+    words_.assign((n + 63) / 64, value ? ~std::uint64_t{0} : 0);
+    trim();
+  }
+  std::size_t size() const { return n_; }
+  bool get(std::size_t i) const { return (words_[i >> 6] >> (i & 63)) & 1u; }
+  void set(std::size_t i, bool v) {
+    const std::uint64_t bit = std::uint64_t{1} << (i & 63);
+    if (v) words_[i >> 6] |= bit; else words_[i >> 6] &= ~bit;
+  }
+  std::size_t count() const {
+    std::size_t c = 0;
+    for (auto w : words_) c += static_cast<std::size_t>(__builtin_popcountll(w));
+    return c;
+  }
+  const std::vector<std::uint64_t>& words() const { return words_; }
+  bool operator==(const BitMask& o) const { return n_ == o.n_ && words_ == o.words_; }
+
+ private:
+  void trim() {
+    if (n_ % 64 && !words_.empty()) words_.back() &= (std::uint64_t{1} << (n_ % 64)) - 1;
+  }
+  std::size_t n_ = 0;
+  std::vector<std::uint64_t> words_;
+};
+
+}  // namespace iso

@@ -1,0 +1,70 @@
+// grid.hpp: the rectilinear sample grid with a validity mask, and its
+// classification against an isovalue (spec algorithms.md §1.1, §3).
+//
+// A sample is *known* when its class (below / not below the isovalue) is
+// known: every valid finite sample, plus removed samples whose class the
+// sparse conversion recorded. Marching Cubes and the estimators read classes
+// only through Classes and values only where `valid` is set.
+#pragma once
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "isostream/bitmask.hpp"
+#include "isostream/vec.hpp"
+
+namespace iso {
+
+using Index3 = std::array<int, 3>;
+
+struct Grid {
+  Index3 dims{0, 0, 0};               // samples along x, y, z
+  std::array<double, 3> spacing{1, 1, 1};
+  std::array<double, 3> origin{0, 0, 0};
+  std::vector<float> values;          // x fastest, then y, then z
+  BitMask valid;                      // 1 = sample present
+
+  std::size_t size() const { return std::size_t(dims[0]) * dims[1] * dims[2]; }
+  std::size_t index(int i, int j, int k) const {
+    return (std::size_t(k) * dims[1] + j) * dims[0] + i;
+  }
+  Index3 coords(std::size_t p) const {
+    const std::size_t nx = dims[0], ny = dims[1];
+    return {int(p % nx), int((p / nx) % ny), int(p / (nx * ny))};
+  }
+  std::size_t stride(int axis) const {
+    return axis == 0 ? 1 : (axis == 1 ? std::size_t(dims[0]) : std::size_t(dims[0]) * dims[1]);
+  }
+  Vec3 position(int i, int j, int k) const {
+    return {origin[0] + i * spacing[0], origin[1] + j * spacing[1], origin[2] + k * spacing[2]};
+  }
+  double min_spacing() const;
+};
+
+// A grid of the given shape with every sample valid and zero.
+Grid make_grid(Index3 dims, std::array<double, 3> spacing = {1, 1, 1},
+               std::array<double, 3> origin = {0, 0, 0});
+
+struct Classes {
+  BitMask known;  // class available
+  BitMask below;  // f < iso (meaningful where known)
+};
+
+// Classes straight from the data: known = valid and finite; below = f < iso.
+Classes classify(const Grid& grid, float iso);
+
+// Cell index of case bits (Bourke numbering); -1 when a corner is unknown.
+int cell_case(const Grid& grid, const Classes& cls, int i, int j, int k);
+
+// World position of the vertex on grid edge (p0, p0 + e_axis), p0 the lower
+// endpoint: standard linear interpolation, t computed in double (§1.2).
+Vec3 edge_vertex(const Grid& grid, std::size_t p0, int axis, float iso);
+double edge_t(float f0, float f1, float iso);
+
+// Vertex key: one vertex per intersected grid edge, (linear index of p0, axis).
+inline std::uint64_t vertex_key(std::size_t p0, int axis) { return std::uint64_t(p0) * 3 + axis; }
+inline std::size_t key_point(std::uint64_t key) { return std::size_t(key / 3); }
+inline int key_axis(std::uint64_t key) { return int(key % 3); }
+
+}  // namespace iso

@@ -1,0 +1,48 @@
+// marching_cubes.hpp: Marching Cubes over a box of cells or the whole grid
+// (spec algorithms.md §1.2, §2). One vertex per intersected grid edge, keyed
+// by (grid point, axis) and placed by linear interpolation; degenerate
+// triangles are kept. A cell with an unknown corner is skipped (a hole).
+#pragma once
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "isostream/grid.hpp"
+#include "isostream/mc_table.hpp"
+#include "isostream/mesh.hpp"
+
+namespace iso {
+
+// Cells [lo, hi) by their minimum corner; cell (i,j,k) spans points i..i+1.
+struct CellBox {
+  Index3 lo{0, 0, 0};
+  Index3 hi{0, 0, 0};
+  bool empty() const { return hi[0] <= lo[0] || hi[1] <= lo[1] || hi[2] <= lo[2]; }
+};
+CellBox all_cells(const Grid& grid);
+CellBox clamp_cells(const Grid& grid, CellBox box);
+
+struct ExtractStats {
+  std::size_t active_cells = 0;  // cells with triangles
+  std::size_t hole_cells = 0;    // unknown corner while the known corners disagree
+  std::array<std::size_t, kRotationClasses> class_cells{};
+  void add(const ExtractStats& o);
+};
+
+// Reusable scratch arrays; keep one per thread to avoid allocation per call.
+struct ExtractWorkspace {
+  std::vector<std::int32_t> xe[2], ye[2], ze;
+  std::vector<std::uint8_t> code[2];
+};
+
+// Appends the triangles of the cells in `box` to `out` (vertices created on
+// first use). Normals are not computed here (see normals.hpp).
+void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, Mesh& out,
+                 ExtractWorkspace& ws, ExtractStats* stats = nullptr);
+
+// Whole grid, split into z slabs over `threads` threads and merged.
+Mesh extract(const Grid& grid, const Classes& cls, float iso, int threads = 1,
+             ExtractStats* stats = nullptr);
+
+}  // namespace iso

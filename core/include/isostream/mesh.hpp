@@ -1,0 +1,29 @@
+// mesh.hpp: an indexed triangle mesh whose vertices carry their grid-edge
+// key, so fragments extracted from different bricks merge exactly.
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "isostream/vec.hpp"
+
+namespace iso {
+
+struct Mesh {
+  std::vector<std::uint64_t> keys;      // vertex_key(p0, axis), one per vertex
+  std::vector<Vec3f> positions;         // world coordinates
+  std::vector<Vec3f> normals;           // gradient direction (raw, may be zero = undefined)
+  std::vector<std::uint32_t> triangles; // 3 vertex indices per triangle
+
+  std::size_t vertex_count() const { return keys.size(); }
+  std::size_t triangle_count() const { return triangles.size() / 3; }
+  void clear() { keys.clear(); positions.clear(); normals.clear(); triangles.clear(); }
+};
+
+// Appends `part` to `into`, sharing vertices whose keys are already present.
+void append_merged(Mesh& into, const Mesh& part);
+
+// Triangles with area <= eps * h^2 (spec §2.3), counted, never removed.
+std::size_t count_degenerate(const Mesh& mesh, double h);
+
+}  // namespace iso

@@ -1,0 +1,355 @@
+// volume_io.cpp: raw / NRRD / NIfTI-1 readers. NRRD: attached (.nrrd) and
+// detached (.nhdr) headers, raw and gzip encodings, spacings or space
+// directions. NIfTI-1: .nii and .nii.gz, spacing from pixdim, no orientation
+// matrix applied, origin 0 (as our issue specifies).
+#include "isostream/volume_io.hpp"
+
+#include <zlib.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <regex>
+#include <sstream>
+#include <vector>
+
+namespace iso {
+namespace {
+
+[[noreturn]] void fail(const std::string& path, const std::string& what) {
+  throw VolumeError(path + ": " + what);
+}
+
+bool ends_with(std::string_view s, std::string_view suffix) {
+  if (s.size() < suffix.size()) return false;
+  std::string a(s.substr(s.size() - suffix.size())), b(suffix);
+  std::transform(a.begin(), a.end(), a.begin(), ::tolower);
+  return a == b;
+}
+
+std::string gunzip(const std::string& path, const std::string& in) {
+  z_stream zs{};
+  if (inflateInit2(&zs, 15 + 16) != Z_OK) fail(path, "zlib initialisation failed");
+  std::string out;
+  out.resize(std::max<std::size_t>(in.size() * 4, 1 << 16));
+  zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(in.data()));
+  zs.avail_in = uInt(in.size());
+  int rc = Z_OK;
+  while (true) {
+    if (zs.total_out == out.size()) out.resize(out.size() * 2);
+    zs.next_out = reinterpret_cast<Bytef*>(out.data() + zs.total_out);
+    zs.avail_out = uInt(out.size() - zs.total_out);
+    rc = inflate(&zs, Z_NO_FLUSH);
+    if (rc == Z_STREAM_END) break;
+    if (rc == Z_OK) continue;
+    if (rc == Z_BUF_ERROR && zs.avail_in == 0) {
+      inflateEnd(&zs);
+      fail(path, "gzip data is truncated");
+    }
+    if (rc != Z_BUF_ERROR) {
+      const std::string msg = zs.msg ? zs.msg : "error " + std::to_string(rc);
+      inflateEnd(&zs);
+      fail(path, "gzip data is corrupt (" + msg + ")");
+    }
+  }
+  out.resize(zs.total_out);
+  inflateEnd(&zs);
+  return out;
+}
+
+bool is_gzip(const std::string& b) {
+  return b.size() >= 2 && static_cast<unsigned char>(b[0]) == 0x1f &&
+         static_cast<unsigned char>(b[1]) == 0x8b;
+}
+
+template <class T> T load_le(const unsigned char* p, bool swap) {
+  unsigned char tmp[sizeof(T)];
+  std::memcpy(tmp, p, sizeof(T));
+  if (swap) std::reverse(tmp, tmp + sizeof(T));
+  T v;
+  std::memcpy(&v, tmp, sizeof(T));
+  return v;
+}
+
+Grid decode(const std::string& path, const std::string& bytes, std::size_t offset, Index3 dims,
+            DType t, bool big_endian, std::array<double, 3> spacing) {
+  for (int a = 0; a < 3; ++a)
+    if (dims[a] < 1) fail(path, "dimension " + std::to_string(a) + " is " + std::to_string(dims[a]));
+  const std::size_t n = std::size_t(dims[0]) * dims[1] * dims[2];
+  const std::size_t need = n * dtype_size(t);
+  if (offset > bytes.size() || bytes.size() - offset < need)
+    fail(path, "data is truncated: need " + std::to_string(need) + " bytes for " +
+                   std::to_string(dims[0]) + "x" + std::to_string(dims[1]) + "x" +
+                   std::to_string(dims[2]) + " " + std::string(dtype_name(t)) + ", have " +
+                   std::to_string(offset > bytes.size() ? 0 : bytes.size() - offset));
+  if (bytes.size() - offset > need)
+    fail(path, "data is longer than the header says: " + std::to_string(bytes.size() - offset) +
+                   " bytes, expected " + std::to_string(need));
+  for (int a = 0; a < 3; ++a)
+    if (!(spacing[a] > 0) || !std::isfinite(spacing[a])) fail(path, "spacing must be positive and finite");
+  Grid g = make_grid(dims, spacing, {0, 0, 0});
+  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data()) + offset;
+  const bool swap = big_endian;  // this build is little-endian (checked in CMake)
+  for (std::size_t i = 0; i < n; ++i) {
+    double v = 0;
+    switch (t) {
+      case DType::U8: v = p[i]; break;
+      case DType::I8: v = static_cast<signed char>(p[i]); break;
+      case DType::U16: v = load_le<std::uint16_t>(p + 2 * i, swap); break;
+      case DType::I16: v = load_le<std::int16_t>(p + 2 * i, swap); break;
+      case DType::U32: v = load_le<std::uint32_t>(p + 4 * i, swap); break;
+      case DType::I32: v = load_le<std::int32_t>(p + 4 * i, swap); break;
+      case DType::F32: v = load_le<float>(p + 4 * i, swap); break;
+      case DType::F64: v = load_le<double>(p + 8 * i, swap); break;
+    }
+    g.values[i] = float(v);
+    if (!std::isfinite(g.values[i])) g.valid.set(i, false);  // a sensor NaN is a dropout
+  }
+  return g;
+}
+
+std::string trim(std::string s) {
+  const auto b = s.find_first_not_of(" \t\r\n");
+  const auto e = s.find_last_not_of(" \t\r\n");
+  return b == std::string::npos ? std::string() : s.substr(b, e - b + 1);
+}
+
+std::optional<DType> nrrd_type(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), ::tolower);
+  if (s == "uchar" || s == "unsigned char" || s == "uint8" || s == "uint8_t") return DType::U8;
+  if (s == "signed char" || s == "int8" || s == "int8_t") return DType::I8;
+  if (s == "short" || s == "short int" || s == "signed short" || s == "signed short int" ||
+      s == "int16" || s == "int16_t") return DType::I16;
+  if (s == "ushort" || s == "unsigned short" || s == "unsigned short int" || s == "uint16" ||
+      s == "uint16_t") return DType::U16;
+  if (s == "int" || s == "signed int" || s == "int32" || s == "int32_t") return DType::I32;
+  if (s == "uint" || s == "unsigned int" || s == "uint32" || s == "uint32_t") return DType::U32;
+  if (s == "float") return DType::F32;
+  if (s == "double") return DType::F64;
+  return std::nullopt;
+}
+
+Volume load_nrrd(const std::string& path) {
+  const std::string file = read_file_bytes(path, false);
+  if (file.rfind("NRRD000", 0) != 0) fail(path, "not a NRRD file (missing NRRD000x magic)");
+  std::size_t pos = file.find('\n');
+  if (pos == std::string::npos) fail(path, "NRRD header has no end");
+  ++pos;
+  std::optional<DType> type;
+  Index3 dims{0, 0, 0};
+  bool have_sizes = false, big = false, gz = false;
+  std::array<double, 3> spacing{1, 1, 1};
+  std::string data_file;
+  long byte_skip = 0;
+  bool header_ended = false;
+  while (pos < file.size()) {
+    std::size_t eol = file.find('\n', pos);
+    if (eol == std::string::npos) eol = file.size();
+    std::string line = file.substr(pos, eol - pos);
+    pos = eol + 1;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) { header_ended = true; break; }
+    if (line[0] == '#') continue;
+    const auto colon = line.find(':');
+    if (colon == std::string::npos) fail(path, "malformed NRRD header line: '" + line + "'");
+    std::string key = trim(line.substr(0, colon));
+    std::string val = trim(line.substr(colon + 1 + (colon + 1 < line.size() && line[colon + 1] == '=')));
+    std::transform(key.begin(), key.end(), key.begin(), ::tolower);
+    std::istringstream vs(val);
+    if (key == "type") {
+      type = nrrd_type(val);
+      if (!type) fail(path, "unsupported NRRD type '" + val + "'");
+    } else if (key == "dimension") {
+      if (val != "3") fail(path, "only 3-dimensional NRRD is supported, got dimension " + val);
+    } else if (key == "sizes") {
+      if (!(vs >> dims[0] >> dims[1] >> dims[2])) fail(path, "malformed NRRD sizes '" + val + "'");
+      have_sizes = true;
+    } else if (key == "spacings") {
+      if (!(vs >> spacing[0] >> spacing[1] >> spacing[2])) fail(path, "malformed NRRD spacings '" + val + "'");
+    } else if (key == "space directions") {
+      std::regex vec(R"(\(\s*([-+0-9.eE]+)\s*,\s*([-+0-9.eE]+)\s*,\s*([-+0-9.eE]+)\s*\))");
+      int a = 0;
+      for (auto it = std::sregex_iterator(val.begin(), val.end(), vec); it != std::sregex_iterator() && a < 3; ++it, ++a) {
+        const double x = std::stod((*it)[1]), y = std::stod((*it)[2]), z = std::stod((*it)[3]);
+        spacing[a] = std::sqrt(x * x + y * y + z * z);
+      }
+      if (a != 3) fail(path, "malformed NRRD space directions '" + val + "'");
+    } else if (key == "endian") {
+      if (val == "big") big = true;
+      else if (val != "little") fail(path, "unknown NRRD endian '" + val + "'");
+    } else if (key == "encoding") {
+      if (val == "gzip" || val == "gz") gz = true;
+      else if (val != "raw") fail(path, "unsupported NRRD encoding '" + val + "' (raw and gzip are)");
+    } else if (key == "data file" || key == "datafile") {
+      data_file = val;
+    } else if (key == "byte skip" || key == "byteskip") {
+      byte_skip = std::stol(val);
+      if (byte_skip < 0) fail(path, "byte skip -1 is not supported");
+    }
+  }
+  if (!type) fail(path, "NRRD header has no type");
+  if (!have_sizes) fail(path, "NRRD header has no sizes");
+  std::string payload;
+  std::string source = path;
+  if (!data_file.empty()) {
+    if (data_file == "LIST" || data_file.find('%') != std::string::npos)
+      fail(path, "multi-file NRRD data is not supported");
+    std::filesystem::path df(data_file);
+    if (df.is_relative()) df = std::filesystem::path(path).parent_path() / df;
+    source = df.string();
+    try {
+      payload = read_file_bytes(source, false);
+    } catch (const VolumeError& e) {
+      fail(path, std::string("data file ") + e.what());
+    }
+  } else {
+    if (!header_ended) fail(path, "attached NRRD has no blank line before the data");
+    payload = file.substr(std::min(pos, file.size()));
+  }
+  if (gz) {
+    if (!is_gzip(payload)) fail(source, "encoding is gzip but the data is not gzip");
+    payload = gunzip(source, payload);
+  }
+  Volume v;
+  v.dtype = *type;
+  v.grid = decode(source, payload, std::size_t(byte_skip), dims, *type, big, spacing);
+  return v;
+}
+
+Volume load_nifti(const std::string& path) {
+  const std::string b = read_file_bytes(path, true);
+  if (b.size() < 348) fail(path, "NIfTI header is truncated (" + std::to_string(b.size()) + " bytes)");
+  const auto* p = reinterpret_cast<const unsigned char*>(b.data());
+  std::int32_t hdr = load_le<std::int32_t>(p, false);
+  bool swap = false;
+  if (hdr != 348) {
+    if (load_le<std::int32_t>(p, true) != 348) fail(path, "not a NIfTI-1 file (sizeof_hdr != 348)");
+    swap = true;
+  }
+  if (std::memcmp(p + 344, "n+1", 4) != 0 && std::memcmp(p + 344, "ni1", 4) != 0)
+    fail(path, "not a NIfTI-1 file (bad magic)");
+  if (std::memcmp(p + 344, "ni1", 4) == 0) fail(path, "NIfTI pair (.hdr/.img) is not supported");
+  const std::int16_t ndim = load_le<std::int16_t>(p + 40, swap);
+  Index3 dims{1, 1, 1};
+  if (ndim < 1 || ndim > 7) fail(path, "NIfTI dim[0] = " + std::to_string(ndim) + " is invalid");
+  for (int a = 0; a < 3 && a < ndim; ++a) dims[a] = load_le<std::int16_t>(p + 42 + 2 * a, swap);
+  for (int a = 3; a < ndim; ++a)
+    if (load_le<std::int16_t>(p + 42 + 2 * a, swap) > 1) fail(path, "NIfTI volumes with more than 3 dimensions are not supported");
+  const std::int16_t code = load_le<std::int16_t>(p + 70, swap);
+  DType t;
+  switch (code) {
+    case 2: t = DType::U8; break;
+    case 4: t = DType::I16; break;
+    case 8: t = DType::I32; break;
+    case 16: t = DType::F32; break;
+    case 64: t = DType::F64; break;
+    case 256: t = DType::I8; break;
+    case 512: t = DType::U16; break;
+    case 768: t = DType::U32; break;
+    default: fail(path, "unsupported NIfTI datatype " + std::to_string(code));
+  }
+  std::array<double, 3> spacing;
+  for (int a = 0; a < 3; ++a) {
+    spacing[a] = std::fabs(load_le<float>(p + 80 + 4 * a, swap));
+    if (spacing[a] == 0) spacing[a] = 1;
+  }
+  const float vox = load_le<float>(p + 108, swap);
+  if (!(vox >= 348) || vox != std::floor(vox)) fail(path, "NIfTI vox_offset " + std::to_string(vox) + " is invalid");
+  const float slope = load_le<float>(p + 112, swap), inter = load_le<float>(p + 116, swap);
+  Volume v;
+  v.dtype = t;
+  v.grid = decode(path, b, std::size_t(vox), dims, t, swap, spacing);
+  if (std::isfinite(slope) && slope != 0 && (slope != 1 || inter != 0)) {
+    for (float& x : v.grid.values) x = float(double(x) * slope + inter);
+    v.dtype = DType::F32;
+  }
+  return v;
+}
+
+Volume load_raw(const std::string& path, const RawOptions& opt) {
+  RawOptions o = opt;
+  if (!o.dims || !o.dtype) {
+    static const std::regex name(R"(_(\d+)x(\d+)x(\d+)_([a-z]+[0-9]+)\.raw(\.gz)?$)", std::regex::icase);
+    std::smatch m;
+    const std::string base = std::filesystem::path(path).filename().string();
+    if (std::regex_search(base, m, name)) {
+      if (!o.dims) o.dims = Index3{std::stoi(m[1]), std::stoi(m[2]), std::stoi(m[3])};
+      if (!o.dtype) o.dtype = parse_dtype(m[4].str());
+    }
+  }
+  if (!o.dims) fail(path, "raw volume needs --dims X Y Z (or a name like NAME_XxYxZ_uint8.raw)");
+  if (!o.dtype) fail(path, "raw volume needs --dtype (uint8, int16, uint16, float32, ...)");
+  const std::string b = read_file_bytes(path, true);
+  Volume v;
+  v.dtype = *o.dtype;
+  v.grid = decode(path, b, 0, *o.dims, *o.dtype, o.big_endian, o.spacing);
+  return v;
+}
+
+}  // namespace
+
+std::string_view dtype_name(DType t) {
+  switch (t) {
+    case DType::U8: return "uint8";
+    case DType::I8: return "int8";
+    case DType::U16: return "uint16";
+    case DType::I16: return "int16";
+    case DType::U32: return "uint32";
+    case DType::I32: return "int32";
+    case DType::F32: return "float32";
+    case DType::F64: return "float64";
+  }
+  return "?";
+}
+
+std::optional<DType> parse_dtype(std::string_view s) {
+  for (DType t : {DType::U8, DType::I8, DType::U16, DType::I16, DType::U32, DType::I32, DType::F32, DType::F64})
+    if (s == dtype_name(t)) return t;
+  if (s == "float") return DType::F32;
+  if (s == "double") return DType::F64;
+  return std::nullopt;
+}
+
+std::size_t dtype_size(DType t) {
+  switch (t) {
+    case DType::U8: case DType::I8: return 1;
+    case DType::U16: case DType::I16: return 2;
+    case DType::U32: case DType::I32: case DType::F32: return 4;
+    case DType::F64: return 8;
+  }
+  return 1;
+}
+
+std::string read_file_bytes(const std::string& path, bool gunzip_if_gz) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) fail(path, "no such file");
+  if (std::filesystem::is_directory(path, ec)) fail(path, "is a directory");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, "cannot open for reading");
+  std::string b((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) fail(path, "read error");
+  if (gunzip_if_gz && is_gzip(b)) return gunzip(path, b);
+  return b;
+}
+
+Volume load_volume(const std::string& path, const RawOptions& raw) {
+  if (ends_with(path, ".nrrd") || ends_with(path, ".nhdr")) return load_nrrd(path);
+  if (ends_with(path, ".nii") || ends_with(path, ".nii.gz")) return load_nifti(path);
+  return load_raw(path, raw);
+}
+
+void save_nrrd(const Grid& g, const std::string& path) {
+  std::ofstream out(path, std::ios::binary);
+  if (!out) throw VolumeError(path + ": cannot open for writing");
+  out.precision(17);
+  out << "NRRD0004\ntype: float\ndimension: 3\nsizes: " << g.dims[0] << " " << g.dims[1] << " "
+      << g.dims[2] << "\nspacings: " << g.spacing[0] << " " << g.spacing[1] << " " << g.spacing[2]
+      << "\nendian: little\nencoding: raw\n\n";
+  out.write(reinterpret_cast<const char*>(g.values.data()), std::streamsize(g.values.size() * 4));
+  if (!out) throw VolumeError(path + ": write failed");
+}
+
+}  // namespace iso

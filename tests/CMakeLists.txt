@@ -1,0 +1,19 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One executable per area so ctest can run them in parallel.
+function(isostream_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE GTest::gtest_main ${ISOSTREAM_TEST_LIBS})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE ISOSTREAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                             ISOSTREAM_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
+
+set(ISOSTREAM_TEST_LIBS isostream_core)
+isostream_test(test_mc_table test_mc_table.cpp)
+isostream_test(test_extract test_extract.cpp)
+isostream_test(test_normals test_normals.cpp)
+isostream_test(test_volume_io test_volume_io.cpp)
+target_link_libraries(test_volume_io PRIVATE ZLIB::ZLIB)

@@ -1,0 +1,229 @@
+// Orientation estimators: exactness properties, LSN failure cases, the
+// spline's always-defined guarantee on sparse grids, and marker independence.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "isostream/fields.hpp"
+#include "isostream/marching_cubes.hpp"
+#include "isostream/normals.hpp"
+#include "isostream/random.hpp"
+#include "isostream/sparse.hpp"
+
+namespace iso {
+namespace {
+
+NormalOptions with(Estimator e) {
+  NormalOptions o;
+  o.method = e;
+  return o;
+}
+
+TEST(Central, ReproducesTheGradientOfAQuadraticOnAFullGrid) {
+  // Central differences of a quadratic are exact at grid points, and its
+  // gradient is linear, so the edge interpolation is exact at the vertex.
+  Grid g = make_grid({12, 10, 9}, {0.5, 0.25, 0.75}, {-2, -1, -3});
+  auto f = [](Vec3 p) { return 0.5 * p.x * p.x + 1.5 * p.y * p.y - p.z * p.z + 0.3 * p.x * p.y + p.z; };
+  auto grad = [](Vec3 p) { return Vec3{p.x + 0.3 * p.y, 3 * p.y + 0.3 * p.x, -2 * p.z + 1}; };
+  for (std::size_t p = 0; p < g.size(); ++p) {
+    const Index3 c = g.coords(p);
+    g.values[p] = float(f(g.position(c[0], c[1], c[2])));
+  }
+  const float iso = 0.7f;
+  const Classes cls = classify(g, iso);
+  const Mesh m = extract(g, cls, iso);
+  ASSERT_GT(m.vertex_count(), 50u);
+  int checked = 0;
+  for (std::size_t v = 0; v < m.vertex_count(); ++v) {
+    const Vec3 n = estimate_normal(g, cls, iso, m.keys[v], with(Estimator::Central));
+    if (norm(n) == 0) continue;  // boundary: undefined by design
+    const Vec3 exact = grad(to_d(m.positions[v]));
+    EXPECT_LT(angle_between(n, exact), 2e-5);
+    EXPECT_NEAR(norm(n), norm(exact), 1e-4 * norm(exact) + 1e-5);
+    ++checked;
+  }
+  EXPECT_GT(checked, int(m.vertex_count() / 2));
+}
+
+TEST(Central, UndefinedNextToAMissingSample) {
+  Grid g = sample_field(Field::Sphere, 16);
+  const Classes full = classify(g, 0);
+  const Mesh m = extract(g, full, 0);
+  const std::uint64_t key = m.keys[m.vertex_count() / 3];
+  const Index3 P = g.coords(key_point(key));
+  EXPECT_GT(norm(estimate_normal(g, full, 0, key, with(Estimator::Central))), 0);
+  const int b = (key_axis(key) + 1) % 3;
+  Index3 n = P;
+  n[b] += 1;
+  g.valid.set(g.index(n[0], n[1], n[2]), false);
+  NormalStats st;
+  EXPECT_EQ(norm(estimate_normal(g, classify(g, 0), 0, key, with(Estimator::Central), &st)), 0);
+  EXPECT_EQ(st.undefined, 1u);
+}
+
+TEST(Spline, ExactForLinearFieldsUnderEverySelectionRule) {
+  Grid g = make_grid({9, 8, 7}, {0.7, 1.1, 0.4}, {0, 0, 0});
+  const Vec3 a{0.8, -1.3, 2.1};
+  for (std::size_t p = 0; p < g.size(); ++p) {
+    const Index3 c = g.coords(p);
+    g.values[p] = float(dot(a, g.position(c[0], c[1], c[2])));
+  }
+  const float iso = 2.0f;
+  const SparseGrid sp = sparse_convert(g, iso);
+  const Mesh m = extract(sp.grid, sp.classes, iso);
+  ASSERT_GT(m.vertex_count(), 20u);
+  for (TetTie tie : {TetTie::Nearest, TetTie::Average, TetTie::Lower})
+    for (Estimator e : {Estimator::Spline, Estimator::EdgeTrilinear})
+      for (bool unit : {false, true}) {
+        NormalOptions o = with(e);
+        o.tet_tie = tie;
+        o.tet_unit_average = unit;
+        for (auto key : m.keys) {
+          const Vec3 n = estimate_normal(sp.grid, sp.classes, iso, key, o);
+          EXPECT_LT(angle_between(n, a), 1e-5);
+          if (!unit) {
+            EXPECT_NEAR(norm(n), norm(a), 1e-4 * norm(a));
+          }
+        }
+      }
+}
+
+TEST(Spline, NeverUndefinedOnRandomSparseGridsAndFallbacksAreCounted) {
+  // Small random grids, half of them 8-bit-like integers with the isovalue
+  // equal to a sample value, so degenerate configurations are frequent.
+  NormalStats spline_st, lsn_st;
+  std::size_t vertices = 0;
+  for (std::uint64_t seed = 1; seed <= 2000; ++seed) {
+    Grid g = make_grid({6, 5, 5});
+    const bool integer = seed % 2 == 0;
+    for (std::size_t p = 0; p < g.size(); ++p) {
+      const double u = uniform01(seed, 7, p);
+      g.values[p] = integer ? float(std::floor(u * 5)) : float(u * 4);
+    }
+    const float iso = 2.0f;
+    const SparseGrid sp = sparse_convert(g, iso);
+    const Mesh m = extract(sp.grid, sp.classes, iso);
+    vertices += m.vertex_count();
+    for (auto key : m.keys) {
+      const Vec3 n = estimate_normal(sp.grid, sp.classes, iso, key, with(Estimator::Spline), &spline_st);
+      ASSERT_TRUE(std::isfinite(n.x) && std::isfinite(n.y) && std::isfinite(n.z)) << "seed " << seed;
+      ASSERT_GT(norm(n), 0) << "seed " << seed << " key " << key;
+      estimate_normal(sp.grid, sp.classes, iso, key, with(Estimator::Lsn), &lsn_st);
+    }
+  }
+  EXPECT_GT(vertices, 100000u);
+  EXPECT_EQ(spline_st.undefined, 0u);
+  EXPECT_GT(spline_st.axis_fallbacks, 0u);
+  EXPECT_GT(spline_st.apex_fallbacks, 0u);
+  EXPECT_GT(spline_st.ties, 0u);
+  // The paper's point: LSN does fail on such data.
+  EXPECT_GT(lsn_st.undefined, 0u);
+}
+
+TEST(Sparse, ResultsDoNotDependOnTheMarkerValue) {
+  const Grid g = sample_field(Field::Flower, 24);
+  const SparseGrid a = sparse_convert(g, 0), b = sparse_convert(g, 0, 12345.0f);
+  const Mesh ma = extract(a.grid, a.classes, 0), mb = extract(b.grid, b.classes, 0);
+  ASSERT_EQ(ma.keys, mb.keys);
+  for (Estimator e : {Estimator::Spline, Estimator::Lsn, Estimator::EdgeTrilinear, Estimator::Central}) {
+    std::vector<Vec3f> na(ma.vertex_count()), nb(mb.vertex_count());
+    estimate_normals(a.grid, a.classes, 0, ma.keys, na, with(e));
+    estimate_normals(b.grid, b.classes, 0, mb.keys, nb, with(e));
+    EXPECT_EQ(0, std::memcmp(na.data(), nb.data(), na.size() * sizeof(Vec3f))) << estimator_name(e);
+  }
+}
+
+TEST(Sparse, RecordedClassesAreDerivableFromTheSparseGrid) {
+  for (Field f : {Field::MarschnerLobb, Field::Genus3, Field::SixPeaks}) {
+    const Grid g = sample_field(f, 32);
+    const SparseGrid sp = sparse_convert(g, 0);
+    const Classes derived = derive_classes(sp.grid, 0);
+    // Derivation reaches every sample connected to a support point; where it
+    // does, it must agree with the recorded class.
+    std::size_t compared = 0;
+    for (std::size_t p = 0; p < g.size(); ++p) {
+      if (!derived.known.get(p)) continue;
+      ++compared;
+      ASSERT_EQ(derived.below.get(p), sp.classes.below.get(p)) << "sample " << p;
+    }
+    EXPECT_EQ(compared, g.size());
+  }
+}
+
+// Fig. 2(b): the vertex sits on a grid point equal to the isovalue whose
+// neighbours are all below: every virtual triangle is degenerate.
+TEST(Lsn, ZeroNormalWhenTheVertexSitsOnAGridPointAtTheIsovalue) {
+  Grid g = make_grid({3, 3, 3});
+  std::fill(g.values.begin(), g.values.end(), -1.0f);
+  g.values[g.index(1, 1, 1)] = 0.0f;
+  const Classes c = classify(g, 0);
+  const std::uint64_t key = vertex_key(g.index(1, 1, 1), 0);
+  NormalStats st;
+  EXPECT_EQ(norm(estimate_normal(g, c, 0, key, with(Estimator::Lsn), &st)), 0);
+  EXPECT_EQ(st.undefined, 1u);
+  EXPECT_EQ(st.zero_perps, 4u);
+  const Vec3 s = estimate_normal(g, c, 0, key, with(Estimator::Spline));
+  EXPECT_GT(norm(s), 0);
+  EXPECT_LT(s.x, 0);  // f decreases from P (= iso) to Q (below)
+}
+
+// §5.2.4: with all four cells present the raw perp sum is the cross product
+// of the virtual quad's diagonals, (W3 - W1) x (W4 - W2), independent of V.
+TEST(Lsn, RawSumIsTheCrossProductOfTheVirtualQuadDiagonals) {
+  Grid g = make_grid({10, 10, 10}, {1, 1, 1}, {0, 0, 0});
+  for (std::size_t p = 0; p < g.size(); ++p) {
+    const Index3 c = g.coords(p);
+    g.values[p] = float(c[0] + 0.2 * std::sin(c[1] * 0.9) + 0.15 * std::cos(c[2] * 1.3));
+  }
+  const float iso = 4.5f;
+  const Classes cls = classify(g, iso);
+  NormalOptions raw = with(Estimator::Lsn);
+  raw.lsn_average = LsnAverage::Raw;
+  int checked = 0;
+  for (int k = 1; k < 9; ++k)
+    for (int j = 1; j < 9; ++j)
+      for (int i = 0; i < 9; ++i) {
+        const std::size_t p = g.index(i, j, k);
+        if (cls.below.get(p) == cls.below.get(p + 1)) continue;
+        // Every neighbouring x-edge is cut too (the surface is a wavy x-plane).
+        auto W = [&](int dj, int dk) { return edge_vertex(g, g.index(i, j + dj, k + dk), 0, iso); };
+        const Vec3 expect = cross(W(-1, 0) - W(1, 0), W(0, -1) - W(0, 1));
+        const Vec3 got = estimate_normal(g, cls, iso, vertex_key(p, 0), raw);
+        const Vec3 sum = 4.0 * got;
+        EXPECT_NEAR(sum.x, expect.x, 1e-9);
+        EXPECT_NEAR(sum.y, expect.y, 1e-9);
+        EXPECT_NEAR(sum.z, expect.z, 1e-9);
+        ++checked;
+      }
+  EXPECT_GT(checked, 40);
+}
+
+TEST(Fields, DualGradientsMatchCentralDifferences) {
+  for (const auto& info : fields()) {
+    for (int s = 0; s < 200; ++s) {
+      Vec3 p;
+      for (int a = 0; a < 3; ++a) p[a] = info.lo[a] + (info.hi[a] - info.lo[a]) * uniform01(3, a, std::uint64_t(s));
+      const Vec3 g = field_gradient(info.id, p);
+      const double h = 1e-6;
+      for (int a = 0; a < 3; ++a) {
+        Vec3 lo = p, hi = p;
+        lo[a] -= h;
+        hi[a] += h;
+        const double fd = (field_value(info.id, hi) - field_value(info.id, lo)) / (2 * h);
+        EXPECT_NEAR(g[a], fd, 1e-5 * (1 + norm(g))) << info.name << " axis " << a;
+      }
+    }
+  }
+}
+
+TEST(Fields, SamplingUsesTheLongestAxisAndTheDomain) {
+  const Grid g = sample_field(Field::Genus3, 131);
+  EXPECT_EQ(g.dims[0], 131);
+  EXPECT_NEAR(g.spacing[0], 13.0 / 130, 1e-12);
+  EXPECT_EQ(g.dims[1], 81);
+  EXPECT_NEAR(g.origin[1], -4.0, 1e-9);
+}
+
+}  // namespace
+}  // namespace iso

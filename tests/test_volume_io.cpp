@@ -1,0 +1,192 @@
+// Volume I/O: every shared volume loads with its documented dims and data
+// checksum; each kind of malformed file gives its own clear error.
+#include <gtest/gtest.h>
+#include <zlib.h>
+
+#include <cstring>
+#include <fstream>
+
+#include "isostream/volume_io.hpp"
+#include "support/sha256.hpp"
+#include "support/test_util.hpp"
+
+namespace iso {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Re-encodes loaded values in the file's own dtype (lossless for the integer
+// types used here), so the checksum covers exactly what the loader produced.
+std::string encode(const Volume& v) {
+  std::string out;
+  for (float f : v.grid.values) {
+    switch (v.dtype) {
+      case DType::U8: out.push_back(char(std::uint8_t(f))); break;
+      case DType::I16: { const std::int16_t x = std::int16_t(f); out.append(reinterpret_cast<const char*>(&x), 2); break; }
+      default: ADD_FAILURE() << "unexpected dtype";
+    }
+  }
+  return out;
+}
+
+struct Shared {
+  const char* file;
+  Index3 dims;
+  DType dtype;
+  std::array<double, 3> spacing;
+  // From shared/data/README.md: of the raw bytes, or for the NIfTI file of the
+  // whole decompressed file (README's "payload" includes the 352-byte header).
+  const char* sha256;
+};
+
+const Shared kShared[] = {
+    {"lobster_kvs_120x120x34_uint8.nhdr", {120, 120, 34}, DType::U8, {1, 1, 1},
+     "7ceac85945b61fcd5d701550504b95e17a18e82b967f76956aa46b929571d298"},
+    {"lobster_kvs_120x120x34_uint8.raw", {120, 120, 34}, DType::U8, {1, 1, 1},
+     "7ceac85945b61fcd5d701550504b95e17a18e82b967f76956aa46b929571d298"},
+    {"boston_teapot_256x256x178_uint8.nhdr", {256, 256, 178}, DType::U8, {1, 1, 1},
+     "e7b67180fe2d813bda6e9900ab21ea1a9b89069fab074e77996022b9512fab1e"},
+    {"boston_teapot_256x256x178_uint8.raw.gz", {256, 256, 178}, DType::U8, {1, 1, 1},
+     "e7b67180fe2d813bda6e9900ab21ea1a9b89069fab074e77996022b9512fab1e"},
+    {"mri_head_vispy_256x256x256_uint8.nhdr", {256, 256, 256}, DType::U8, {1, 1, 1},
+     "772f4379f558967fd32656e9b2bdc4e25c81327d5d842c698c2c4ac1f1dba8d8"},
+    {"lidc2_chest_ct_256x256x133_uint8.nhdr", {256, 256, 133}, DType::U8, {1.40625, 1.40625, 2.5},
+     "d697a46dadafc1b2e08b9c088e7e78b905c3ddfa602f397992f54cd593ec8b25"},
+    {"headsq_quarter_64x64x93_int16.nhdr", {64, 64, 93}, DType::I16, {3.2, 3.2, 1.5},
+     "74011a3339b1a56ca85c8c6920a46c0f80bddcc660bd9f78512888e06c496ce3"},
+    {"headsq_quarter_64x64x93_int16.raw", {64, 64, 93}, DType::I16, {1, 1, 1},
+     "74011a3339b1a56ca85c8c6920a46c0f80bddcc660bd9f78512888e06c496ce3"},
+    {"HeadMRVolume_48x62x42_uint8.nhdr", {48, 62, 42}, DType::U8, {4, 4, 4},
+     "714ff5b2db59d3867675d0f2419c24a71ed234985b39dc1ea83ee7d72110de4b"},
+    {"itk_KmeansTest_T1_128x128x62_int16.nii.gz", {128, 128, 62}, DType::I16, {2, 2, 3},
+     "829b54a4c2990a5b908825bfdd31d4213c087ee3e635f233926c42393d045be7"},
+};
+
+TEST(VolumeIo, EverySharedVolumeLoadsWithDocumentedDimsAndChecksum) {
+  const fs::path dir = test::data_dir();
+  if (!fs::exists(dir)) GTEST_SKIP() << "shared data not found at " << dir;
+  for (const Shared& s : kShared) {
+    SCOPED_TRACE(s.file);
+    const Volume v = load_volume((dir / s.file).string());
+    EXPECT_EQ(v.grid.dims, s.dims);
+    EXPECT_EQ(v.dtype, s.dtype);
+    for (int a = 0; a < 3; ++a) EXPECT_DOUBLE_EQ(v.grid.spacing[a], s.spacing[a]);
+    EXPECT_EQ(v.grid.valid.count(), v.grid.size());
+    const std::string name = s.file;
+    if (name.ends_with(".nii.gz")) {
+      const std::string whole = read_file_bytes((dir / s.file).string(), true);
+      EXPECT_EQ(test::sha256_hex(whole), s.sha256);
+      EXPECT_EQ(encode(v), whole.substr(352));
+    } else {
+      EXPECT_EQ(test::sha256_hex(encode(v)), s.sha256);
+    }
+  }
+  // Every file in the folder is readable by one of the readers.
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    const std::string name = entry.path().filename().string();
+    if (name == "README.md") continue;
+    EXPECT_NO_THROW(load_volume(entry.path().string())) << name;
+  }
+}
+
+TEST(VolumeIo, Sha256KnownAnswer) {
+  EXPECT_EQ(test::sha256_hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+}
+
+class Malformed : public ::testing::Test {
+ protected:
+  fs::path dir = fs::temp_directory_path() / ("isostream_io_" + std::to_string(::getpid()));
+  void SetUp() override { fs::create_directories(dir); }
+  void TearDown() override { fs::remove_all(dir); }
+  std::string write(const std::string& name, const std::string& bytes) {
+    std::ofstream(dir / name, std::ios::binary) << bytes;
+    return (dir / name).string();
+  }
+  static std::string gzip(const std::string& in) {
+    z_stream zs{};
+    deflateInit2(&zs, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY);
+    std::string out(in.size() + 1024, '\0');
+    zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(in.data()));
+    zs.avail_in = uInt(in.size());
+    zs.next_out = reinterpret_cast<Bytef*>(out.data());
+    zs.avail_out = uInt(out.size());
+    deflate(&zs, Z_FINISH);
+    out.resize(zs.total_out);
+    deflateEnd(&zs);
+    return out;
+  }
+  // Expects a VolumeError naming the file and containing `what`.
+  void expect_error(const std::string& path, const std::string& what, const RawOptions& raw = {}) {
+    try {
+      load_volume(path, raw);
+      ADD_FAILURE() << path << " loaded but should fail with '" << what << "'";
+    } catch (const VolumeError& e) {
+      const std::string msg = e.what();
+      EXPECT_NE(msg.find(fs::path(path).filename().string()), std::string::npos) << msg;
+      EXPECT_NE(msg.find(what), std::string::npos) << msg;
+    }
+  }
+};
+
+const std::string kHdr = "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3 2\nencoding: raw\n";
+
+TEST_F(Malformed, EachKindHasItsOwnError) {
+  const std::string data24(24, '\x07');
+  expect_error((dir / "missing.nrrd").string(), "no such file");
+  expect_error(write("magic.nrrd", "NOTNRRD\n"), "missing NRRD000x magic");
+  expect_error(write("trunc.nrrd", kHdr + "\n" + data24.substr(0, 20)), "data is truncated: need 24 bytes");
+  expect_error(write("long.nrrd", kHdr + "\n" + data24 + "xx"), "longer than the header says");
+  expect_error(write("type.nrrd", "NRRD0004\ntype: block\ndimension: 3\nsizes: 4 3 2\n\n"), "unsupported NRRD type 'block'");
+  expect_error(write("dim.nrrd", "NRRD0004\ntype: uint8\ndimension: 4\nsizes: 4 3 2 1\n\n"), "only 3-dimensional");
+  expect_error(write("nosizes.nrrd", "NRRD0004\ntype: uint8\ndimension: 3\n\n"), "no sizes");
+  expect_error(write("enc.nrrd", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3 2\nencoding: bzip2\n\n"), "unsupported NRRD encoding 'bzip2'");
+  expect_error(write("notgz.nrrd", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3 2\nencoding: gzip\n\n" + data24), "not gzip");
+  const std::string gz = gzip(data24);
+  expect_error(write("gztrunc.raw.gz", gz.substr(0, gz.size() / 2)), "gzip data is truncated", RawOptions{Index3{4, 3, 2}, DType::U8});
+  std::string bad = gz;
+  bad[12] ^= 0x5a;
+  bad[13] ^= 0x33;
+  expect_error(write("gzbad.raw.gz", bad), "gzip data is corrupt", RawOptions{Index3{4, 3, 2}, DType::U8});
+  expect_error(write("nodims.raw", data24), "needs --dims");
+  expect_error(write("nodtype.raw", data24), "needs --dtype", RawOptions{Index3{4, 3, 2}, std::nullopt});
+  expect_error(write("detached.nhdr", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3 2\ndata file: gone.raw\n"), "gone.raw: no such file");
+  expect_error(write("short.nii", std::string(100, '\0')), "NIfTI header is truncated");
+  std::string nii(352 + 24, '\0');
+  const std::int32_t h = 348;
+  std::memcpy(nii.data(), &h, 4);
+  expect_error(write("magic.nii", nii), "bad magic");
+  std::memcpy(nii.data() + 344, "n+1", 4);
+  const std::int16_t dims[4] = {3, 4, 3, 2}, code = 1024;
+  std::memcpy(nii.data() + 40, dims, 8);
+  std::memcpy(nii.data() + 70, &code, 2);
+  const float vox = 352;
+  std::memcpy(nii.data() + 108, &vox, 4);
+  expect_error(write("dtype.nii", nii), "unsupported NIfTI datatype 1024");
+  const std::int16_t u8 = 2;
+  std::memcpy(nii.data() + 70, &u8, 2);
+  EXPECT_EQ(load_volume(write("ok.nii", nii)).grid.dims, (Index3{4, 3, 2}));
+  expect_error(write("trunc.nii", nii.substr(0, 360)), "data is truncated");
+}
+
+TEST_F(Malformed, GoodFilesRoundTrip) {
+  std::string data;
+  for (int i = 0; i < 24; ++i) data.push_back(char(i));
+  const Volume a = load_volume(write("att.nrrd", kHdr + "spacings: 0.5 2 3\n\n" + data));
+  EXPECT_EQ(a.grid.values[23], 23.0f);
+  EXPECT_DOUBLE_EQ(a.grid.spacing[2], 3.0);
+  write("d.raw.gz", gzip(data));
+  const Volume b = load_volume(write("d.nhdr", "NRRD0005\ntype: unsigned char\ndimension: 3\nsizes: 4 3 2\n"
+                                                "space directions: (0,0.5,0) (2,0,0) (0,0,3)\nencoding: gzip\ndata file: d.raw.gz\n"));
+  EXPECT_EQ(b.grid.values, a.grid.values);
+  EXPECT_DOUBLE_EQ(b.grid.spacing[0], 0.5);
+  const Volume c = load_volume(write("vol_4x3x2_uint8.raw", data));
+  EXPECT_EQ(c.grid.values, a.grid.values);
+  Grid g = a.grid;
+  save_nrrd(g, (dir / "out.nrrd").string());
+  const Volume d = load_volume((dir / "out.nrrd").string());
+  EXPECT_EQ(d.grid.values, a.grid.values);
+  EXPECT_EQ(d.grid.spacing, a.grid.spacing);
+}
+
+}  // namespace
+}  // namespace iso
