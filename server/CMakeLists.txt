@@ -1,1 +1,17 @@
-# server: filled in by later steps
+# server/: the isostreamd daemon. The library holds everything but main() so
+# the integration tests drive the real event loop over real sockets.
+find_package(spdlog REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+add_library(isostream_server
+  src/live_surface.cpp
+  src/frame_decoder.cpp
+  src/metrics.cpp
+  src/logging.cpp
+  src/http.cpp
+  src/daemon.cpp
+)
+target_include_directories(isostream_server PUBLIC include)
+target_link_libraries(isostream_server PUBLIC isostream_wire spdlog::spdlog Threads::Threads PRIVATE PkgConfig::HTTPLIB)
+add_executable(isostreamd src/main.cpp)
+target_link_libraries(isostreamd PRIVATE isostream_server)

@@ -130,7 +130,7 @@ Mesh extract(const Grid& grid, const Classes& cls, float iso, int threads, Extra
   const int slabs = threads <= 1 ? 1 : std::min(nz, threads * 4);
   std::vector<Mesh> parts(static_cast<std::size_t>(slabs));
   std::vector<ExtractStats> part_stats(static_cast<std::size_t>(slabs));
-  std::vector<ExtractWorkspace> ws(std::size_t(std::max(1, threads)));
+  std::vector<ExtractWorkspace> ws(static_cast<std::size_t>(std::max(1, threads)));
   auto slab_lo = [&](int s) { return int(std::int64_t(nz) * s / slabs); };
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
     CellBox b = all;

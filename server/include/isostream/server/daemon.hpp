@@ -1,0 +1,74 @@
+// daemon.hpp: the isostreamd event loop. One thread owns every socket and
+// the LiveSurface: it takes frames from PULL, answers snapshot and control
+// requests on ROUTER, re-extracts dirty bricks (on a worker pool for the
+// duration of the call), assigns seq and publishes on PUB. See
+// docs/PROTOCOL.md for the wire rules and docs/ARCHITECTURE.md for the path.
+#pragma once
+#include <zmq.hpp>
+
+#include <cstdint>
+#include <deque>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "isostream/server/live_surface.hpp"
+#include "isostream/server/logging.hpp"
+#include "isostream/server/metrics.hpp"
+
+namespace iso::server {
+
+struct DaemonConfig {
+  std::string frames_endpoint = "tcp://*:5558";
+  std::string publish_endpoint = "tcp://*:5557";
+  std::string snapshot_endpoint = "tcp://*:5556";
+  int tick_ms = 10;             // each brick is published at most once per tick
+  int threads = 2;              // remesh workers
+  int heartbeat_ms = 1000;
+  std::size_t max_frame_bytes = 64u << 20;
+  std::size_t max_gateways = 4096;
+  int pub_hwm = 100000;
+};
+
+class Daemon {
+ public:
+  Daemon(zmq::context_t& ctx, DaemonConfig cfg, LiveSurface surface, std::shared_ptr<spdlog::logger> log,
+         Metrics& metrics);
+  // Runs until `stop_fd` becomes readable (a signalfd or eventfd), then stops
+  // intake, publishes what is pending, and returns 0.
+  int run(int stop_fd);
+
+ private:
+  struct SnapshotJob {
+    std::string identity;
+    std::vector<BrickUpdate> bricks;
+    std::size_t next = 0;
+    std::uint64_t seq = 0, epoch = 0;
+    bool info_sent = false;
+  };
+  void bind();
+  void handle_frame(const std::vector<zmq::message_t>& parts);
+  void handle_request(std::vector<zmq::message_t>& parts);
+  void apply_control(const std::string& identity, const std::string& payload);
+  bool pump_snapshots();  // false while a job is blocked on HWM
+  void publish_dirty();
+  void publish_info();
+  void heartbeat();
+  std::string grid_info() const;
+  void new_epoch();
+
+  zmq::context_t& ctx_;
+  DaemonConfig cfg_;
+  LiveSurface surface_;
+  std::shared_ptr<spdlog::logger> log_;
+  Metrics& metrics_;
+  RateLimitedLog rate_log_;
+  zmq::socket_t pull_, pub_, router_;
+  std::uint64_t epoch_ = 0, seq_ = 0;
+  std::map<std::pair<std::string, std::uint32_t>, std::uint64_t> last_frame_seq_;
+  std::deque<SnapshotJob> jobs_;
+  std::vector<std::uint64_t> pending_sent_ns_;  // send times of frames awaiting publish
+};
+
+}  // namespace iso::server

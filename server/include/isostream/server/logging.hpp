@@ -1,0 +1,33 @@
+// logging.hpp: spdlog loggers that write one JSON object per line, and a
+// per-cause rate limiter so a flood of bad input cannot flood the log.
+#pragma once
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <map>
+#include <memory>
+#include <string>
+
+namespace iso::server {
+
+// A logger writing JSON lines to stdout: {"ts","lvl","logger","msg"}, the
+// message JSON-escaped. Not registered globally.
+std::shared_ptr<spdlog::logger> make_json_logger(const std::string& name, const std::string& level);
+
+// At most one line per cause per interval; the next line says how many were
+// suppressed in between.
+class RateLimitedLog {
+ public:
+  explicit RateLimitedLog(std::chrono::milliseconds interval = std::chrono::seconds(1)) : interval_(interval) {}
+  void warn(spdlog::logger& log, const std::string& cause, const std::string& message);
+
+ private:
+  struct Slot {
+    std::chrono::steady_clock::time_point last{};
+    std::uint64_t suppressed = 0;
+  };
+  std::chrono::milliseconds interval_;
+  std::map<std::string, Slot> slots_;
+};
+
+}  // namespace iso::server

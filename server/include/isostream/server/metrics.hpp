@@ -1,0 +1,53 @@
+// metrics.hpp: the daemon's counters and gauges, written by the event loop
+// and read by the HTTP thread (atomics only), rendered as Prometheus text
+// exposition format 0.0.4. Every series is prefixed isostream_.
+#pragma once
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <string>
+
+#include "isostream/server/frame_decoder.hpp"
+
+namespace iso::server {
+
+class Histogram {
+ public:
+  static constexpr std::array<double, 13> kBounds = {0.0002, 0.0005, 0.001, 0.002, 0.005, 0.01, 0.02,
+                                                     0.05,   0.1,    0.2,   0.5,   1.0,   5.0};
+  void observe(double seconds);
+  std::string render(const std::string& name, const std::string& help) const;
+
+ private:
+  std::array<std::atomic<std::uint64_t>, kBounds.size() + 1> counts_{};
+  std::atomic<double> sum_{0};
+};
+
+struct Metrics {
+  std::atomic<std::uint64_t> frames_accepted{0};
+  std::array<std::atomic<std::uint64_t>, kAllRejects.size()> frames_rejected{};
+  std::atomic<std::uint64_t> frame_bytes{0};
+  std::atomic<std::uint64_t> samples_received{0};
+  std::atomic<std::uint64_t> samples_changed{0};
+  std::atomic<std::uint64_t> lost_frames{0};
+  std::atomic<std::uint64_t> bricks_remeshed{0};
+  std::atomic<std::uint64_t> bricks_published{0};
+  std::atomic<std::uint64_t> snapshots_served{0};
+  std::atomic<std::uint64_t> requests_rejected{0};
+  std::atomic<std::uint64_t> controls_applied{0};
+  std::atomic<std::uint64_t> heartbeats{0};
+  std::atomic<std::uint64_t> publish_seq{0};
+  std::atomic<std::uint64_t> epoch{0};
+  std::atomic<std::uint64_t> bricks{0};
+  std::atomic<std::uint64_t> vertices{0};
+  std::atomic<std::uint64_t> triangles{0};
+  std::atomic<std::uint64_t> dirty_bricks{0};
+  Histogram remesh_seconds;
+  Histogram frame_to_publish_seconds;  // sender's send time to our publish
+  std::atomic<std::int64_t> loop_heartbeat_ns{0};  // steady clock of the last loop pass
+  std::atomic<bool> ready{false};
+
+  std::string render() const;
+};
+
+}  // namespace iso::server

@@ -1,0 +1,143 @@
+// isostreamd: the long-running mesh daemon, plus `isostreamd probe URL` for
+// container healthchecks. Settings: flags > ISOSTREAM_* environment > --config
+// file (TOML or INI, CLI11's format) > defaults.
+#include <pthread.h>
+#include <signal.h>
+#include <sys/signalfd.h>
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <iostream>
+#include <limits>
+
+#include "isostream/cli/estimator_options.hpp"
+#include "isostream/cli/source_options.hpp"
+#include "isostream/server/daemon.hpp"
+#include "isostream/server/http.hpp"
+#include "isostream/server/logging.hpp"
+
+namespace {
+
+struct ServeArgs {
+  iso::cli::SourceOptions source;
+  std::string init;
+  std::vector<double> origin;
+  float iso = 0;
+  std::string normals = "spline";
+  iso::NormalOptions opt;
+  iso::server::DaemonConfig cfg;
+  std::string metrics = "0.0.0.0:9100";
+  int brick = 16;
+  std::string log_level = "info";
+};
+
+iso::Grid initial_grid(const ServeArgs& a) {
+  if (!a.source.field.empty() || !a.init.empty()) {
+    iso::cli::SourceOptions s = a.source;
+    s.path = a.init;
+    iso::Grid g = iso::cli::load_source(s);
+    if (a.origin.size() == 3) g.origin = {a.origin[0], a.origin[1], a.origin[2]};
+    return g;
+  }
+  if (a.source.dims.size() != 3)
+    throw std::runtime_error("give --field NAME, --init VOLUME, or --dims X Y Z for an empty grid");
+  std::array<double, 3> h{1, 1, 1}, o{0, 0, 0};
+  if (a.source.spacing.size() == 3) h = {a.source.spacing[0], a.source.spacing[1], a.source.spacing[2]};
+  if (a.origin.size() == 3) o = {a.origin[0], a.origin[1], a.origin[2]};
+  iso::Grid g = iso::make_grid({a.source.dims[0], a.source.dims[1], a.source.dims[2]}, h, o);
+  g.valid.assign(g.size(), false);
+  std::fill(g.values.begin(), g.values.end(), std::numeric_limits<float>::quiet_NaN());
+  return g;
+}
+
+int serve(const ServeArgs& a) {
+  // Block the signals before any thread exists (libzmq's I/O threads and the
+  // HTTP thread inherit the mask); the event loop reads them from a signalfd.
+  sigset_t mask;
+  sigemptyset(&mask);
+  sigaddset(&mask, SIGINT);
+  sigaddset(&mask, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &mask, nullptr);
+  const int sfd = signalfd(-1, &mask, SFD_CLOEXEC);
+  if (sfd < 0) throw std::runtime_error("signalfd failed");
+
+  auto log = iso::server::make_json_logger("isostreamd", a.log_level);
+  iso::NormalOptions opt = a.opt;
+  iso::cli::finish_estimator_options(opt, a.normals);
+  iso::Grid grid = initial_grid(a);
+  log->info("grid dims={}x{}x{} iso={} normals={} brick={}", grid.dims[0], grid.dims[1], grid.dims[2], a.iso,
+            a.normals, a.brick);
+  iso::server::LiveSurface surface(std::move(grid), a.iso, opt, a.brick);
+  iso::server::Metrics metrics;
+  std::unique_ptr<iso::server::HttpEndpoint> http;
+  if (!a.metrics.empty()) {
+    http = std::make_unique<iso::server::HttpEndpoint>(metrics, a.metrics);
+    log->info("metrics on http://{}/metrics", a.metrics);
+  }
+  int rc;
+  {
+    zmq::context_t ctx(1);
+    iso::server::Daemon daemon(ctx, a.cfg, std::move(surface), log, metrics);
+    rc = daemon.run(sfd);
+  }
+  close(sfd);
+  return rc;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"isostreamd: keeps a sparse sensor grid and publishes its isosurface as brick mesh deltas"};
+  app.set_config("--config", "", "read settings from a TOML/INI file");
+  app.footer(
+      "Example:\n"
+      "  isostreamd --field marschner-lobb --n 128 --iso 0 --frames tcp://*:5558 --publish tcp://*:5557 \\\n"
+      "             --snapshot tcp://*:5556 --metrics 0.0.0.0:9100\n"
+      "  isostreamd probe http://127.0.0.1:9100/healthz\n"
+      "Every option can also be set as ISOSTREAM_<NAME> (upper case, '-' as '_'), e.g. ISOSTREAM_ISO=0.5.");
+  ServeArgs a;
+  auto env = [](CLI::Option* o, const char* name) { return o->envname(std::string("ISOSTREAM_") + name); };
+  env(app.add_option("--field", a.source.field, "start from a built-in field: " + iso::cli::field_names()), "FIELD");
+  env(app.add_option("--n", a.source.n, "samples along the longest axis of --field")->capture_default_str(), "N");
+  env(app.add_option("--init", a.init, "start from a volume file"), "INIT");
+  env(app.add_option("--dims", a.source.dims, "grid dims for an empty start (all samples missing), or of a raw --init")->expected(3), "DIMS");
+  env(app.add_option("--dtype", a.source.dtype, "dtype of a raw --init volume"), "DTYPE");
+  env(app.add_option("--spacing", a.source.spacing, "grid spacing hx hy hz")->expected(3), "SPACING");
+  env(app.add_option("--origin", a.origin, "grid origin x y z")->expected(3), "ORIGIN");
+  env(app.add_option("--iso", a.iso, "isovalue")->capture_default_str(), "ISO");
+  iso::cli::add_estimator_options(app, a.opt, a.normals);
+  app.get_option("--normals")->envname("ISOSTREAM_NORMALS");
+  env(app.add_option("--frames", a.cfg.frames_endpoint, "PULL endpoint for gateways' frames")->capture_default_str(), "FRAMES");
+  env(app.add_option("--publish", a.cfg.publish_endpoint, "PUB endpoint for brick deltas")->capture_default_str(), "PUBLISH");
+  env(app.add_option("--snapshot", a.cfg.snapshot_endpoint, "ROUTER endpoint for snapshots and control")->capture_default_str(), "SNAPSHOT");
+  env(app.add_option("--metrics", a.metrics, "HOST:PORT for /metrics, /healthz, /readyz (empty = off)")->capture_default_str(), "METRICS");
+  env(app.add_option("--brick", a.brick, "cells per brick edge")->capture_default_str()->check(CLI::Range(1, 1024)), "BRICK");
+  env(app.add_option("--tick-ms", a.cfg.tick_ms, "each brick is published at most once per tick")->capture_default_str()->check(CLI::Range(0, 60000)), "TICK_MS");
+  env(app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256)), "THREADS");
+  env(app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str(), "MAX_FRAME_BYTES");
+  env(app.add_option("--log-level", a.log_level, "trace, debug, info, warn, error")->capture_default_str()
+          ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"})), "LOG_LEVEL");
+
+  std::string probe_url = "http://127.0.0.1:9100/healthz";
+  int probe_timeout = 2000;
+  CLI::App* probe = app.add_subcommand("probe", "exit 0 when GET URL answers 200 (for container healthchecks)");
+  probe->add_option("url", probe_url, "URL to check")->capture_default_str();
+  probe->add_option("--timeout-ms", probe_timeout, "connect and read timeout")->capture_default_str();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    if (*probe) {
+      const int status = iso::server::http_get_status(probe_url, probe_timeout);
+      std::cout << probe_url << " -> " << (status ? std::to_string(status) : "unreachable") << "\n";
+      return status == 200 ? 0 : 1;
+    }
+    return serve(a);
+  } catch (const std::exception& e) {
+    std::cerr << "isostreamd: error: " << e.what() << "\n";
+    return 1;
+  }
+}
