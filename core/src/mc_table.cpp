@@ -125,13 +125,13 @@ void build_case(int k, const std::array<Face, 6>& faces, McCase& out) {
       for (int i = 2; i + 1 < n; ++i)
         if (share_face(faces, loop[s], loop[(s + i) % n])) clean = false;
       if (best >= 0 && best_clean && !clean) continue;
-      if (best >= 0 && clean && !best_clean) best = -1;
+      if (best >= 0 && clean && !best_clean) { best = -1; best_angle = -1; }
       double worst = 10;
       for (int i = 1; i + 1 < n; ++i)
         worst = std::min(worst, min_angle(edge_mid(loop[s]), edge_mid(loop[(s + i) % n]),
                                           edge_mid(loop[(s + i + 1) % n])));
       const bool better = worst > best_angle + 1e-9;
-      const bool tie_lower = std::abs(worst - best_angle) <= 1e-9 && loop[s] < loop[best];
+      const bool tie_lower = best >= 0 && std::abs(worst - best_angle) <= 1e-9 && loop[s] < loop[best];
       if (best < 0 || better || tie_lower) { best = s; best_angle = worst; best_clean = clean; }
     }
     for (int i = 1; i + 1 < n; ++i) {

@@ -12,7 +12,6 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
-#include <regex>
 #include <sstream>
 #include <vector>
 
@@ -170,13 +169,17 @@ Volume load_nrrd(const std::string& path) {
     } else if (key == "spacings") {
       if (!(vs >> spacing[0] >> spacing[1] >> spacing[2])) fail(path, "malformed NRRD spacings '" + val + "'");
     } else if (key == "space directions") {
-      std::regex vec(R"(\(\s*([-+0-9.eE]+)\s*,\s*([-+0-9.eE]+)\s*,\s*([-+0-9.eE]+)\s*\))");
-      int a = 0;
-      for (auto it = std::sregex_iterator(val.begin(), val.end(), vec); it != std::sregex_iterator() && a < 3; ++it, ++a) {
-        const double x = std::stod((*it)[1]), y = std::stod((*it)[2]), z = std::stod((*it)[3]);
-        spacing[a] = std::sqrt(x * x + y * y + z * z);
-      }
-      if (a != 3) fail(path, "malformed NRRD space directions '" + val + "'");
+      // "(a,b,c) (d,e,f) (g,h,i)": the spacing of axis k is the norm of vector k.
+      std::string flat = val;
+      std::replace_if(flat.begin(), flat.end(), [](char c) { return c == '(' || c == ')' || c == ','; }, ' ');
+      std::istringstream fs(flat);
+      double v[9];
+      int got = 0;
+      while (got < 9 && fs >> v[got]) ++got;
+      if (got != 9 || std::count(val.begin(), val.end(), '(') != 3)
+        fail(path, "malformed NRRD space directions '" + val + "'");
+      for (int a = 0; a < 3; ++a)
+        spacing[a] = std::sqrt(v[3 * a] * v[3 * a] + v[3 * a + 1] * v[3 * a + 1] + v[3 * a + 2] * v[3 * a + 2]);
     } else if (key == "endian") {
       if (val == "big") big = true;
       else if (val != "little") fail(path, "unknown NRRD endian '" + val + "'");
@@ -272,12 +275,20 @@ Volume load_nifti(const std::string& path) {
 Volume load_raw(const std::string& path, const RawOptions& opt) {
   RawOptions o = opt;
   if (!o.dims || !o.dtype) {
-    static const std::regex name(R"(_(\d+)x(\d+)x(\d+)_([a-z]+[0-9]+)\.raw(\.gz)?$)", std::regex::icase);
-    std::smatch m;
-    const std::string base = std::filesystem::path(path).filename().string();
-    if (std::regex_search(base, m, name)) {
-      if (!o.dims) o.dims = Index3{std::stoi(m[1]), std::stoi(m[2]), std::stoi(m[3])};
-      if (!o.dtype) o.dtype = parse_dtype(m[4].str());
+    // NAME_XxYxZ_DTYPE.raw[.gz], as the shared data files are named.
+    std::string base = std::filesystem::path(path).filename().string();
+    if (ends_with(base, ".gz")) base.resize(base.size() - 3);
+    if (ends_with(base, ".raw")) base.resize(base.size() - 4);
+    const auto u2 = base.rfind('_');
+    const auto u1 = u2 == std::string::npos || u2 == 0 ? std::string::npos : base.rfind('_', u2 - 1);
+    if (u1 != std::string::npos) {
+      std::string dimstr = base.substr(u1 + 1, u2 - u1 - 1);
+      std::replace(dimstr.begin(), dimstr.end(), 'x', ' ');
+      std::istringstream ds(dimstr);
+      Index3 d;
+      std::string rest;
+      if (ds >> d[0] >> d[1] >> d[2] && !(ds >> rest) && !o.dims) o.dims = d;
+      if (o.dims && !o.dtype) o.dtype = parse_dtype(base.substr(u2 + 1));
     }
   }
   if (!o.dims) fail(path, "raw volume needs --dims X Y Z (or a name like NAME_XxYxZ_uint8.raw)");

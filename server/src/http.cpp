@@ -4,7 +4,6 @@
 #include <httplib.h>
 
 #include <chrono>
-#include <regex>
 #include <stdexcept>
 
 namespace iso::server {
@@ -47,14 +46,22 @@ HttpEndpoint::~HttpEndpoint() {
 }
 
 int http_get_status(const std::string& url, int timeout_ms, std::string* body) {
-  static const std::regex re(R"(^http://([^/:]+):(\d+)(/.*)?$)");
-  std::smatch m;
-  if (!std::regex_match(url, m, re)) return 0;
-  httplib::Client cli(m[1].str(), std::stoi(m[2].str()));
+  // http://HOST:PORT[/PATH]
+  const std::string scheme = "http://";
+  if (url.rfind(scheme, 0) != 0) return 0;
+  const std::string rest = url.substr(scheme.size());
+  const auto slash = rest.find('/');
+  const std::string hostport = rest.substr(0, slash);
+  const std::string path = slash == std::string::npos ? "/" : rest.substr(slash);
+  const auto colon = hostport.rfind(':');
+  if (colon == std::string::npos) return 0;
+  int port = 0;
+  try { port = std::stoi(hostport.substr(colon + 1)); } catch (const std::exception&) { return 0; }
+  httplib::Client cli(hostport.substr(0, colon), port);
   const auto t = std::chrono::milliseconds(timeout_ms);
   cli.set_connection_timeout(t);
   cli.set_read_timeout(t);
-  auto res = cli.Get(m[3].matched ? m[3].str() : "/");
+  auto res = cli.Get(path);
   if (!res) return 0;
   if (body) *body = res->body;
   return res->status;
