@@ -5,3 +5,10 @@ add_executable(isostream
   src/cmd_extract.cpp
 )
 target_link_libraries(isostream PRIVATE isostream_core)
+
+add_library(isostream_client
+  lib/mesh_store.cpp
+  lib/clone_client.cpp
+)
+target_include_directories(isostream_client PUBLIC include)
+target_link_libraries(isostream_client PUBLIC isostream_wire)

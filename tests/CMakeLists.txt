@@ -17,3 +17,10 @@ isostream_test(test_extract test_extract.cpp)
 isostream_test(test_normals test_normals.cpp)
 isostream_test(test_volume_io test_volume_io.cpp)
 target_link_libraries(test_volume_io PRIVATE ZLIB::ZLIB)
+
+set(ISOSTREAM_TEST_LIBS isostream_server)
+isostream_test(test_live_surface test_live_surface.cpp)
+
+set(ISOSTREAM_TEST_LIBS isostream_server isostream_client)
+isostream_test(test_daemon test_daemon.cpp)
+add_dependencies(test_daemon isostreamd)

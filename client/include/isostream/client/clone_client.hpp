@@ -1,0 +1,82 @@
+// clone_client.hpp: the subscriber side of the Clone pattern, in one place
+// for every program that follows the mesh stream. Subscribe first, then ask
+// for a snapshot; drop updates already in the snapshot; apply the rest in
+// seq order; on a gap, a new epoch, or a heartbeat ahead of us, resync with
+// a fresh snapshot. One thread owns a CloneClient (ZeroMQ sockets are not
+// thread-safe).
+#pragma once
+#include <zmq.hpp>
+
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <optional>
+#include <string>
+
+#include "isostream.pb.h"
+#include "isostream/client/mesh_store.hpp"
+
+namespace iso::client {
+
+struct CloneOptions {
+  std::string publish_endpoint = "tcp://127.0.0.1:5557";
+  std::string snapshot_endpoint = "tcp://127.0.0.1:5556";
+  std::chrono::milliseconds snapshot_timeout{5000};
+  int rcvhwm = 100000;
+};
+
+struct CloneStats {
+  std::uint64_t deltas_applied = 0;   // brick updates applied from PUB
+  std::uint64_t deltas_skipped = 0;   // already covered by the snapshot
+  std::uint64_t snapshots = 0;        // snapshots loaded (the first one included)
+  std::uint64_t resyncs = 0;          // snapshots after the first
+  std::uint64_t gaps = 0;             // seq gaps seen
+  std::uint64_t epoch_changes = 0;
+  std::uint64_t heartbeats = 0;
+  std::uint64_t daemon_seq = 0;       // latest seq the daemon announced
+  double last_delta_age_s = 0;        // now - send time of the last applied delta
+};
+
+class SnapshotTimeout : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+class CloneClient {
+ public:
+  CloneClient(zmq::context_t& ctx, CloneOptions options);
+
+  // Loads a snapshot (throws SnapshotTimeout if the daemon does not answer).
+  void sync();
+  // Processes SUB messages for up to `timeout`; resyncs as needed. Returns
+  // the number of brick updates applied.
+  std::size_t poll(std::chrono::milliseconds timeout);
+
+  const MeshStore& store() const { return store_; }
+  const CloneStats& stats() const { return stats_; }
+  std::uint64_t epoch() const { return epoch_; }
+  std::uint64_t seq() const { return seq_; }
+  const ::isostream::v1::GridInfo& grid_info() const { return info_; }
+  // Times of the resyncs (not the first snapshot), for "falling behind" checks.
+  const std::deque<std::chrono::steady_clock::time_point>& resync_times() const { return resync_times_; }
+
+ private:
+  bool handle(std::vector<zmq::message_t>& parts);  // false = resync needed
+  zmq::context_t& ctx_;
+  CloneOptions opt_;
+  zmq::socket_t sub_;
+  MeshStore store_;
+  CloneStats stats_;
+  ::isostream::v1::GridInfo info_;
+  std::uint64_t epoch_ = 0, seq_ = 0;
+  std::deque<std::uint64_t> old_epochs_;  // messages still queued from these are ignored
+  std::deque<std::chrono::steady_clock::time_point> resync_times_;
+};
+
+// Sends a Control request (new isovalue and/or estimator) and waits for the
+// reply. Returns the reply; throws SnapshotTimeout on no answer.
+::isostream::v1::ControlReply send_control(zmq::context_t& ctx, const std::string& snapshot_endpoint,
+                                           const ::isostream::v1::Control& control,
+                                           std::chrono::milliseconds timeout);
+
+}  // namespace iso::client

@@ -1,0 +1,37 @@
+// mesh_store.hpp: the subscriber's copy of the live surface: the latest
+// mesh of every brick, with replacement semantics and per-brick versions.
+#pragma once
+#include <cstdint>
+#include <map>
+
+#include "isostream.pb.h"
+#include "isostream/mesh.hpp"
+
+namespace iso::client {
+
+struct BrickKey {
+  int x = 0, y = 0, z = 0;
+  auto operator<=>(const BrickKey&) const = default;
+};
+
+class MeshStore {
+ public:
+  // Applies one BrickMesh; a version not newer than the held one is ignored.
+  // Returns false if ignored. Throws std::invalid_argument if malformed.
+  bool apply(const ::isostream::v1::BrickMesh& brick);
+  void clear() { bricks_.clear(); }
+  std::size_t bricks() const { return bricks_.size(); }
+  std::size_t vertices() const;   // summed over bricks (shared vertices counted per brick)
+  std::size_t triangles() const;
+  // The whole surface, vertices shared between bricks merged by key.
+  Mesh merged() const;
+
+ private:
+  struct Entry {
+    std::uint64_t version = 0;
+    Mesh mesh;
+  };
+  std::map<BrickKey, Entry> bricks_;
+};
+
+}  // namespace iso::client

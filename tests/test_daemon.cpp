@@ -1,0 +1,242 @@
+// isostreamd over real ZeroMQ sockets (ipc://) and real protobuf: incremental
+// == full, late joiners, every bad-input kind, epoch changes, SIGTERM.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <filesystem>
+#include <limits>
+
+#include "isostream/client/clone_client.hpp"
+#include "isostream/fields.hpp"
+#include "isostream/marching_cubes.hpp"
+#include "isostream/random.hpp"
+#include "support/daemon_harness.hpp"
+#include "support/mesh_compare.hpp"
+
+namespace iso {
+namespace {
+
+using namespace std::chrono_literals;
+namespace v1 = wire::v1;
+
+Mesh full_mesh(const Grid& g, float iso, Estimator e) {
+  NormalOptions opt;
+  opt.method = e;
+  const Classes c = classify(g, iso);
+  Mesh m = extract(g, c, iso);
+  estimate_mesh_normals(g, c, iso, m, opt);
+  for (auto& n : m.normals) n = to_f(normalized(to_d(n)));
+  return m;
+}
+
+// Follows the stream until the client has applied everything published.
+void catch_up(client::CloneClient& c, test::DaemonHarness& d) {
+  const auto until = std::chrono::steady_clock::now() + 10s;
+  while (std::chrono::steady_clock::now() < until) {
+    c.poll(20ms);
+    if (c.epoch() == d.metrics.epoch && c.seq() == d.metrics.publish_seq) return;
+  }
+  FAIL() << "client did not catch up: seq " << c.seq() << " vs " << d.metrics.publish_seq.load();
+}
+
+struct Gateway {
+  zmq::socket_t push;
+  Gateway(zmq::context_t& ctx, const std::string& ep) : push(ctx, zmq::socket_type::push) {
+    push.set(zmq::sockopt::linger, 1000);
+    push.connect(ep);
+  }
+};
+
+// Random boxes of a drifting field with 10 % dropouts; applies each to `mirror`.
+std::string random_frame(Grid& mirror, std::uint64_t seed, std::uint64_t seq) {
+  server::PointBox box;
+  for (int a = 0; a < 3; ++a) {
+    box.size[a] = 1 + int(uniform01(seed, 10 + a, seq) * 10);
+    box.lo[a] = int(uniform01(seed, 20 + a, seq) * (mirror.dims[a] - box.size[a] + 1));
+  }
+  const double shift = 0.3 * (uniform01(seed, 30, seq) - 0.5);
+  std::vector<float> v;
+  for (int k = 0; k < box.size[2]; ++k)
+    for (int j = 0; j < box.size[1]; ++j)
+      for (int i = 0; i < box.size[0]; ++i) {
+        const int x = box.lo[0] + i, y = box.lo[1] + j, z = box.lo[2] + k;
+        const std::size_t p = mirror.index(x, y, z);
+        float val = float(field_value(Field::SixPeaks, mirror.position(x, y, z) + Vec3{0, shift, 0}));
+        if (uniform01(seed, 50 + seq, p) < 0.1) val = std::numeric_limits<float>::quiet_NaN();
+        v.push_back(val);
+        mirror.valid.set(p, std::isfinite(val));
+        mirror.values[p] = std::isfinite(val) ? val : std::numeric_limits<float>::quiet_NaN();
+      }
+  return test::dense_frame("gw-" + std::to_string(seed), seq, box, v);
+}
+
+TEST(Daemon, IncrementalEqualsFullAndLateJoinerConverges) {
+  Grid g = sample_field(Field::SixPeaks, 32);
+  Grid mirror = g;
+  test::DaemonHarness d(g, 0, NormalOptions{}, 8, /*tick_ms=*/5);
+  client::CloneClient early(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
+  early.sync();
+  Gateway gw(d.ctx, d.cfg.frames_endpoint);
+  std::uint64_t sent = 0;
+  for (std::uint64_t seed = 1; seed <= 3; ++seed) {
+    for (std::uint64_t s = 1; s <= 40; ++s) {
+      test::send_frame(gw.push, "gw-" + std::to_string(seed), random_frame(mirror, seed, s));
+      ++sent;
+      if (s % 8 == 0) early.poll(1ms);
+    }
+    ASSERT_TRUE(d.wait_handled(sent));
+    catch_up(early, d);
+    EXPECT_TRUE(test::same_surface(early.store().merged(), full_mesh(mirror, 0, Estimator::Spline)))
+        << "after sequence " << seed;
+  }
+  EXPECT_EQ(d.metrics.frames_accepted, sent);
+  EXPECT_GT(early.stats().deltas_applied, 0u);
+  client::CloneClient late(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
+  late.sync();
+  catch_up(late, d);
+  EXPECT_TRUE(test::same_surface(late.store().merged(), early.store().merged()));
+  EXPECT_EQ(late.stats().deltas_applied, 0u);  // everything came in the snapshot
+}
+
+TEST(Daemon, EachBadInputKindIsRejectedAndCountedWhileValidTrafficContinues) {
+  Grid g = sample_field(Field::Sphere, 24);
+  test::DaemonHarness d(g, 0, NormalOptions{}, 8);
+  Gateway gw(d.ctx, d.cfg.frames_endpoint);
+  const server::PointBox box{{4, 4, 4}, {3, 3, 3}};
+  const std::vector<float> ones(27, 1.0f);
+  const std::string good = test::dense_frame("good", 1, box, ones);
+  const std::string hdr = wire::make_header(v1::KIND_FRAME, 0, 0).SerializeAsString();
+  auto raw = [&](std::vector<std::string> parts) {
+    for (std::size_t i = 0; i < parts.size(); ++i)
+      gw.push.send(zmq::buffer(parts[i]), i + 1 < parts.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
+  };
+  std::uint64_t n = 0;
+  raw({"F/x", hdr});                                                   ++n;  // frames
+  raw({"F/x", hdr, good, "extra"});                                   ++n;  // frames
+  raw({"F/x", std::string("\xff\xff\xff", 3), good});                 ++n;  // header
+  v1::Header h2 = wire::make_header(v1::KIND_FRAME, 0, 0);
+  h2.set_schema(2);
+  raw({"F/x", h2.SerializeAsString(), good});                         ++n;  // schema
+  raw({"F/x", wire::make_header(v1::KIND_BRICK, 0, 0).SerializeAsString(), good});  ++n;  // kind
+  raw({"F/x", hdr, std::string("\x0a\xff\x01", 3)});                   ++n;  // payload
+  raw({"F/x", hdr, test::dense_frame("bad", 1, {{22, 4, 4}, {3, 3, 3}}, ones)});  ++n;  // box
+  raw({"F/x", hdr, test::dense_frame("bad", 2, box, std::vector<float>(26, 1.0f))});  ++n;  // count
+  v1::SensorFrame sp;
+  sp.set_gateway_id("bad");
+  sp.set_frame_seq(3);
+  *sp.mutable_box() = [] { v1::Box b; b.set_nx(2); b.set_ny(2); b.set_nz(2); return b; }();
+  sp.mutable_sparse()->add_index_delta(3);
+  sp.mutable_sparse()->add_value(1);
+  sp.mutable_sparse()->add_index_delta(9);
+  sp.mutable_sparse()->add_value(1);
+  raw({"F/x", hdr, sp.SerializeAsString()});                           ++n;  // index
+  raw({"F/x", hdr, std::string(std::size_t(2) << 20, 'x')});           ++n;  // oversize (limit 1 MiB)
+  raw({"F/x", hdr, good});                                             ++n;  // accepted
+  raw({"F/x", hdr, good});                                             ++n;  // duplicate
+  raw({"F/x", hdr, test::dense_frame("good", 5, box, ones)});          ++n;  // accepted, 3 lost
+  raw({"F/x", hdr, test::dense_frame("good", 4, box, ones)});          ++n;  // stale
+  ASSERT_TRUE(d.wait_handled(n));
+  using server::Reject;
+  EXPECT_EQ(d.rejected(Reject::Frames), 2u);
+  EXPECT_EQ(d.rejected(Reject::Header), 1u);
+  EXPECT_EQ(d.rejected(Reject::Schema), 1u);
+  EXPECT_EQ(d.rejected(Reject::Kind), 1u);
+  EXPECT_EQ(d.rejected(Reject::Payload), 1u);
+  EXPECT_EQ(d.rejected(Reject::Box), 1u);
+  EXPECT_EQ(d.rejected(Reject::Count), 1u);
+  EXPECT_EQ(d.rejected(Reject::Index), 1u);
+  EXPECT_EQ(d.rejected(Reject::Oversize), 1u);
+  EXPECT_EQ(d.rejected(Reject::Duplicate), 1u);
+  EXPECT_EQ(d.rejected(Reject::Stale), 1u);
+  EXPECT_EQ(d.metrics.frames_accepted, 2u);
+  EXPECT_EQ(d.metrics.lost_frames, 3u);
+  // The accepted frames really changed the surface (samples set outside the sphere).
+  EXPECT_EQ(d.metrics.samples_changed, 27u);
+  const std::string text = d.metrics.render();
+  EXPECT_NE(text.find("isostream_frames_rejected_total{reason=\"oversize\"} 1"), std::string::npos);
+}
+
+TEST(Daemon, ControlMessageStartsANewEpochAndSubscribersResync) {
+  Grid g = sample_field(Field::Flower, 28);
+  test::DaemonHarness d(g, 0, NormalOptions{}, 8);
+  client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
+  c.sync();
+  const std::uint64_t first_epoch = c.epoch();
+  v1::Control ctl;
+  ctl.set_isovalue(0.1f);
+  ctl.set_estimator(v1::ESTIMATOR_LSN);
+  const auto reply = client::send_control(d.ctx, d.cfg.snapshot_endpoint, ctl, 5s);
+  ASSERT_TRUE(reply.ok()) << reply.error();
+  EXPECT_NE(reply.epoch(), first_epoch);
+  std::this_thread::sleep_for(50ms);
+  catch_up(c, d);
+  EXPECT_EQ(c.epoch(), reply.epoch());
+  EXPECT_EQ(c.stats().epoch_changes, 1u);
+  EXPECT_GE(c.stats().resyncs, 1u);
+  EXPECT_FLOAT_EQ(c.grid_info().isovalue(), 0.1f);
+  EXPECT_EQ(c.grid_info().estimator(), v1::ESTIMATOR_LSN);
+  EXPECT_TRUE(test::same_surface(c.store().merged(), full_mesh(g, 0.1f, Estimator::Lsn)));
+  // A bad control is refused and counted; the epoch stays.
+  v1::Control bad;
+  bad.set_isovalue(std::numeric_limits<float>::quiet_NaN());
+  const auto r2 = client::send_control(d.ctx, d.cfg.snapshot_endpoint, bad, 5s);
+  EXPECT_FALSE(r2.ok());
+  EXPECT_EQ(r2.epoch(), reply.epoch());
+  EXPECT_EQ(d.metrics.requests_rejected, 1u);
+}
+
+TEST(Daemon, ASubscriberThatDropsUpdatesResyncsAndConverges) {
+  // Tiny queues on both sides of the PUB pipe: a burst of brick updates that
+  // the client does not read overflows them, libzmq drops, the client sees a
+  // seq gap and must resync to the same final surface.
+  Grid g = sample_field(Field::SixPeaks, 33);
+  Grid mirror = g;
+  test::DaemonHarness d(g, 0, NormalOptions{}, 4, 0, /*pub_hwm=*/4);
+  client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 5000ms, /*rcvhwm=*/4});
+  c.sync();
+  c.poll(300ms);
+  Gateway gw(d.ctx, d.cfg.frames_endpoint);
+  std::vector<float> v(g.size());
+  for (std::size_t p = 0; p < g.size(); ++p) {
+    const Index3 x = g.coords(p);
+    v[p] = float(field_value(Field::SixPeaks, g.position(x[0], x[1], x[2]) + Vec3{0.15, 0, 0}));
+    mirror.values[p] = v[p];
+  }
+  test::send_frame(gw.push, "g", test::dense_frame("g", 1, {{0, 0, 0}, g.dims}, v));
+  ASSERT_TRUE(d.wait_handled(1));
+  ASSERT_GT(d.metrics.bricks_published, 40u);
+  catch_up(c, d);
+  EXPECT_GE(c.stats().gaps, 1u);
+  EXPECT_GE(c.stats().resyncs, 1u);
+  EXPECT_TRUE(test::same_surface(c.store().merged(), full_mesh(mirror, 0, Estimator::Spline)));
+}
+
+TEST(Daemon, SigtermStopsTheRealBinaryCleanlyWithinTwoSeconds) {
+  const std::string bin = std::string(ISOSTREAM_BINARY_DIR) + "/server/isostreamd";
+  ASSERT_TRUE(std::filesystem::exists(bin)) << bin;
+  const std::string f = test::unique_ipc("f"), p = test::unique_ipc("p"), s = test::unique_ipc("s");
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execl(bin.c_str(), bin.c_str(), "--field", "sphere", "--n", "24", "--frames", f.c_str(), "--publish", p.c_str(),
+          "--snapshot", s.c_str(), "--metrics", "", "--log-level", "warn", (char*)nullptr);
+    _exit(127);
+  }
+  zmq::context_t ctx;
+  client::CloneClient c(ctx, {p, s, 10000ms});
+  c.sync();  // the daemon is up and serving
+  EXPECT_GT(c.store().bricks(), 0u);
+  const auto t0 = std::chrono::steady_clock::now();
+  kill(pid, SIGTERM);
+  int status = 0;
+  while (waitpid(pid, &status, WNOHANG) == 0) {
+    ASSERT_LT(std::chrono::steady_clock::now() - t0, 2s) << "isostreamd did not exit within 2 s";
+    std::this_thread::sleep_for(10ms);
+  }
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+}
+
+}  // namespace
+}  // namespace iso
