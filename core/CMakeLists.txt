@@ -11,6 +11,7 @@ add_library(isostream_core
   src/fields.cpp
   src/volume_io.cpp
   src/mesh_io.cpp
+  src/render.cpp
 )
 target_include_directories(isostream_core PUBLIC include)
 target_link_libraries(isostream_core PUBLIC Threads::Threads PRIVATE ZLIB::ZLIB PNG::PNG TinyGLTF::TinyGLTF)

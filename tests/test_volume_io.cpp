@@ -5,6 +5,7 @@
 
 #include <cstring>
 #include <fstream>
+#include <limits>
 
 #include "isostream/volume_io.hpp"
 #include "support/sha256.hpp"
@@ -182,10 +183,16 @@ TEST_F(Malformed, GoodFilesRoundTrip) {
   const Volume c = load_volume(write("vol_4x3x2_uint8.raw", data));
   EXPECT_EQ(c.grid.values, a.grid.values);
   Grid g = a.grid;
+  g.origin = {-1.25, 0.5, 3};
+  g.valid.set(5, false);
+  g.values[5] = std::numeric_limits<float>::quiet_NaN();
   save_nrrd(g, (dir / "out.nrrd").string());
   const Volume d = load_volume((dir / "out.nrrd").string());
-  EXPECT_EQ(d.grid.values, a.grid.values);
-  EXPECT_EQ(d.grid.spacing, a.grid.spacing);
+  EXPECT_EQ(d.grid.spacing, g.spacing);
+  EXPECT_EQ(d.grid.origin, g.origin);
+  EXPECT_FALSE(d.grid.valid.get(5));  // a dropout stays a dropout
+  EXPECT_EQ(d.grid.valid.count(), g.size() - 1);
+  EXPECT_EQ(d.grid.values[6], g.values[6]);
 }
 
 }  // namespace

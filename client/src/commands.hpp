@@ -13,5 +13,8 @@ struct CommandError : std::runtime_error {
 };
 
 void add_extract(CLI::App& app);
+void add_gateway(CLI::App& app);
+void add_watch(CLI::App& app);
+void add_control(CLI::App& app);
 
 }  // namespace iso::cli

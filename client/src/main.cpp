@@ -10,6 +10,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   app.footer("Run 'isostream SUBCOMMAND --help' for the options of one subcommand.");
   iso::cli::add_extract(app);
+  iso::cli::add_gateway(app);
+  iso::cli::add_watch(app);
+  iso::cli::add_control(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

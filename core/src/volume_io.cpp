@@ -140,7 +140,7 @@ Volume load_nrrd(const std::string& path) {
   std::optional<DType> type;
   Index3 dims{0, 0, 0};
   bool have_sizes = false, big = false, gz = false;
-  std::array<double, 3> spacing{1, 1, 1};
+  std::array<double, 3> spacing{1, 1, 1}, origin{0, 0, 0};
   std::string data_file;
   long byte_skip = 0;
   bool header_ended = false;
@@ -180,6 +180,11 @@ Volume load_nrrd(const std::string& path) {
         fail(path, "malformed NRRD space directions '" + val + "'");
       for (int a = 0; a < 3; ++a)
         spacing[a] = std::sqrt(v[3 * a] * v[3 * a] + v[3 * a + 1] * v[3 * a + 1] + v[3 * a + 2] * v[3 * a + 2]);
+    } else if (key == "space origin") {
+      std::string flat = val;
+      std::replace_if(flat.begin(), flat.end(), [](char c) { return c == '(' || c == ')' || c == ','; }, ' ');
+      std::istringstream fs(flat);
+      if (!(fs >> origin[0] >> origin[1] >> origin[2])) fail(path, "malformed NRRD space origin '" + val + "'");
     } else if (key == "endian") {
       if (val == "big") big = true;
       else if (val != "little") fail(path, "unknown NRRD endian '" + val + "'");
@@ -219,6 +224,7 @@ Volume load_nrrd(const std::string& path) {
   Volume v;
   v.dtype = *type;
   v.grid = decode(source, payload, std::size_t(byte_skip), dims, *type, big, spacing);
+  v.grid.origin = origin;
   return v;
 }
 
@@ -356,9 +362,10 @@ void save_nrrd(const Grid& g, const std::string& path) {
   std::ofstream out(path, std::ios::binary);
   if (!out) throw VolumeError(path + ": cannot open for writing");
   out.precision(17);
-  out << "NRRD0004\ntype: float\ndimension: 3\nsizes: " << g.dims[0] << " " << g.dims[1] << " "
-      << g.dims[2] << "\nspacings: " << g.spacing[0] << " " << g.spacing[1] << " " << g.spacing[2]
-      << "\nendian: little\nencoding: raw\n\n";
+  out << "NRRD0004\ntype: float\ndimension: 3\nspace dimension: 3\nsizes: " << g.dims[0] << " " << g.dims[1]
+      << " " << g.dims[2] << "\nspace directions: (" << g.spacing[0] << ",0,0) (0," << g.spacing[1] << ",0) (0,0,"
+      << g.spacing[2] << ")\nspace origin: (" << g.origin[0] << "," << g.origin[1] << "," << g.origin[2]
+      << ")\nendian: little\nencoding: raw\n\n";
   out.write(reinterpret_cast<const char*>(g.values.data()), std::streamsize(g.values.size() * 4));
   if (!out) throw VolumeError(path + ": write failed");
 }

@@ -40,7 +40,8 @@ Volume load_volume(const std::string& path, const RawOptions& raw = {});
 // Reads a whole file, gunzipping when it starts with the gzip magic.
 std::string read_file_bytes(const std::string& path, bool gunzip_if_gz);
 
-// Writes a grid as NRRD (attached, raw float32) so any tool can read it back.
+// Writes a grid as NRRD (attached, raw float32, spacing and origin) so any
+// tool can read it back; invalid samples are written as NaN.
 void save_nrrd(const Grid& grid, const std::string& path);
 
 }  // namespace iso

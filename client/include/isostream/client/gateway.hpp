@@ -1,0 +1,66 @@
+// gateway.hpp: what a sensor gateway does. A source gives the array's true
+// readings over time; a fault model turns them into what the sensors
+// report; the frame builder tiles the grid into boxes and encodes each box
+// densely (values + validity bits) or sparsely (valid samples only),
+// whichever is smaller. Everything random is counter-based and seeded.
+#pragma once
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "isostream.pb.h"
+#include "isostream/fields.hpp"
+#include "isostream/grid.hpp"
+
+namespace iso::client {
+
+// True readings of the array at time t (seconds).
+class SampleSource {
+ public:
+  virtual ~SampleSource() = default;
+  virtual const Grid& geometry() const = 0;  // dims, spacing, origin (values: t = 0)
+  virtual float value(int x, int y, int z, double t) const = 0;
+};
+
+enum class Evolution { None, Pulse, Drift };
+
+// A built-in field that evolves: Pulse moves the level set in and out
+// (F + a sin(2 pi t / T)), Drift translates the field along x and back.
+std::unique_ptr<SampleSource> make_field_source(Field f, int n, Evolution e, double period_s);
+// A volume file replayed as the array's (static) readings.
+std::unique_ptr<SampleSource> make_volume_source(Grid grid);
+
+struct FaultModel {
+  double dropout = 0;          // independent per-sample loss per frame
+  double sensor_failure = 0;   // probability a sensor is down in a failure window
+  int failure_frames = 50;     // length of a failure window, in frames of that box
+  double burst = 0;            // probability a frame loses a random sub-box
+  int burst_size = 4;          // edge of the lost sub-box
+  double stuck = 0;            // fraction of sensors stuck at their t = 0 value
+  double noise = 0;            // additive Gaussian sigma, in value units
+  std::uint64_t seed = 1;
+};
+
+struct FrameBuilder {
+  std::string gateway_id = "gateway-1";
+  std::uint32_t array_id = 0;
+  int box = 16;                // box edge in samples
+};
+
+struct BoxFrame {
+  ::isostream::v1::SensorFrame frame;
+  std::vector<float> reported;  // what the sensors said (NaN = dropout), x fastest
+  Index3 lo{0, 0, 0}, size{0, 0, 0};
+};
+
+// Boxes of `box` samples tiling the grid, in x-fastest order.
+std::vector<std::pair<Index3, Index3>> tile_boxes(const Index3& dims, int box);
+
+// Builds frame number `frame_index` (0-based): box frame_index % tiles at
+// time t. `sweep` counts completed passes over the grid (for failure windows).
+BoxFrame build_frame(const SampleSource& src, const FaultModel& faults, const FrameBuilder& fb,
+                     std::uint64_t frame_index, double t, std::uint64_t frame_seq);
+
+}  // namespace iso::client

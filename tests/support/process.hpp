@@ -1,0 +1,85 @@
+// process.hpp: start the project's real programs as child processes for the
+// end-to-end tests, with stdout/stderr captured to files.
+#pragma once
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace iso::test {
+
+struct Process {
+  pid_t pid = -1;
+  std::string out, err;  // capture files
+
+  static Process start(const std::vector<std::string>& argv, const std::string& capture_base) {
+    Process p;
+    p.out = capture_base + ".out";
+    p.err = capture_base + ".err";
+    p.pid = fork();
+    if (p.pid == 0) {
+      const int o = ::open(p.out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      const int e = ::open(p.err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      dup2(o, 1);
+      dup2(e, 2);
+      std::vector<char*> args;
+      for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+      args.push_back(nullptr);
+      execv(args[0], args.data());
+      _exit(127);
+    }
+    return p;
+  }
+  // Exit status, or -1 if it did not exit within the timeout (then killed).
+  int wait(std::chrono::milliseconds timeout) {
+    const auto until = std::chrono::steady_clock::now() + timeout;
+    int status = 0;
+    while (std::chrono::steady_clock::now() < until) {
+      if (waitpid(pid, &status, WNOHANG) == pid) {
+        pid = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    kill(pid, SIGKILL);
+    waitpid(pid, &status, 0);
+    pid = -1;
+    return -1;
+  }
+  void signal(int sig) const { if (pid > 0) kill(pid, sig); }
+  ~Process() {
+    if (pid > 0) { kill(pid, SIGKILL); int s; waitpid(pid, &s, 0); }
+  }
+  Process() = default;
+  Process(Process&& o) noexcept : pid(o.pid), out(std::move(o.out)), err(std::move(o.err)) { o.pid = -1; }
+  Process& operator=(Process&& o) noexcept {
+    std::swap(pid, o.pid); out = std::move(o.out); err = std::move(o.err);
+    return *this;
+  }
+  std::string read_out() const { return slurp(out); }
+  std::string read_err() const { return slurp(err); }
+  static std::string slurp(const std::string& path) {
+    std::ifstream in(path);
+    std::stringstream s;
+    s << in.rdbuf();
+    return s.str();
+  }
+};
+
+inline std::string bin(const std::string& rel) { return std::string(ISOSTREAM_BINARY_DIR) + "/" + rel; }
+
+// Value of "key":N in the JSON summary line a watcher prints.
+inline long json_field(const std::string& json, const std::string& key) {
+  const auto at = json.find("\"" + key + "\":");
+  if (at == std::string::npos) return -1;
+  return std::stol(json.substr(at + key.size() + 3));
+}
+
+}  // namespace iso::test

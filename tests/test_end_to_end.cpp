@@ -1,0 +1,168 @@
+// End to end with the real programs as processes over ipc:// sockets:
+// isostreamd + isostream gateway + isostream watch (two, one late), compared
+// with an offline `isostream extract` of the gateway's final grid; watcher
+// restart, daemon restart (new epoch) and a garbage-sending gateway.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <map>
+#include <set>
+
+#include "isostream/mesh_io.hpp"
+#include "isostream/random.hpp"
+#include "isostream/wire.hpp"
+#include "support/daemon_harness.hpp"
+#include "support/process.hpp"
+
+namespace iso {
+namespace {
+
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+using test::Process;
+
+// Same surface from two PLY files: identical triangle sets (as position
+// triples) and the same normal at every position, up to rounding.
+::testing::AssertionResult same_ply(const std::string& a_path, const std::string& b_path) {
+  const Mesh a = read_ply(a_path), b = read_ply(b_path);
+  if (a.triangle_count() == 0) return ::testing::AssertionFailure() << a_path << " is empty";
+  using P = std::array<float, 3>;
+  auto pos = [](const Mesh& m, std::uint32_t i) { return P{m.positions[i].x, m.positions[i].y, m.positions[i].z}; };
+  auto tris = [&](const Mesh& m) {
+    std::multiset<std::array<P, 3>> s;
+    for (std::size_t t = 0; t < m.triangle_count(); ++t)
+      s.insert({pos(m, m.triangles[3 * t]), pos(m, m.triangles[3 * t + 1]), pos(m, m.triangles[3 * t + 2])});
+    return s;
+  };
+  if (a.triangle_count() != b.triangle_count())
+    return ::testing::AssertionFailure() << "triangles " << a.triangle_count() << " vs " << b.triangle_count();
+  if (tris(a) != tris(b)) return ::testing::AssertionFailure() << "triangle sets differ";
+  std::map<P, Vec3> na;
+  for (std::size_t i = 0; i < a.vertex_count(); ++i) na[pos(a, std::uint32_t(i))] = to_d(a.normals[i]);
+  for (std::size_t i = 0; i < b.vertex_count(); ++i) {
+    const Vec3 n = na[pos(b, std::uint32_t(i))], m = to_d(b.normals[i]);
+    if ((norm(n) == 0) != (norm(m) == 0) || (norm(n) > 0 && angle_between(n, m) > 1e-5))
+      return ::testing::AssertionFailure() << "normal differs at vertex " << i;
+  }
+  return ::testing::AssertionSuccess();
+}
+
+class EndToEnd : public ::testing::Test {
+ protected:
+  fs::path dir = fs::temp_directory_path() / ("isostream_e2e_" + std::to_string(::getpid()) + "_" +
+                                              ::testing::UnitTest::GetInstance()->current_test_info()->name());
+  std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
+  void SetUp() override { fs::create_directories(dir); }
+  void TearDown() override {
+    if (!HasFailure()) fs::remove_all(dir);
+  }
+  std::string path(const std::string& name) const { return (dir / name).string(); }
+  Process daemon(const std::string& tag) {
+    return Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--iso", "0",
+                           "--brick", "8", "--tick-ms", "5", "--frames", frames, "--publish", pub, "--snapshot", snap,
+                           "--metrics", "", "--log-level", "warn"},
+                          path(tag));
+  }
+  Process watcher(const std::string& name, double idle_exit) {
+    return Process::start({test::bin("client/isostream"), "watch", "--publish", pub, "--snapshot", snap, "--out",
+                           dir.string(), "--name", name, "--interval", "0", "--idle-exit", std::to_string(idle_exit),
+                           "--no-glb", "--width", "160", "--height", "120", "--quiet"},
+                          path(name));
+  }
+  Process gateway(const std::string& name, int count, const std::string& save) {
+    return Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40", "--evolve",
+                           "drift", "--dropout", "0.1", "--box", "8", "--rate", "500", "--count", std::to_string(count),
+                           "--connect", frames, "--id", name, "--seed", "7", "--save-grid", save},
+                          path(name));
+  }
+  void offline(const std::string& grid, const std::string& out) {
+    Process x = Process::start({test::bin("client/isostream"), "extract", grid, "--iso", "0", "--normals", "spline",
+                                "-o", out},
+                               path("extract"));
+    ASSERT_EQ(x.wait(60s), 0) << x.read_err();
+  }
+};
+
+TEST_F(EndToEnd, TwoWatchersOneLateConvergeToOfflineExtractDespiteAGarbageGateway) {
+  Process d = daemon("daemon");
+  Process early = watcher("early", 2.0);
+  Process gw = gateway("gw", 400, path("final.nrrd"));
+  // A misbehaving gateway on the same socket: garbage of every shape.
+  std::thread garbage([&] {
+    zmq::context_t ctx;
+    zmq::socket_t push(ctx, zmq::socket_type::push);
+    push.set(zmq::sockopt::linger, 500);
+    push.connect(frames);
+    for (int i = 0; i < 200; ++i) {
+      std::string junk(std::size_t(1 + uniform01(3, 1, std::uint64_t(i)) * 300), char(i));
+      if (i % 3 == 0) push.send(zmq::buffer(junk), zmq::send_flags::none);
+      else wire::send3(push, "F/evil", wire::make_header(wire::v1::KIND_FRAME, 0, 0), junk);
+      std::this_thread::sleep_for(2ms);
+    }
+  });
+  std::this_thread::sleep_for(400ms);
+  Process late = watcher("late", 2.0);
+  ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
+  garbage.join();
+  ASSERT_EQ(early.wait(30s), 0) << early.read_err();
+  ASSERT_EQ(late.wait(30s), 0) << late.read_err();
+  offline(path("final.nrrd"), path("offline.ply"));
+  EXPECT_TRUE(same_ply(path("early.ply"), path("offline.ply")));
+  EXPECT_TRUE(same_ply(path("late.ply"), path("offline.ply")));
+  EXPECT_GT(test::json_field(early.read_out(), "deltas"), 100);
+  EXPECT_TRUE(fs::exists(path("early.png")));
+  d.signal(SIGTERM);
+  EXPECT_EQ(d.wait(5s), 0);
+  EXPECT_NE(d.read_out().find("frame rejected"), std::string::npos);  // the garbage was seen and refused
+}
+
+TEST_F(EndToEnd, AKilledWatcherRestartsAndResyncs) {
+  Process d = daemon("daemon");
+  Process w1 = watcher("w", 30.0);
+  Process gw = gateway("gw", 400, path("final.nrrd"));
+  std::this_thread::sleep_for(300ms);
+  w1.signal(SIGKILL);
+  EXPECT_NE(w1.wait(5s), 0);
+  Process w2 = watcher("w", 2.0);
+  ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
+  ASSERT_EQ(w2.wait(30s), 0) << w2.read_err();
+  EXPECT_EQ(test::json_field(w2.read_out(), "snapshots"), 1);
+  offline(path("final.nrrd"), path("offline.ply"));
+  EXPECT_TRUE(same_ply(path("w.ply"), path("offline.ply")));
+}
+
+TEST_F(EndToEnd, ADaemonRestartMakesEveryWatcherResyncToTheNewEpoch) {
+  Process d1 = daemon("daemon1");
+  Process a = watcher("a", 4.0), b = watcher("b", 4.0);
+  Process gw = gateway("gw", 100, path("ignored.nrrd"));
+  ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
+  d1.signal(SIGTERM);
+  ASSERT_EQ(d1.wait(5s), 0);
+  Process d2 = daemon("daemon2");  // same endpoints, fresh epoch, the field at t = 0
+  ASSERT_EQ(a.wait(30s), 0) << a.read_err();
+  ASSERT_EQ(b.wait(30s), 0) << b.read_err();
+  for (Process* w : {&a, &b}) {
+    EXPECT_GE(test::json_field(w->read_out(), "epoch_changes"), 1) << w->read_out();
+    EXPECT_GE(test::json_field(w->read_out(), "resyncs"), 1);
+  }
+  // Both now show the restarted daemon's surface: the clean field.
+  Process x = Process::start({test::bin("client/isostream"), "extract", "--field", "six-peaks", "--n", "40", "--iso",
+                              "0", "-o", path("field.ply")},
+                             path("extract"));
+  ASSERT_EQ(x.wait(60s), 0);
+  EXPECT_TRUE(same_ply(path("a.ply"), path("field.ply")));
+  EXPECT_TRUE(same_ply(path("b.ply"), path("field.ply")));
+  d2.signal(SIGTERM);
+  EXPECT_EQ(d2.wait(5s), 0);
+}
+
+TEST_F(EndToEnd, GatewayFailsClearlyWhenTheDaemonIsUnreachable) {
+  Process gw = Process::start({test::bin("client/isostream"), "gateway", "--count", "5", "--connect", frames,
+                               "--connect-timeout", "0.5"},
+                              path("gw"));
+  EXPECT_EQ(gw.wait(10s), 1);
+  EXPECT_NE(gw.read_err().find("daemon unreachable"), std::string::npos) << gw.read_err();
+}
+
+}  // namespace
+}  // namespace iso
