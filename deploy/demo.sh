@@ -1,11 +1,10 @@
 #!/usr/bin/env bash
-# The main job on a built-in default: installs dependencies, builds, and
-# extracts a Marschner-Lobb isosurface with spline normals from a sparse grid.
+# The main job on a built-in default: installs dependencies, builds, and runs
+# isostreamd + a simulated gateway (six-peaks field, drifting, with sensor
+# dropouts) + a dashboard watcher for about 30 s (deploy/run-local.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 deploy/install-deps.sh
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release
-cmake --build build --parallel "$(nproc)" --target isostream
-mkdir -p out
-build/client/isostream extract --field marschner-lobb --n 128 --iso 0 --sparse --dropout 0.0 -o out/marschner-lobb.ply
-echo "mesh: $(pwd)/out/marschner-lobb.ply"
+cmake --build build --parallel "$(nproc)" --target isostreamd isostream
+deploy/run-local.sh --duration "${ISOSTREAM_DEMO_SECONDS:-30}"

@@ -17,7 +17,7 @@ for a in "$@"; do
   esac
 done
 
-runtime_pkgs=(libzmq5 libprotobuf32 libspdlog1.10 libfmt9 zlib1g libpng16-16 ca-certificates)
+runtime_pkgs=(libzmq5 libprotobuf32 libspdlog1.10 libfmt9 zlib1g libpng16-16 libcpp-httplib0.11 libtinygltf2d)
 build_pkgs=(
   build-essential cmake ninja-build pkg-config git
   libzmq3-dev cppzmq-dev
@@ -27,7 +27,7 @@ build_pkgs=(
   libcli11-dev libcpp-httplib-dev
   zlib1g-dev libpng-dev
   libtinygltf-dev nlohmann-json3-dev libstb-dev
-  docker-compose
+  docker-compose shellcheck
 )
 bench_pkgs=(libvtk9-dev)
 

@@ -26,3 +26,21 @@ isostream_test(test_daemon test_daemon.cpp)
 add_dependencies(test_daemon isostreamd)
 isostream_test(test_end_to_end test_end_to_end.cpp)
 add_dependencies(test_end_to_end isostreamd isostream)
+
+# deploy/: the local topology runs; the compose file and shell scripts lint.
+add_test(NAME deploy.run_local_smoke
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_local_smoke.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(deploy.run_local_smoke PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE)
+find_program(DOCKER_COMPOSE docker-compose)
+if(DOCKER_COMPOSE)
+  add_test(NAME deploy.compose_config
+           COMMAND ${DOCKER_COMPOSE} -f ${PROJECT_SOURCE_DIR}/deploy/docker-compose.yml config -q)
+endif()
+find_program(SHELLCHECK shellcheck)
+if(SHELLCHECK)
+  add_test(NAME deploy.shellcheck
+           COMMAND ${SHELLCHECK} -x ${PROJECT_SOURCE_DIR}/deploy/install-deps.sh ${PROJECT_SOURCE_DIR}/deploy/test.sh
+                   ${PROJECT_SOURCE_DIR}/deploy/demo.sh ${PROJECT_SOURCE_DIR}/deploy/run-local.sh
+                   ${PROJECT_SOURCE_DIR}/.ci/run ${CMAKE_CURRENT_SOURCE_DIR}/run_local_smoke.sh
+           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+endif()

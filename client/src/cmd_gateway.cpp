@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "commands.hpp"
+#include "isostream/cli/env.hpp"
 #include "isostream/cli/source_options.hpp"
 #include "isostream/client/gateway.hpp"
 #include "isostream/volume_io.hpp"
@@ -164,8 +165,8 @@ void add_gateway(CLI::App& app) {
   cmd->add_option("--array", a->fb.array_id, "array id")->capture_default_str();
   cmd->add_option("--box", a->fb.box, "frame box edge in samples")->capture_default_str()->check(CLI::Range(1, 4096));
   cmd->add_option("--rate", a->rate, "frames per second (0 = as fast as possible)")->capture_default_str();
-  cmd->add_option("--count", a->count, "frames to send (0 = until --duration)");
-  cmd->add_option("--duration", a->duration, "seconds to run (0 = until --count)");
+  cmd->add_option("--count", a->count, "frames to send (0 and no --duration: until stopped)");
+  cmd->add_option("--duration", a->duration, "seconds to run (0 and no --count: until stopped)");
   cmd->add_option("--connect-timeout", a->connect_timeout, "give up when the daemon is unreachable this long (s)")->capture_default_str();
   cmd->add_option("--dropout", a->faults.dropout, "independent per-sample loss probability")->check(CLI::Range(0.0, 1.0));
   cmd->add_option("--sensor-failure", a->faults.sensor_failure, "probability a sensor is down in a failure window")->check(CLI::Range(0.0, 1.0));
@@ -175,11 +176,8 @@ void add_gateway(CLI::App& app) {
   cmd->add_option("--stuck", a->faults.stuck, "fraction of sensors stuck at their first value")->check(CLI::Range(0.0, 1.0));
   cmd->add_option("--noise", a->faults.noise, "additive Gaussian noise sigma (value units)");
   cmd->add_option("--seed", a->faults.seed, "seed of every fault model")->capture_default_str();
-  cmd->callback([a] {
-    if (a->count == 0 && a->duration == 0 && a->replay.empty())
-      throw CLI::ValidationError("gateway", "give --count or --duration");
-    run(*a);
-  });
+  env_from_option_names(*cmd, "ISOSTREAM_GATEWAY_");
+  cmd->callback([a] { run(*a); });
 }
 
 }  // namespace iso::cli

@@ -12,6 +12,7 @@
 #include <memory>
 
 #include "commands.hpp"
+#include "isostream/cli/env.hpp"
 #include "isostream/client/clone_client.hpp"
 #include "isostream/mesh_io.hpp"
 #include "isostream/render.hpp"
@@ -144,6 +145,7 @@ void add_watch(CLI::App& app) {
   cmd->add_option("--zoom", a->render.camera.zoom, "camera zoom")->capture_default_str();
   cmd->add_option("--snapshot-timeout-ms", a->clone.snapshot_timeout, "wait this long for a snapshot");
   cmd->add_flag("--quiet", a->quiet, "no status line");
+  env_from_option_names(*cmd, "ISOSTREAM_WATCH_");
   cmd->callback([a] {
     const int rc = run(*a);
     if (rc) throw CLI::RuntimeError(rc);

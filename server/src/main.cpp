@@ -10,6 +10,7 @@
 #include <iostream>
 #include <limits>
 
+#include "isostream/cli/env.hpp"
 #include "isostream/cli/estimator_options.hpp"
 #include "isostream/cli/source_options.hpp"
 #include "isostream/server/daemon.hpp"
@@ -96,27 +97,26 @@ int main(int argc, char** argv) {
       "  isostreamd probe http://127.0.0.1:9100/healthz\n"
       "Every option can also be set as ISOSTREAM_<NAME> (upper case, '-' as '_'), e.g. ISOSTREAM_ISO=0.5.");
   ServeArgs a;
-  auto env = [](CLI::Option* o, const char* name) { return o->envname(std::string("ISOSTREAM_") + name); };
-  env(app.add_option("--field", a.source.field, "start from a built-in field: " + iso::cli::field_names()), "FIELD");
-  env(app.add_option("--n", a.source.n, "samples along the longest axis of --field")->capture_default_str(), "N");
-  env(app.add_option("--init", a.init, "start from a volume file"), "INIT");
-  env(app.add_option("--dims", a.source.dims, "grid dims for an empty start (all samples missing), or of a raw --init")->expected(3), "DIMS");
-  env(app.add_option("--dtype", a.source.dtype, "dtype of a raw --init volume"), "DTYPE");
-  env(app.add_option("--spacing", a.source.spacing, "grid spacing hx hy hz")->expected(3), "SPACING");
-  env(app.add_option("--origin", a.origin, "grid origin x y z")->expected(3), "ORIGIN");
-  env(app.add_option("--iso", a.iso, "isovalue")->capture_default_str(), "ISO");
+  app.add_option("--field", a.source.field, "start from a built-in field: " + iso::cli::field_names());
+  app.add_option("--n", a.source.n, "samples along the longest axis of --field")->capture_default_str();
+  app.add_option("--init", a.init, "start from a volume file");
+  app.add_option("--dims", a.source.dims, "grid dims for an empty start (all samples missing), or of a raw --init")->expected(3);
+  app.add_option("--dtype", a.source.dtype, "dtype of a raw --init volume");
+  app.add_option("--spacing", a.source.spacing, "grid spacing hx hy hz")->expected(3);
+  app.add_option("--origin", a.origin, "grid origin x y z")->expected(3);
+  app.add_option("--iso", a.iso, "isovalue")->capture_default_str();
   iso::cli::add_estimator_options(app, a.opt, a.normals);
-  app.get_option("--normals")->envname("ISOSTREAM_NORMALS");
-  env(app.add_option("--frames", a.cfg.frames_endpoint, "PULL endpoint for gateways' frames")->capture_default_str(), "FRAMES");
-  env(app.add_option("--publish", a.cfg.publish_endpoint, "PUB endpoint for brick deltas")->capture_default_str(), "PUBLISH");
-  env(app.add_option("--snapshot", a.cfg.snapshot_endpoint, "ROUTER endpoint for snapshots and control")->capture_default_str(), "SNAPSHOT");
-  env(app.add_option("--metrics", a.metrics, "HOST:PORT for /metrics, /healthz, /readyz (empty = off)")->capture_default_str(), "METRICS");
-  env(app.add_option("--brick", a.brick, "cells per brick edge")->capture_default_str()->check(CLI::Range(1, 1024)), "BRICK");
-  env(app.add_option("--tick-ms", a.cfg.tick_ms, "each brick is published at most once per tick")->capture_default_str()->check(CLI::Range(0, 60000)), "TICK_MS");
-  env(app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256)), "THREADS");
-  env(app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str(), "MAX_FRAME_BYTES");
-  env(app.add_option("--log-level", a.log_level, "trace, debug, info, warn, error")->capture_default_str()
-          ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"})), "LOG_LEVEL");
+  iso::cli::env_from_option_names(app, "ISOSTREAM_");
+  app.add_option("--frames", a.cfg.frames_endpoint, "PULL endpoint for gateways' frames")->capture_default_str();
+  app.add_option("--publish", a.cfg.publish_endpoint, "PUB endpoint for brick deltas")->capture_default_str();
+  app.add_option("--snapshot", a.cfg.snapshot_endpoint, "ROUTER endpoint for snapshots and control")->capture_default_str();
+  app.add_option("--metrics", a.metrics, "HOST:PORT for /metrics, /healthz, /readyz (empty = off)")->capture_default_str();
+  app.add_option("--brick", a.brick, "cells per brick edge")->capture_default_str()->check(CLI::Range(1, 1024));
+  app.add_option("--tick-ms", a.cfg.tick_ms, "each brick is published at most once per tick")->capture_default_str()->check(CLI::Range(0, 60000));
+  app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256));
+  app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str();
+  app.add_option("--log-level", a.log_level, "trace, debug, info, warn, error")->capture_default_str()
+          ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
 
   std::string probe_url = "http://127.0.0.1:9100/healthz";
   int probe_timeout = 2000;
