@@ -25,6 +25,7 @@ find_package(ZLIB REQUIRED)
 find_package(PNG REQUIRED)
 
 add_subdirectory(core)
+add_subdirectory(eval)
 add_subdirectory(proto)
 add_subdirectory(server)
 add_subdirectory(client)

@@ -13,5 +13,6 @@ add_executable(isostream
   src/cmd_extract.cpp
   src/cmd_gateway.cpp
   src/cmd_watch.cpp
+  src/cmd_eval.cpp
 )
-target_link_libraries(isostream PRIVATE isostream_client)
+target_link_libraries(isostream PRIVATE isostream_client isostream_eval)

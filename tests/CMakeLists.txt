@@ -44,3 +44,6 @@ if(SHELLCHECK)
                    ${PROJECT_SOURCE_DIR}/.ci/run ${CMAKE_CURRENT_SOURCE_DIR}/run_local_smoke.sh
            WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 endif()
+
+set(ISOSTREAM_TEST_LIBS isostream_eval)
+isostream_test(test_eval test_eval.cpp)

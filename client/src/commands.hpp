@@ -16,5 +16,6 @@ void add_extract(CLI::App& app);
 void add_gateway(CLI::App& app);
 void add_watch(CLI::App& app);
 void add_control(CLI::App& app);
+void add_eval(CLI::App& app);
 
 }  // namespace iso::cli

@@ -13,6 +13,7 @@ int main(int argc, char** argv) {
   iso::cli::add_gateway(app);
   iso::cli::add_watch(app);
   iso::cli::add_control(app);
+  iso::cli::add_eval(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

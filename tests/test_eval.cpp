@@ -1,0 +1,128 @@
+// The evaluation's predictions, from computed numbers on small inputs
+// (N = 32 fields, one small volume): what spec §11 says must hold.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+
+#include "isostream/eval/experiments.hpp"
+#include "isostream/eval/report.hpp"
+#include "isostream/volume_io.hpp"
+#include "support/test_util.hpp"
+
+namespace iso::eval {
+namespace {
+
+TEST(Eval, CentralBeatsSparseEstimatorsOnSmoothFieldsWithAFullGrid) {
+  for (Field f : {Field::SixPeaks, Field::Flower, Field::Peaks, Field::Sphere}) {
+    Results r;
+    field_accuracy(f, 32, r);
+    const std::string d(field_info(f).name);
+    const double cd = r.get("field", d, "n=32", "central", "rms");
+    const double sp = r.get("field", d, "n=32", "spline", "rms");
+    const double lsn = r.get("field", d, "n=32", "lsn", "rms");
+    EXPECT_LT(cd, sp) << d;
+    EXPECT_LT(cd, lsn) << d;
+    EXPECT_GT(r.get("field", d, "n=32", "spline", "vertices"), 1000) << d;
+  }
+}
+
+TEST(Eval, LsnFailsAndSplineNeverDoesOnQuantisedData) {
+  Grid g = sample_field(Field::MarschnerLobb, 32);
+  const float iso = quantize_u8(g, 0);
+  Results r;
+  undefined_counts("ml-u8", g, iso, r);
+  const std::string p = "iso=" + std::to_string(int(iso));
+  EXPECT_GT(r.get("undefined", "ml-u8", p, "lsn", "undefined"), 0);
+  EXPECT_EQ(r.get("undefined", "ml-u8", p, "spline", "undefined"), 0);
+  EXPECT_EQ(r.get("undefined", "ml-u8", p, "edge-trilinear", "undefined"), 0);
+  // Float data: no value equals the isovalue, LSN is always defined.
+  Results f;
+  undefined_counts("ml", sample_field(Field::MarschnerLobb, 32), 0, f);
+  EXPECT_EQ(f.get("undefined", "ml", "iso=0", "lsn", "undefined"), 0);
+}
+
+TEST(Eval, ErrorRisesWithNoise) {
+  Results r;
+  for (double k : {0.0025, 0.01, 0.05}) noise_study(Field::SixPeaks, 32, k, 1, r);
+  for (const char* m : {"central", "lsn", "spline"}) {
+    const double a = r.get("noise", "six-peaks", "k=0.25%", m, "rms"), b = r.get("noise", "six-peaks", "k=1%", m, "rms"),
+                 c = r.get("noise", "six-peaks", "k=5%", m, "rms");
+    EXPECT_LT(a, b) << m;
+    EXPECT_LT(b, c) << m;
+  }
+}
+
+TEST(Eval, D1DropoutsLeaveLsnUnchangedKeepSplineDefinedAndBreakCentral) {
+  // LSN reads only vertex positions and classes, so dropping non-support
+  // samples cannot change it. The spline reads its apex's neighbours, which
+  // may be non-support samples: it falls back (spec §6.6), so it changes but
+  // stays defined. (Spec §9.7 says both are unaffected; that is wrong for
+  // the spline, see docs/ALGORITHMS.md.)
+  Results r;
+  dropout_study(Field::SixPeaks, 32, false, 0.0, 1, r);
+  dropout_study(Field::SixPeaks, 32, false, 0.5, 1, r);
+  EXPECT_DOUBLE_EQ(r.get("dropout-d1", "six-peaks", "p=0", "lsn", "rms"), r.get("dropout-d1", "six-peaks", "p=0.5", "lsn", "rms"));
+  EXPECT_EQ(r.get("dropout-d1", "six-peaks", "p=0.5", "spline", "undefined"), 0);
+  EXPECT_NE(r.get("dropout-d1", "six-peaks", "p=0", "spline", "rms"), r.get("dropout-d1", "six-peaks", "p=0.5", "spline", "rms"));
+  EXPECT_EQ(r.get("dropout-d1", "six-peaks", "p=0", "central", "undefined"), 0);
+  EXPECT_GT(r.get("dropout-d1", "six-peaks", "p=0.5", "central", "undefined"), 100);
+  // D2 makes holes.
+  dropout_study(Field::SixPeaks, 32, true, 0.1, 1, r);
+  EXPECT_GT(r.get("dropout-d2", "six-peaks", "p=0.1", "all", "hole_cells"), 0);
+  EXPECT_EQ(r.get("dropout-d2", "six-peaks", "p=0.1", "spline", "undefined"), 0);
+}
+
+TEST(Eval, RealVolumeSparseEstimatorsAreComparableAndCdBreaksOnTheSparseGrid) {
+  const auto path = test::data_dir() / "HeadMRVolume_48x62x42_uint8.nhdr";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << "shared data not found";
+  const Grid g = load_volume(path.string()).grid;
+  const auto risk = at_risk_cases(LsnFaceRule::IsolateAbove, M_PI / 2);
+  Results r;
+  ASSERT_TRUE(real_volume_iso("head-mr", g, 60, risk, r));
+  const double s = r.get("real", "head-mr", "iso=60", "spline", "rms"), l = r.get("real", "head-mr", "iso=60", "lsn", "rms");
+  EXPECT_GT(s, 0.05);
+  EXPECT_LT(s, 1.2);
+  EXPECT_LT(std::abs(s - l) / l, 0.3);  // same ballpark, as in the paper's Tables 1-2
+  EXPECT_GT(r.get("real", "head-mr", "iso=60", "central-sparse", "undefined"), 0);
+  EXPECT_EQ(r.get("real", "head-mr", "iso=60", "spline", "undefined"), 0);
+}
+
+TEST(Eval, AtRiskSetNeedsAFaceRuleConflict) {
+  // Spec §9.5: with the LSN face rule matched to the table no case diverges
+  // by 90 degrees; with the default (opposite) rule some do.
+  const auto matched = at_risk_cases(LsnFaceRule::IsolateBelow, M_PI / 2);
+  const auto opposite = at_risk_cases(LsnFaceRule::IsolateAbove, M_PI / 2);
+  EXPECT_EQ(std::count(matched.begin(), matched.end(), true), 0);
+  const auto n = std::count(opposite.begin(), opposite.end(), true);
+  EXPECT_GT(n, 0);
+  EXPECT_LT(n, 146);
+  // Only cases with an ambiguous face can conflict.
+  for (int k = 0; k < 256; ++k) {
+    if (opposite[std::size_t(k)]) {
+      EXPECT_GT(mc_table().cases[std::size_t(k)].ambiguous_faces, 0) << k;
+    }
+  }
+}
+
+TEST(Eval, QuickRunWritesReportTablesAndPictures) {
+  const auto out = std::filesystem::temp_directory_path() / ("isostream_eval_" + std::to_string(::getpid()));
+  EvalConfig cfg;
+  cfg.quick = true;
+  cfg.out_dir = out.string();
+  cfg.data_dir = test::data_dir().string();
+  cfg.jobs = 2;
+  const Results r = run_all(cfg);
+  EXPECT_GT(r.rows().size(), 200u);
+  for (const char* f : {"report.md", "results.tsv", "img/dropout-d2-six-peaks.svg", "img/noise-marschner-lobb.svg"})
+    EXPECT_TRUE(std::filesystem::exists(out / f)) << f;
+  std::ifstream in(out / "report.md");
+  const std::string md((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  for (const char* h : {"Table 1", "Table 3", "Table 5", "Per-base-topology", "dropout-d1", "Ablations"})
+    EXPECT_NE(md.find(h), std::string::npos) << h;
+  std::filesystem::remove_all(out);
+}
+
+}  // namespace
+}  // namespace iso::eval
