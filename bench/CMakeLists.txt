@@ -1,1 +1,24 @@
-# bench: filled in by later steps
+# bench/: isostream-bench, Google Benchmark microbenchmarks plus end-to-end
+# and memory measurements, with VTK's vtkFlyingEdges3D as the same-run
+# baseline when VTK is installed (deploy/install-deps.sh --bench).
+find_package(benchmark QUIET)
+if(NOT benchmark_FOUND)
+  message(STATUS "Google Benchmark not found: bench/ is skipped")
+  return()
+endif()
+# VTK 9.1's headers are not valid C++20 (template-id constructors), so the
+# baseline is its own C++17 library behind a header without VTK types.
+add_library(isostream_vtk_baseline STATIC vtk_baseline.cpp)
+set_target_properties(isostream_vtk_baseline PROPERTIES CXX_STANDARD 17)
+target_link_libraries(isostream_vtk_baseline PUBLIC isostream_core)
+add_executable(isostream-bench isostream_bench.cpp)
+target_link_libraries(isostream-bench PRIVATE isostream_server isostream_client isostream_vtk_baseline benchmark::benchmark)
+find_package(VTK 9 QUIET COMPONENTS CommonCore CommonDataModel FiltersCore)
+if(VTK_FOUND)
+  message(STATUS "VTK ${VTK_VERSION} found: isostream-bench measures vtkFlyingEdges3D in the same run")
+  target_compile_definitions(isostream_vtk_baseline PRIVATE ISOSTREAM_HAVE_VTK=1)
+  target_link_libraries(isostream_vtk_baseline PRIVATE ${VTK_LIBRARIES})
+  vtk_module_autoinit(TARGETS isostream_vtk_baseline MODULES ${VTK_LIBRARIES})
+else()
+  message(STATUS "VTK not found: isostream-bench runs without the VTK baseline")
+endif()

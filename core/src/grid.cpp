@@ -20,17 +20,32 @@ Grid make_grid(Index3 dims, std::array<double, 3> spacing, std::array<double, 3>
   return g;
 }
 
-Classes classify(const Grid& grid, float iso) {
-  Classes c;
+void classify(const Grid& grid, float iso, Classes& c) {
   const std::size_t n = grid.size();
   c.known.assign(n, false);
   c.below.assign(n, false);
-  for (std::size_t p = 0; p < n; ++p) {
-    const float v = grid.values[p];
-    if (!grid.valid.get(p) || !std::isfinite(v)) continue;
-    c.known.set(p, true);
-    if (v < iso) c.below.set(p, true);
+  auto& known = c.known.words_mutable();
+  auto& below = c.below.words_mutable();
+  const auto& valid = grid.valid.words();
+  const float* v = grid.values.data();
+  for (std::size_t w = 0; w < known.size(); ++w) {
+    const std::size_t base = w * 64, count = std::min<std::size_t>(64, n - base);
+    std::uint64_t k = 0, b = 0;
+    for (std::size_t i = 0; i < count; ++i) {
+      const float x = v[base + i];
+      const std::uint64_t ok = std::uint64_t(std::isfinite(x));
+      k |= ok << i;
+      b |= (ok & std::uint64_t(x < iso)) << i;
+    }
+    k &= valid[w];
+    known[w] = k;
+    below[w] = b & k;
   }
+}
+
+Classes classify(const Grid& grid, float iso) {
+  Classes c;
+  classify(grid, iso, c);
   return c;
 }
 

@@ -33,16 +33,28 @@ void ExtractStats::add(const ExtractStats& o) {
 
 namespace {
 
-constexpr std::uint8_t kBelow = 1, kUnknown = 2;
+constexpr std::uint8_t kBelow = 1, kUnknown = 2, kMixed = 0xff;
 
-void fill_codes(const Grid& grid, const Classes& cls, const CellBox& b, int z,
-                std::vector<std::uint8_t>& code) {
+// Codes of one point layer of the box, and per row the code every point of
+// the row shares (kMixed if they differ), so uniform rows can be skipped.
+void fill_codes(const Grid& grid, const Classes& cls, const CellBox& b, int z, std::vector<std::uint8_t>& code,
+                std::vector<std::uint8_t>& row_code) {
   const int px = b.hi[0] - b.lo[0] + 1, py = b.hi[1] - b.lo[1] + 1;
+  const std::uint64_t* K = cls.known.words().data();
+  const std::uint64_t* B = cls.below.words().data();
   for (int j = 0; j < py; ++j) {
-    std::size_t p = grid.index(b.lo[0], b.lo[1] + j, z);
+    const std::size_t p0 = grid.index(b.lo[0], b.lo[1] + j, z);
     std::uint8_t* row = code.data() + std::size_t(j) * px;
-    for (int i = 0; i < px; ++i, ++p)
-      row[i] = cls.known.get(p) ? (cls.below.get(p) ? kBelow : 0) : kUnknown;
+    std::uint8_t first = 0, diff = 0;
+    for (int i = 0; i < px; ++i) {
+      const std::size_t p = p0 + std::size_t(i);
+      const std::uint64_t k = (K[p >> 6] >> (p & 63)) & 1u, bl = (B[p >> 6] >> (p & 63)) & 1u;
+      const std::uint8_t c = k ? std::uint8_t(bl) : kUnknown;
+      row[i] = c;
+      if (i == 0) first = c;
+      diff |= std::uint8_t(c ^ first);
+    }
+    row_code[std::size_t(j)] = diff ? kMixed : first;
   }
 }
 
@@ -57,62 +69,82 @@ void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   const int px = cx + 1, py = cy + 1;
   for (int l = 0; l < 2; ++l) {
     ws.code[l].resize(std::size_t(px) * py);
+    ws.row[l].resize(std::size_t(py));
     ws.xe[l].resize(std::size_t(cx) * py);
     ws.ye[l].resize(std::size_t(px) * cy);
   }
   ws.ze.resize(std::size_t(px) * py);
-  fill_codes(grid, cls, box, box.lo[2], ws.code[0]);
+  fill_codes(grid, cls, box, box.lo[2], ws.code[0], ws.row[0]);
   std::fill(ws.xe[0].begin(), ws.xe[0].end(), -1);
   std::fill(ws.ye[0].begin(), ws.ye[0].end(), -1);
 
-  ExtractStats local;
-  // Corner c of cell (i, j) in code layer kCorner[c][2] at offset:
-  std::array<int, 8> corner_off{};
-  for (int c = 0; c < 8; ++c) corner_off[c] = kCorner[c][1] * px + kCorner[c][0];
+  // Per local edge: which id table it lives in (0 x-bottom, 1 x-top, 2
+  // y-bottom, 3 y-top, 4 z), and its offset from the cell's entry there.
+  int edge_table[12], edge_delta[12];
+  for (int e = 0; e < 12; ++e) {
+    const auto o = edge_origin(e);
+    const int axis = edge_axis(e);
+    if (axis == 0) { edge_table[e] = o[2]; edge_delta[e] = o[1] * cx; }
+    else if (axis == 1) { edge_table[e] = 2 + o[2]; edge_delta[e] = o[0]; }
+    else { edge_table[e] = 4; edge_delta[e] = o[1] * px + o[0]; }
+  }
+  const float* values = grid.values.data();
+  const std::size_t strides[3] = {grid.stride(0), grid.stride(1), grid.stride(2)};
 
+  ExtractStats local;
   for (int k = box.lo[2]; k < box.hi[2]; ++k) {
     const int bot = (k - box.lo[2]) & 1, top = bot ^ 1;
-    fill_codes(grid, cls, box, k + 1, ws.code[top]);
+    fill_codes(grid, cls, box, k + 1, ws.code[top], ws.row[top]);
     std::fill(ws.xe[top].begin(), ws.xe[top].end(), -1);
     std::fill(ws.ye[top].begin(), ws.ye[top].end(), -1);
     std::fill(ws.ze.begin(), ws.ze.end(), -1);
     const std::uint8_t* cb = ws.code[bot].data();
     const std::uint8_t* ct = ws.code[top].data();
+    const std::uint8_t* rb = ws.row[bot].data();
+    const std::uint8_t* rt = ws.row[top].data();
+    std::int32_t* tables[5] = {ws.xe[bot].data(), ws.xe[top].data(), ws.ye[bot].data(), ws.ye[top].data(),
+                               ws.ze.data()};
 
     for (int j = 0; j < cy; ++j) {
+      // Four uniform rows with one code: no cell of this row has a surface.
+      const std::uint8_t r = rb[j];
+      if (r != kMixed && rb[j + 1] == r && rt[j] == r && rt[j + 1] == r) continue;
+      const std::uint8_t* b0 = cb + std::size_t(j) * px;
+      const std::uint8_t* b1 = b0 + px;
+      const std::uint8_t* t0 = ct + std::size_t(j) * px;
+      const std::uint8_t* t1 = t0 + px;
       for (int i = 0; i < cx; ++i) {
-        const int base = j * px + i;
-        std::uint8_t all = 0, any_below = 0, any_above = 0;
-        int cs = 0;
-        for (int c = 0; c < 8; ++c) {
-          const std::uint8_t v = (c < 4 ? cb : ct)[base + corner_off[c]];
-          all |= v;
-          cs |= (v & kBelow) << c;
-          any_below |= (v == kBelow);
-          any_above |= (v == 0);
-        }
-        if (all & kUnknown) {
+        const std::uint8_t c0 = b0[i], c1 = b0[i + 1], c2 = b1[i + 1], c3 = b1[i];
+        const std::uint8_t c4 = t0[i], c5 = t0[i + 1], c6 = t1[i + 1], c7 = t1[i];
+        if ((c0 | c1 | c2 | c3 | c4 | c5 | c6 | c7) & kUnknown) {
+          const std::uint8_t cs8[8] = {c0, c1, c2, c3, c4, c5, c6, c7};
+          bool any_below = false, any_above = false;
+          for (std::uint8_t c : cs8) { any_below |= c == kBelow; any_above |= c == 0; }
           if (any_below && any_above) ++local.hole_cells;
           continue;
         }
+        const int cs = c0 | c1 << 1 | c2 << 2 | c3 << 3 | c4 << 4 | c5 << 5 | c6 << 6 | c7 << 7;
         if (cs == 0 || cs == 255) continue;
-        const McCase& mc = table.cases[cs];
+        const McCase& mc = table.cases[std::size_t(cs)];
         ++local.active_cells;
         ++local.class_cells[mc.rotation_class];
         const int gi = box.lo[0] + i, gj = box.lo[1] + j;
+        const int entry[5] = {j * cx + i, j * cx + i, j * px + i, j * px + i, j * px + i};
         for (int t = 0; t < 3 * mc.ntri; ++t) {
-          const int e = mc.tri[t];
-          const int axis = edge_axis(e);
-          const auto o = edge_origin(e);
-          std::int32_t* slot;
-          if (axis == 0) slot = &ws.xe[o[2] ? top : bot][std::size_t(j + o[1]) * cx + i];
-          else if (axis == 1) slot = &ws.ye[o[2] ? top : bot][std::size_t(j) * px + i + o[0]];
-          else slot = &ws.ze[std::size_t(j + o[1]) * px + i + o[0]];
+          const int e = mc.tri[std::size_t(t)];
+          std::int32_t* slot = tables[edge_table[e]] + entry[edge_table[e]] + edge_delta[e];
           if (*slot < 0) {
-            const std::size_t p0 = grid.index(gi + o[0], gj + o[1], k + o[2]);
+            const int axis = edge_axis(e);
+            const auto o = edge_origin(e);
+            const int X = gi + o[0], Y = gj + o[1], Z = k + o[2];
+            const std::size_t p0 = grid.index(X, Y, Z);
+            // edge_vertex() without recovering coordinates from the index.
+            const double tt = edge_t(values[p0], values[p0 + strides[axis]], iso);
+            Vec3 x = grid.position(X, Y, Z);
+            x[axis] += tt * grid.spacing[axis];
             *slot = std::int32_t(out.keys.size());
             out.keys.push_back(vertex_key(p0, axis));
-            out.positions.push_back(to_f(edge_vertex(grid, p0, axis, iso)));
+            out.positions.push_back(to_f(x));
           }
           out.triangles.push_back(std::uint32_t(*slot));
         }
@@ -122,59 +154,72 @@ void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   if (stats) stats->add(local);
 }
 
-Mesh extract(const Grid& grid, const Classes& cls, float iso, int threads, ExtractStats* stats) {
+void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh& result, ExtractBuffers& buf,
+             ExtractStats* stats) {
+  result.clear();
   const CellBox all = all_cells(grid);
-  Mesh result;
-  if (all.empty()) return result;
+  if (all.empty()) return;
   const int nz = all.hi[2];
   const int slabs = threads <= 1 ? 1 : std::min(nz, threads * 4);
-  std::vector<Mesh> parts(static_cast<std::size_t>(slabs));
-  std::vector<ExtractStats> part_stats(static_cast<std::size_t>(slabs));
-  std::vector<ExtractWorkspace> ws(static_cast<std::size_t>(std::max(1, threads)));
+  buf.parts.resize(std::size_t(slabs));
+  buf.stats.assign(std::size_t(slabs), ExtractStats{});
+  buf.workspaces.resize(std::size_t(std::max(1, threads)));
+  if (slabs == 1) {
+    extract_box(grid, cls, iso, all, result, buf.workspaces[0], stats);
+    return;
+  }
   auto slab_lo = [&](int s) { return int(std::int64_t(nz) * s / slabs); };
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
     CellBox b = all;
     b.lo[2] = slab_lo(int(s));
     b.hi[2] = slab_lo(int(s) + 1);
-    extract_box(grid, cls, iso, b, parts[s], ws[std::size_t(worker)], &part_stats[s]);
+    buf.parts[s].clear();
+    extract_box(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s]);
   });
-  if (slabs == 1) {
-    result = std::move(parts[0]);
-  } else {
-    // Only x/y edges on the plane shared by two adjacent slabs can repeat.
-    std::size_t nv = 0, nt = 0;
-    for (auto& p : parts) { nv += p.keys.size(); nt += p.triangles.size(); }
-    result.keys.reserve(nv);
-    result.positions.reserve(nv);
-    result.triangles.reserve(nt);
-    const std::size_t layer = std::size_t(grid.dims[0]) * grid.dims[1];
-    std::unordered_map<std::uint64_t, std::uint32_t> shared;
-    std::vector<std::uint32_t> remap, prev_remap;
-    for (int s = 0; s < slabs; ++s) {
-      const Mesh& p = parts[std::size_t(s)];
-      const std::size_t plane = std::size_t(slab_lo(s));
-      shared.clear();
-      if (s > 0) {
-        const Mesh& q = parts[std::size_t(s - 1)];
-        for (std::size_t v = 0; v < q.keys.size(); ++v)
-          if (key_axis(q.keys[v]) != 2 && key_point(q.keys[v]) / layer == plane)
-            shared.emplace(q.keys[v], prev_remap[v]);
+  // Only x/y edges on the plane shared by two adjacent slabs can repeat.
+  std::size_t nv = 0, nt = 0;
+  for (auto& p : buf.parts) { nv += p.keys.size(); nt += p.triangles.size(); }
+  result.keys.reserve(nv);
+  result.positions.reserve(nv);
+  result.triangles.reserve(nt);
+  const std::size_t layer = std::size_t(grid.dims[0]) * grid.dims[1];
+  std::unordered_map<std::uint64_t, std::uint32_t> shared;
+  for (int s = 0; s < slabs; ++s) {
+    const Mesh& p = buf.parts[std::size_t(s)];
+    const std::size_t plane = std::size_t(slab_lo(s));
+    shared.clear();
+    if (s > 0) {
+      const Mesh& q = buf.parts[std::size_t(s - 1)];
+      for (std::size_t v = q.keys.size(); v-- > 0;) {
+        // Vertices are created cell layer by cell layer: once one lies below
+        // plane - 1, no earlier one can lie on the plane.
+        if (key_point(q.keys[v]) / layer + 1 < plane) break;
+        if (key_axis(q.keys[v]) != 2 && key_point(q.keys[v]) / layer == plane)
+          shared.emplace(q.keys[v], buf.prev_remap[v]);
       }
-      remap.resize(p.keys.size());
-      for (std::size_t v = 0; v < p.keys.size(); ++v) {
-        auto it = shared.empty() ? shared.end() : shared.find(p.keys[v]);
-        if (it != shared.end()) { remap[v] = it->second; continue; }
-        remap[v] = std::uint32_t(result.keys.size());
-        result.keys.push_back(p.keys[v]);
-        result.positions.push_back(p.positions[v]);
-      }
-      for (std::uint32_t v : p.triangles) result.triangles.push_back(remap[v]);
-      std::swap(remap, prev_remap);
     }
+    buf.remap.resize(p.keys.size());
+    for (std::size_t v = 0; v < p.keys.size(); ++v) {
+      if (!shared.empty() && key_point(p.keys[v]) / layer == plane) {
+        auto it = shared.find(p.keys[v]);
+        if (it != shared.end()) { buf.remap[v] = it->second; continue; }
+      }
+      buf.remap[v] = std::uint32_t(result.keys.size());
+      result.keys.push_back(p.keys[v]);
+      result.positions.push_back(p.positions[v]);
+    }
+    for (std::uint32_t v : p.triangles) result.triangles.push_back(buf.remap[v]);
+    std::swap(buf.remap, buf.prev_remap);
   }
   if (stats)
-    for (auto& s : part_stats) stats->add(s);
-  return result;
+    for (auto& st : buf.stats) stats->add(st);
+}
+
+Mesh extract(const Grid& grid, const Classes& cls, float iso, int threads, ExtractStats* stats) {
+  Mesh m;
+  ExtractBuffers buf;
+  extract(grid, cls, iso, threads, m, buf, stats);
+  return m;
 }
 
 }  // namespace iso

@@ -250,14 +250,6 @@ McTable build_table() {
 
 }  // namespace
 
-int edge_axis(int edge) { return edge >= 8 ? 2 : (edge % 2 == 0 ? 0 : 1); }
-
-std::array<int, 3> edge_origin(int edge) {
-  const auto& a = kCorner[kEdge[edge][0]];
-  const auto& b = kCorner[kEdge[edge][1]];
-  return {std::min(a[0], b[0]), std::min(a[1], b[1]), std::min(a[2], b[2])};
-}
-
 int local_edge(int ox, int oy, int oz, int axis) {
   for (int e = 0; e < 12; ++e) {
     if (edge_axis(e) != axis) continue;

@@ -1,6 +1,4 @@
-// normals.cpp: the four orientation estimators (see normals.hpp). Every
-// sample value is read through `value()`, which checks validity, so a removed
-// sample can never leak into a result whatever marker value it holds.
+// normals.cpp: the four orientation estimators (see normals.hpp).
 #include "isostream/normals.hpp"
 
 #include <array>
@@ -26,156 +24,261 @@ void NormalStats::add(const NormalStats& o) {
 
 namespace {
 
-// Read-only view with checked access; coordinates may be out of range.
-struct View {
-  const Grid& g;
-  const Classes& c;
-  bool inside(const Index3& x) const {
-    return x[0] >= 0 && x[1] >= 0 && x[2] >= 0 && x[0] < g.dims[0] && x[1] < g.dims[1] &&
-           x[2] < g.dims[2];
+// The samples an estimator may read around a vertex's edge (P, Q = P + e_a),
+// gathered once: block[ia][ib][ic] is the point P + ia e_a + (ib-1) e_b +
+// (ic-1) e_c, with (a, b, c) a cyclic axis triple. Each point has flags
+// (inside the grid, class known, below, value valid) and, where valid, its
+// value. Every estimator below reads only this block (central adds the two
+// points beyond P and Q along a), so a removed sample can never leak into a
+// result whatever marker value it holds.
+constexpr std::uint8_t kInside = 1, kKnown = 2, kBelow = 4, kValid = 8;
+
+struct Edge {
+  std::size_t p = 0;
+  Index3 P{};
+  int a = 0, b = 0, c = 0;
+  std::ptrdiff_t sa = 0, sb = 0, sc = 0;
+  double fP = 0, fQ = 0, t = 0;
+  std::uint8_t flag[2][3][3]{};
+  double value[2][3][3]{};
+};
+
+// Linear index -> (x, y, z) without integer division: a double reciprocal
+// and one correction step are exact for every grid this code can hold.
+struct CoordDecoder {
+  std::size_t nx, nxy;
+  double inv_nx, inv_nxy;
+  explicit CoordDecoder(const Grid& g)
+      : nx(std::size_t(g.dims[0])), nxy(std::size_t(g.dims[0]) * std::size_t(g.dims[1])),
+        inv_nx(1.0 / double(nx)), inv_nxy(1.0 / double(nxy)) {}
+  static std::size_t div(std::size_t p, std::size_t d, double inv) {
+    std::size_t q = std::size_t(double(p) * inv);
+    while (q * d > p) --q;
+    while ((q + 1) * d <= p) ++q;
+    return q;
   }
-  std::size_t at(const Index3& x) const { return g.index(x[0], x[1], x[2]); }
-  bool valid(const Index3& x) const { return inside(x) && g.valid.get(at(x)) && std::isfinite(g.values[at(x)]); }
-  double value(const Index3& x) const { return g.values[at(x)]; }  // caller checked valid()
-  bool known(const Index3& x) const { return inside(x) && c.known.get(at(x)); }
-  bool below(const Index3& x) const { return c.below.get(at(x)); }
+  Index3 operator()(std::size_t p) const {
+    const std::size_t z = div(p, nxy, inv_nxy), r = p - z * nxy, y = div(r, nx, inv_nx);
+    return {int(r - y * nx), int(y), int(z)};
+  }
 };
 
-Index3 step(Index3 x, int axis, int s) {
-  x[axis] += s;
-  return x;
-}
-
-// Local edge id for the cell whose minimum corner is the edge origin minus
-// (u along b, v along c): the edge origin sits at offset (u, v) in that cell.
-int local_edge_for(int a, int b, int c, int u, int v) {
-  int o[3] = {0, 0, 0};
-  o[b] = u;
-  o[c] = v;
-  return local_edge(o[0], o[1], o[2], a);
-}
-
-struct EdgeCtx {
-  Index3 P, Q;
-  int a, b, c;
-  double fP, fQ, t;
-};
-
-bool make_edge(const View& w, std::uint64_t key, float iso, EdgeCtx& e) {
-  const std::size_t p = key_point(key);
+// `corners`: also the classes of the 8 block points off both axes b and c
+// (only the spline's cell cases need them); `classes`: classes at all.
+bool load_edge(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::uint64_t key, float iso,
+               bool classes, bool corners, Edge& e) {
+  e.p = key_point(key);
   e.a = key_axis(key);
   e.b = (e.a + 1) % 3;
   e.c = (e.a + 2) % 3;
-  e.P = w.g.coords(p);
-  e.Q = step(e.P, e.a, 1);
-  if (!w.valid(e.P) || !w.valid(e.Q)) return false;
-  e.fP = w.value(e.P);
-  e.fQ = w.value(e.Q);
+  if (e.p >= g.size()) return false;
+  e.P = dec(e.p);
+  if (e.P[e.a] + 1 >= g.dims[e.a]) return false;
+  e.sa = std::ptrdiff_t(g.stride(e.a));
+  e.sb = std::ptrdiff_t(g.stride(e.b));
+  e.sc = std::ptrdiff_t(g.stride(e.c));
+  const float* v = g.values.data();
+  const std::uint64_t* K = cls.known.words().data();
+  const std::uint64_t* B = cls.below.words().data();
+  const std::uint64_t* Vd = g.valid.words().data();
+  for (int ib = 0; ib < 3; ++ib) {
+    const int yb = e.P[e.b] + ib - 1;
+    const bool in_b = yb >= 0 && yb < g.dims[e.b];
+    for (int ic = 0; ic < 3; ++ic) {
+      const int yc = e.P[e.c] + ic - 1;
+      const bool in = in_b && yc >= 0 && yc < g.dims[e.c];
+      const bool corner = ib != 1 && ic != 1;
+      for (int ia = 0; ia < 2; ++ia) {
+        std::uint8_t f = 0;
+        if (in) {
+          const std::size_t q = std::size_t(std::ptrdiff_t(e.p) + ia * e.sa + (ib - 1) * e.sb + (ic - 1) * e.sc);
+          const std::size_t w = q >> 6, bit = q & 63;
+          f = kInside;
+          if (classes && (corners || !corner) && ((K[w] >> bit) & 1u)) f |= ((B[w] >> bit) & 1u) ? (kKnown | kBelow) : kKnown;
+          if (!corner && ((Vd[w] >> bit) & 1u) && std::isfinite(v[q])) {
+            f |= kValid;
+            e.value[ia][ib][ic] = v[q];
+          }
+        }
+        e.flag[ia][ib][ic] = f;
+      }
+    }
+  }
+  if (!(e.flag[0][1][1] & kValid) || !(e.flag[1][1][1] & kValid)) return false;
+  e.fP = e.value[0][1][1];
+  e.fQ = e.value[1][1][1];
   if (e.fP == e.fQ) return false;
   e.t = edge_t(float(e.fP), float(e.fQ), iso);
   return true;
 }
 
+// Per (axis a, cell u along b, cell v along c): block index of each cell
+// corner, and the local MC edge id of the vertex's edge in that cell.
+struct CellTables {
+  std::uint8_t corner[3][2][2][8][3];
+  std::int8_t edge[3][2][2];
+};
+
+const CellTables& cell_tables() {
+  static const CellTables t = [] {
+    CellTables x{};
+    for (int a = 0; a < 3; ++a) {
+      const int b = (a + 1) % 3, c = (a + 2) % 3;
+      for (int u = 0; u < 2; ++u)
+        for (int v = 0; v < 2; ++v) {
+          for (int k = 0; k < 8; ++k) {
+            x.corner[a][u][v][k][0] = std::uint8_t(kCorner[k][a]);
+            x.corner[a][u][v][k][1] = std::uint8_t(1 - u + kCorner[k][b]);
+            x.corner[a][u][v][k][2] = std::uint8_t(1 - v + kCorner[k][c]);
+          }
+          int o[3] = {0, 0, 0};
+          o[b] = u;
+          o[c] = v;
+          x.edge[a][u][v] = std::int8_t(local_edge(o[0], o[1], o[2], a));
+        }
+    }
+    return x;
+  }();
+  return t;
+}
+
+Vec3 block_position(const Grid& g, const Edge& e, int ia, int ib, int ic) {
+  Index3 x = e.P;
+  x[e.a] += ia;
+  x[e.b] += ib - 1;
+  x[e.c] += ic - 1;
+  return g.position(x[0], x[1], x[2]);
+}
+
+// Vertex on the grid edge from block point L (lower end) along `axis` to U;
+// the same arithmetic as edge_vertex(), so positions agree bit for bit.
+Vec3 block_vertex(const Grid& g, const Edge& e, const int L[3], const int U[3], int axis, float iso) {
+  Vec3 x = block_position(g, e, L[0], L[1], L[2]);
+  const double t = edge_t(float(e.value[L[0]][L[1]][L[2]]), float(e.value[U[0]][U[1]][U[2]]), iso);
+  x[axis] += t * g.spacing[axis];
+  return x;
+}
+
 // ---- central differences (§4) ----
-bool grad_at(const View& w, const Index3& x, bool one_sided, Vec3& g) {
-  for (int d = 0; d < 3; ++d) {
-    const Index3 lo = step(x, d, -1), hi = step(x, d, 1);
-    const double h = w.g.spacing[d];
-    const bool vl = w.valid(lo), vh = w.valid(hi);
-    if (vl && vh) g[d] = (w.value(hi) - w.value(lo)) / (2 * h);
-    else if (!one_sided || !w.valid(x)) return false;
-    else if (vh && !w.inside(lo)) g[d] = (w.value(hi) - w.value(x)) / h;
-    else if (vl && !w.inside(hi)) g[d] = (w.value(x) - w.value(lo)) / h;
+bool grad_at(const Grid& g, const Edge& e, int ia, bool one_sided, Vec3& out) {
+  // Along a: the far neighbour lies outside the block.
+  {
+    const int x = e.P[e.a] + ia;
+    const double h = g.spacing[e.a];
+    const double self = ia ? e.fQ : e.fP, other = ia ? e.fP : e.fQ;
+    const int far = ia ? x + 1 : x - 1;
+    bool vfar = false;
+    double ffar = 0;
+    if (far >= 0 && far < g.dims[e.a]) {
+      const std::size_t q = std::size_t(std::ptrdiff_t(e.p) + (ia ? 2 : -1) * e.sa);
+      vfar = g.valid.get(q) && std::isfinite(g.values[q]);
+      ffar = g.values[q];
+    }
+    const double lo = ia ? other : ffar, hi = ia ? ffar : other;
+    if (vfar) out[e.a] = (hi - lo) / (2 * h);
+    else if (one_sided && !(far >= 0 && far < g.dims[e.a])) out[e.a] = ia ? (self - other) / h : (other - self) / h;
+    else return false;
+  }
+  const int axes[2] = {e.b, e.c};
+  for (int k = 0; k < 2; ++k) {
+    const int d = axes[k];
+    const double h = g.spacing[d];
+    const std::uint8_t fl = k == 0 ? e.flag[ia][0][1] : e.flag[ia][1][0];
+    const std::uint8_t fh = k == 0 ? e.flag[ia][2][1] : e.flag[ia][1][2];
+    const double vl = k == 0 ? e.value[ia][0][1] : e.value[ia][1][0];
+    const double vh = k == 0 ? e.value[ia][2][1] : e.value[ia][1][2];
+    const double self = ia ? e.fQ : e.fP;
+    if ((fl & kValid) && (fh & kValid)) out[d] = (vh - vl) / (2 * h);
+    else if (!one_sided) return false;
+    else if ((fh & kValid) && !(fl & kInside)) out[d] = (vh - self) / h;
+    else if ((fl & kValid) && !(fh & kInside)) out[d] = (self - vl) / h;
     else return false;
   }
   return true;
 }
 
-Vec3 central(const View& w, const EdgeCtx& e, const NormalOptions& opt) {
+Vec3 central(const Grid& g, const Edge& e, const NormalOptions& opt) {
   Vec3 n{};
   if (e.t < 1) {
-    Vec3 g;
-    if (!grad_at(w, e.P, opt.central_one_sided, g)) return {};
-    n += (1 - e.t) * g;
+    Vec3 gr;
+    if (!grad_at(g, e, 0, opt.central_one_sided, gr)) return {};
+    n += (1 - e.t) * gr;
   }
   if (e.t > 0) {
-    Vec3 g;
-    if (!grad_at(w, e.Q, opt.central_one_sided, g)) return {};
-    n += e.t * g;
+    Vec3 gr;
+    if (!grad_at(g, e, 1, opt.central_one_sided, gr)) return {};
+    n += e.t * gr;
   }
   return n;
 }
 
 // ---- tetrahedral spline (§6) ----
-// Gradient of the linear interpolant on corner tetrahedron T_A of the cell
-// that extends from the edge by (sb, sc) along (b, c); transverse terms whose
-// sample is removed come from the other apex B (§6.6).
-Vec3 tet_gradient(const View& w, const EdgeCtx& e, const Index3& A, const Index3& B, int sb, int sc,
-                  NormalStats* st, bool& fell_back) {
-  Vec3 g{};
-  g[e.a] = (e.fQ - e.fP) / w.g.spacing[e.a];
-  const int axes[2] = {e.b, e.c};
-  const int signs[2] = {sb, sc};
+// Gradient of the linear interpolant on corner tetrahedron T_A (A = P for
+// ia = 0, Q for ia = 1) of the cell that extends from the edge by (sb, sc);
+// a transverse term whose sample is removed comes from the other apex (§6.6).
+Vec3 tet_gradient(const Grid& g, const Edge& e, int ia, int sb, int sc, NormalStats* st, bool& fell_back) {
+  Vec3 r{};
+  r[e.a] = (e.fQ - e.fP) / g.spacing[e.a];
+  const double fA = ia ? e.fQ : e.fP, fB = ia ? e.fP : e.fQ;
   for (int k = 0; k < 2; ++k) {
-    const int d = axes[k], s = signs[k];
-    const double h = w.g.spacing[d];
-    const Index3 An = step(A, d, s);
-    if (w.valid(An)) {
-      g[d] = s * (w.value(An) - w.value(A)) / h;
+    const int d = k == 0 ? e.b : e.c, s = k == 0 ? sb : sc;
+    const int ib = k == 0 ? 1 + s : 1, ic = k == 0 ? 1 : 1 + s;
+    if (e.flag[ia][ib][ic] & kValid) {
+      r[d] = s * (e.value[ia][ib][ic] - fA) / g.spacing[d];
       continue;
     }
-    const Index3 Bn = step(B, d, s);
     fell_back = true;
     if (st) ++st->axis_fallbacks;
-    if (w.valid(Bn)) g[d] = s * (w.value(Bn) - w.value(B)) / h;
+    if (e.flag[1 - ia][ib][ic] & kValid) r[d] = s * (e.value[1 - ia][ib][ic] - fB) / g.spacing[d];
   }
-  return g;
+  return r;
 }
 
-Vec3 spline(const View& w, const EdgeCtx& e, const NormalOptions& opt, NormalStats* st) {
+Vec3 spline(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st) {
   const McTable& table = mc_table();
+  const CellTables& ct = cell_tables();
   Vec3 sum{};
   int cells = 0;
   for (int u = 0; u < 2; ++u)
     for (int v = 0; v < 2; ++v) {
-      Index3 m = e.P;
-      m[e.b] -= u;
-      m[e.c] -= v;
-      if (m[e.b] < 0 || m[e.c] < 0 || m[e.b] + 1 >= w.g.dims[e.b] || m[e.c] + 1 >= w.g.dims[e.c])
-        continue;
-      const int cs = cell_case(w.g, w.c, m[0], m[1], m[2]);
-      if (cs < 0) continue;
-      const int le = local_edge_for(e.a, e.b, e.c, u, v);
-      TetChoice ch = table.cases[cs].tet[le];
+      int cs = 0;
+      bool ok = true;
+      for (int k = 0; k < 8 && ok; ++k) {
+        const auto* q = ct.corner[e.a][u][v][k];
+        const std::uint8_t f = e.flag[q[0]][q[1]][q[2]];
+        ok = (f & (kInside | kKnown)) == (kInside | kKnown);
+        cs |= ((f & kBelow) ? 1 : 0) << k;
+      }
+      if (!ok) continue;
+      TetChoice ch = table.cases[std::size_t(cs)].tet[std::size_t(ct.edge[e.a][u][v])];
       if (ch == TetChoice::None) continue;
       const int sb = u ? -1 : 1, sc = v ? -1 : 1;
       bool fell_back = false;
-      Vec3 g;
+      Vec3 gr;
       const bool both = opt.method == Estimator::EdgeTrilinear ||
                         (ch == TetChoice::Tie && opt.tet_tie == TetTie::Average);
       if (ch == TetChoice::Tie && st) ++st->ties;
       if (both) {
-        const Vec3 gP = tet_gradient(w, e, e.P, e.Q, sb, sc, st, fell_back);
-        const Vec3 gQ = tet_gradient(w, e, e.Q, e.P, sb, sc, st, fell_back);
+        const Vec3 gP = tet_gradient(g, e, 0, sb, sc, st, fell_back);
+        const Vec3 gQ = tet_gradient(g, e, 1, sb, sc, st, fell_back);
         const double wq = opt.method == Estimator::EdgeTrilinear ? e.t : 0.5;
-        g = (1 - wq) * gP + wq * gQ;
+        gr = (1 - wq) * gP + wq * gQ;
       } else {
         if (ch == TetChoice::Tie)
           ch = (opt.tet_tie == TetTie::Lower || e.t <= 0.5) ? TetChoice::P : TetChoice::Q;
         const bool atP = ch == TetChoice::P;
-        g = atP ? tet_gradient(w, e, e.P, e.Q, sb, sc, st, fell_back)
-                : tet_gradient(w, e, e.Q, e.P, sb, sc, st, fell_back);
+        gr = tet_gradient(g, e, atP ? 0 : 1, sb, sc, st, fell_back);
         if (opt.tet_derivative == TetDerivative::Eq8 && opt.method == Estimator::Spline) {
           // Literal Eq. 8: transverse terms damped by (1 - t_apex), factor 1/2.
           const double damp = 1 - (atP ? e.t : 1 - e.t);
-          g[e.b] *= damp;
-          g[e.c] *= damp;
-          g = 0.5 * g;
+          gr[e.b] *= damp;
+          gr[e.c] *= damp;
+          gr = 0.5 * gr;
         }
       }
       if (fell_back && st) ++st->apex_fallbacks;
-      if (opt.tet_unit_average) g = normalized(g);
-      sum += g;
+      if (opt.tet_unit_average) gr = normalized(gr);
+      sum += gr;
       ++cells;
     }
   if (st) st->cell_incidences += std::size_t(cells);
@@ -183,55 +286,55 @@ Vec3 spline(const View& w, const EdgeCtx& e, const NormalOptions& opt, NormalSta
 }
 
 // ---- Locally Supported Normals (§5.2) ----
-Vec3 lsn(const View& w, const EdgeCtx& e, float iso, const NormalOptions& opt, NormalStats* st) {
-  const std::size_t pP = w.at(e.P);
-  const Vec3 V = edge_vertex(w.g, pP, e.a, iso);
-  const bool bP = w.below(e.P), bQ = w.below(e.Q);
+Vec3 lsn(const Grid& g, const Edge& e, float iso, const NormalOptions& opt, NormalStats* st) {
+  const int P[3] = {0, 1, 1}, Q[3] = {1, 1, 1};
+  const Vec3 V = block_vertex(g, e, P, Q, e.a, iso);
+  const bool bP = e.flag[0][1][1] & kBelow, bQ = e.flag[1][1][1] & kBelow;
   // Faces F1..F4 in cyclic order around +e_a: +b, +c, -b, -c.
+  const int face_ib[4] = {2, 1, 0, 1}, face_ic[4] = {1, 2, 1, 0};
   const int face_axis[4] = {e.b, e.c, e.b, e.c};
-  const int face_sign[4] = {1, 1, -1, -1};
   std::array<Vec3, 4> W;
   std::array<bool, 4> have{};
-  auto vertex_between = [&](const Index3& x, const Index3& y, int axis, Vec3& out) {
-    if (!w.valid(x) || !w.valid(y)) return false;
-    const Index3& lo = x[axis] < y[axis] ? x : y;
-    out = edge_vertex(w.g, w.at(lo), axis, iso);
-    return true;
-  };
   for (int f = 0; f < 4; ++f) {
-    const int d = face_axis[f], s = face_sign[f];
-    const Index3 Pd = step(e.P, d, s), Qd = step(e.Q, d, s);
-    if (!w.known(Pd) || !w.known(Qd)) continue;
-    const bool bPd = w.below(Pd), bQd = w.below(Qd);
+    const int Pd[3] = {0, face_ib[f], face_ic[f]}, Qd[3] = {1, face_ib[f], face_ic[f]};
+    const std::uint8_t fPd = e.flag[0][Pd[1]][Pd[2]], fQd = e.flag[1][Qd[1]][Qd[2]];
+    if ((fPd & (kInside | kKnown)) != (kInside | kKnown) || (fQd & (kInside | kKnown)) != (kInside | kKnown)) continue;
+    const bool bPd = fPd & kBelow, bQd = fQd & kBelow;
     const bool ip = bP != bPd, iq = bQ != bQd, ifar = bPd != bQd;
-    bool useP;  // W on edge (P, Pd), otherwise on (Q, Qd) or the far edge
+    const bool up = f < 2;  // the face lies on the + side: P/Q are the lower endpoints
+    auto between = [&](const int X[3], const int Y[3], int axis, bool x_is_lower) {
+      const std::uint8_t fx = e.flag[X[0]][X[1]][X[2]], fy = e.flag[Y[0]][Y[1]][Y[2]];
+      if (!(fx & kValid) || !(fy & kValid)) return false;
+      W[std::size_t(f)] = x_is_lower ? block_vertex(g, e, X, Y, axis, iso) : block_vertex(g, e, Y, X, axis, iso);
+      return true;
+    };
+    const int d = face_axis[f];
     if (ip && iq && ifar) {
       bool isolate_above = opt.lsn_face_rule != LsnFaceRule::IsolateBelow;
       if (opt.lsn_face_rule == LsnFaceRule::Asymptotic) {
-        const double fPd = w.valid(Pd) ? w.value(Pd) : 0, fQd = w.valid(Qd) ? w.value(Qd) : 0;
-        const double den = e.fP + fQd - e.fQ - fPd;
-        if (den != 0) isolate_above = (e.fP * fQd - e.fQ * fPd) / den < iso;
+        const double vPd = (fPd & kValid) ? e.value[0][Pd[1]][Pd[2]] : 0, vQd = (fQd & kValid) ? e.value[1][Qd[1]][Qd[2]] : 0;
+        const double den = e.fP + vQd - e.fQ - vPd;
+        if (den != 0) isolate_above = (e.fP * vQd - e.fQ * vPd) / den < iso;
       }
-      // Cut off whichever of P, Q is in the isolated class.
-      useP = isolate_above ? !bP : bP;
-      have[f] = useP ? vertex_between(e.P, Pd, d, W[f]) : vertex_between(e.Q, Qd, d, W[f]);
+      const bool useP = isolate_above ? !bP : bP;  // cut off whichever of P, Q is isolated
+      have[std::size_t(f)] = useP ? between(P, Pd, d, up) : between(Q, Qd, d, up);
     } else if (ip) {
-      have[f] = vertex_between(e.P, Pd, d, W[f]);
+      have[std::size_t(f)] = between(P, Pd, d, up);
     } else if (iq) {
-      have[f] = vertex_between(e.Q, Qd, d, W[f]);
+      have[std::size_t(f)] = between(Q, Qd, d, up);
     } else {
-      have[f] = vertex_between(Pd, Qd, e.a, W[f]);
+      have[std::size_t(f)] = between(Pd, Qd, e.a, true);
     }
   }
   const double sigma = e.fQ > e.fP ? 1 : -1;
-  const double h = w.g.min_spacing();
+  const double h = g.min_spacing();
   const double eps = 1e-12 * h * h;
   Vec3 sum{};
   int cells = 0;
   for (int i = 0; i < 4; ++i) {
     const int j = (i + 1) % 4;
-    if (!have[i] || !have[j]) continue;
-    Vec3 n = cross(W[i] - V, W[j] - V);
+    if (!have[std::size_t(i)] || !have[std::size_t(j)]) continue;
+    Vec3 n = cross(W[std::size_t(i)] - V, W[std::size_t(j)] - V);
     if (sigma * n[e.a] < 0) n = -1.0 * n;
     ++cells;
     const double len = norm(n);
@@ -248,17 +351,18 @@ Vec3 lsn(const View& w, const EdgeCtx& e, float iso, const NormalOptions& opt, N
 
 }  // namespace
 
-Vec3 estimate_normal(const Grid& grid, const Classes& cls, float iso, std::uint64_t key,
-                     const NormalOptions& opt, NormalStats* st) {
-  const View w{grid, cls};
-  EdgeCtx e;
+namespace {
+Vec3 estimate_one(const Grid& grid, const Classes& cls, const CoordDecoder& dec, float iso, std::uint64_t key,
+                  const NormalOptions& opt, NormalStats* st) {
+  Edge e;
   Vec3 n{};
-  if (make_edge(w, key, iso, e)) {
+  const bool spline_like = opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear;
+  if (load_edge(grid, cls, dec, key, iso, opt.method != Estimator::Central, spline_like, e)) {
     switch (opt.method) {
-      case Estimator::Central: n = central(w, e, opt); break;
-      case Estimator::Lsn: n = lsn(w, e, iso, opt, st); break;
+      case Estimator::Central: n = central(grid, e, opt); break;
+      case Estimator::Lsn: n = lsn(grid, e, iso, opt, st); break;
       case Estimator::Spline:
-      case Estimator::EdgeTrilinear: n = spline(w, e, opt, st); break;
+      case Estimator::EdgeTrilinear: n = spline(grid, e, opt, st); break;
     }
   }
   if (st) {
@@ -267,12 +371,18 @@ Vec3 estimate_normal(const Grid& grid, const Classes& cls, float iso, std::uint6
   }
   return n;
 }
+}  // namespace
+
+Vec3 estimate_normal(const Grid& grid, const Classes& cls, float iso, std::uint64_t key,
+                     const NormalOptions& opt, NormalStats* st) {
+  return estimate_one(grid, cls, CoordDecoder(grid), iso, key, opt, st);
+}
 
 void estimate_normals(const Grid& grid, const Classes& cls, float iso,
                       std::span<const std::uint64_t> keys, std::span<Vec3f> out,
                       const NormalOptions& opt, NormalStats* st) {
-  for (std::size_t i = 0; i < keys.size(); ++i)
-    out[i] = to_f(estimate_normal(grid, cls, iso, keys[i], opt, st));
+  const CoordDecoder dec(grid);
+  for (std::size_t i = 0; i < keys.size(); ++i) out[i] = to_f(estimate_one(grid, cls, dec, iso, keys[i], opt, st));
 }
 
 void estimate_mesh_normals(const Grid& grid, const Classes& cls, float iso, Mesh& mesh,
@@ -281,11 +391,12 @@ void estimate_mesh_normals(const Grid& grid, const Classes& cls, float iso, Mesh
   mesh.normals.resize(n);
   const std::size_t chunk = 4096;
   const std::size_t chunks = (n + chunk - 1) / chunk;
-  std::vector<NormalStats> part(chunks);
+  std::vector<NormalStats> part(st ? chunks : 0);
+  const CoordDecoder dec(grid);
   parallel_for(chunks, threads, [&](std::size_t c, int) {
     const std::size_t lo = c * chunk, hi = std::min(n, lo + chunk);
-    for (std::size_t i = lo; i < hi; ++i)
-      mesh.normals[i] = to_f(estimate_normal(grid, cls, iso, mesh.keys[i], opt, &part[c]));
+    NormalStats* ps = st ? &part[c] : nullptr;
+    for (std::size_t i = lo; i < hi; ++i) mesh.normals[i] = to_f(estimate_one(grid, cls, dec, iso, mesh.keys[i], opt, ps));
   });
   if (st)
     for (const auto& p : part) st->add(p);

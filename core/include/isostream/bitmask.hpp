@@ -28,6 +28,8 @@ class BitMask {
     return c;
   }
   const std::vector<std::uint64_t>& words() const { return words_; }
+  // Word-level writes for bulk construction; bits past size() must stay 0.
+  std::vector<std::uint64_t>& words_mutable() { return words_; }
   bool operator==(const BitMask& o) const { return n_ == o.n_ && words_ == o.words_; }
 
  private:

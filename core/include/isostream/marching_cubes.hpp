@@ -33,7 +33,7 @@ struct ExtractStats {
 // Reusable scratch arrays; keep one per thread to avoid allocation per call.
 struct ExtractWorkspace {
   std::vector<std::int32_t> xe[2], ye[2], ze;
-  std::vector<std::uint8_t> code[2];
+  std::vector<std::uint8_t> code[2], row[2];
 };
 
 // Appends the triangles of the cells in `box` to `out` (vertices created on
@@ -41,7 +41,19 @@ struct ExtractWorkspace {
 void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, Mesh& out,
                  ExtractWorkspace& ws, ExtractStats* stats = nullptr);
 
-// Whole grid, split into z slabs over `threads` threads and merged.
+// Per-call scratch of the whole-grid extraction; keep one alive across calls
+// (the daemon, benchmarks) so no memory is touched for the first time.
+struct ExtractBuffers {
+  std::vector<Mesh> parts;
+  std::vector<ExtractWorkspace> workspaces;
+  std::vector<ExtractStats> stats;
+  std::vector<std::uint32_t> remap, prev_remap;
+};
+
+// Whole grid, split into z slabs over `threads` threads and merged into `out`
+// (cleared first; its capacity is reused).
+void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh& out, ExtractBuffers& buffers,
+             ExtractStats* stats = nullptr);
 Mesh extract(const Grid& grid, const Classes& cls, float iso, int threads = 1,
              ExtractStats* stats = nullptr);
 

@@ -28,8 +28,12 @@ inline constexpr std::array<std::array<int, 2>, 12> kEdge = {{
     {0, 1}, {1, 2}, {2, 3}, {3, 0}, {4, 5}, {5, 6}, {6, 7}, {7, 4}, {0, 4}, {1, 5}, {2, 6}, {3, 7}}};
 
 // Axis of an edge and the offset of its lower endpoint inside the cell.
-int edge_axis(int edge);
-std::array<int, 3> edge_origin(int edge);
+constexpr int edge_axis(int edge) { return edge >= 8 ? 2 : (edge % 2 == 0 ? 0 : 1); }
+constexpr std::array<int, 3> edge_origin(int edge) {
+  const auto& a = kCorner[std::size_t(kEdge[std::size_t(edge)][0])];
+  const auto& b = kCorner[std::size_t(kEdge[std::size_t(edge)][1])];
+  return {a[0] < b[0] ? a[0] : b[0], a[1] < b[1] ? a[1] : b[1], a[2] < b[2] ? a[2] : b[2]};
+}
 // Local edge id for (lower-endpoint offset, axis); -1 if that is not a cell edge.
 int local_edge(int ox, int oy, int oz, int axis);
 

@@ -1,0 +1,437 @@
+// isostream-bench: every performance figure in docs/PERFORMANCE.md.
+//   extract      full extraction + normals vs vtkFlyingEdges3D (same process)
+//   orient       the orientation pass alone, LSN vs spline (the paper's Table 6)
+//   incremental  one brick / 1 % / 10 % of the bricks vs a full extraction
+//   e2e          loopback TCP: frames/s, MB/s, frame-in -> delta-out latency
+//   memory       bytes per sample / vertex, peak RSS (use --memory N alone)
+// Microbenchmarks use Google Benchmark (median of repetitions); a summary
+// table of ratios against the same-run baselines follows. VTK's TBB thread
+// count is fixed per process, so run --threads 1 and --threads 2 separately
+// (bench/run.sh does).
+#include <benchmark/benchmark.h>
+#include <malloc.h>
+#include <sys/eventfd.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "isostream/client/clone_client.hpp"
+#include "isostream/fields.hpp"
+#include "isostream/marching_cubes.hpp"
+#include "isostream/normals.hpp"
+#include "isostream/server/daemon.hpp"
+#include "isostream/sparse.hpp"
+#include "isostream/wire.hpp"
+#include "vtk_baseline.hpp"
+
+namespace {
+
+using namespace iso;
+using Clock = std::chrono::steady_clock;
+
+struct Options {
+  int threads = 1;
+  bool quick = false;
+  std::set<std::string> sections{"extract", "orient", "incremental", "e2e"};
+  int memory_n = 0;
+};
+
+// Medians (ns) reported by Google Benchmark, by benchmark name.
+class Collector : public benchmark::ConsoleReporter {
+ public:
+  std::map<std::string, double> median_ns;
+  void ReportRuns(const std::vector<Run>& runs) override {
+    for (const Run& r : runs)
+      if (r.run_type == Run::RT_Aggregate && r.aggregate_name == "median")
+        median_ns[r.run_name.function_name] = r.GetAdjustedRealTime() * 1e6 / 1e6;  // ms (time unit ms)
+    ConsoleReporter::ReportRuns(runs);
+  }
+};
+
+struct Case {
+  std::string name;
+  Field field;
+  int n;
+};
+
+std::map<std::string, std::shared_ptr<const Grid>>& grid_cache() {
+  static std::map<std::string, std::shared_ptr<const Grid>> cache;  // bench-process scratch only
+  return cache;
+}
+
+std::shared_ptr<const Grid> grid_for(const Case& c) {
+  auto& cache = grid_cache();
+  const std::string key = c.name;
+  if (!cache.count(key)) cache[key] = std::make_shared<const Grid>(sample_field(c.field, c.n));
+  return cache[key];
+}
+
+void register_extract(const Options& o) {
+  std::vector<Case> cases = {{"marschner-lobb-128", Field::MarschnerLobb, 128}, {"sphere-128", Field::Sphere, 128}};
+  if (!o.quick) {
+    cases.push_back({"marschner-lobb-256", Field::MarschnerLobb, 256});
+    cases.push_back({"sphere-256", Field::Sphere, 256});
+  }
+  for (const Case& c : cases) {
+    for (const char* est : {"central", "lsn", "spline"})
+      for (bool fresh : {false, true}) {
+        const std::string name = "extract/" + c.name + "/" + est + (fresh ? "/fresh" : "/warm");
+        benchmark::RegisterBenchmark(name.c_str(), [c, est = std::string(est), fresh, o](benchmark::State& st) {
+          auto g = grid_for(c);
+          NormalOptions opt;
+          opt.method = *parse_estimator(est);
+          auto cls = std::make_unique<Classes>();
+          auto mesh = std::make_unique<Mesh>();
+          auto buf = std::make_unique<ExtractBuffers>();
+          std::size_t tris = 0;
+          for (auto _ : st) {
+            if (fresh) {
+              st.PauseTiming();
+              cls = std::make_unique<Classes>();
+              mesh = std::make_unique<Mesh>();
+              buf = std::make_unique<ExtractBuffers>();
+              malloc_trim(0);  // give pages back so the next run touches fresh memory
+              st.ResumeTiming();
+            }
+            classify(*g, 0, *cls);
+            extract(*g, *cls, 0, o.threads, *mesh, *buf);
+            estimate_mesh_normals(*g, *cls, 0, *mesh, opt, o.threads);
+            tris = mesh->triangle_count();
+            benchmark::DoNotOptimize(mesh->normals.data());
+          }
+          st.counters["triangles"] = double(tris);
+          st.counters["Mcells/s"] = benchmark::Counter(double(g->size()) * 1e-6, benchmark::Counter::kIsIterationInvariantRate);
+        })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(o.quick ? 3 : 5)->ReportAggregatesOnly(true)->MinTime(0.2);
+      }
+    if (bench::vtk_available())
+      for (bool fresh : {false, true}) {
+        const std::string name = "vtk/" + c.name + (fresh ? "/fresh" : "/warm");
+        benchmark::RegisterBenchmark(name.c_str(), [c, fresh](benchmark::State& st) {
+          auto g = grid_for(c);
+          bench::VtkFlyingEdges fe(*g);
+          fe.run(0, false);
+          std::size_t tris = 0;
+          for (auto _ : st) {
+            if (fresh) { st.PauseTiming(); malloc_trim(0); st.ResumeTiming(); }
+            tris = fe.run(0, fresh);
+          }
+          st.counters["triangles"] = double(tris);
+        })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(o.quick ? 3 : 5)->ReportAggregatesOnly(true)->MinTime(0.2);
+      }
+  }
+}
+
+void register_orient(const Options& o) {
+  const int n = o.quick ? 96 : 256;
+  for (auto [name, f] : {std::pair{"flower", Field::Flower}, std::pair{"six-peaks", Field::SixPeaks},
+                         std::pair{"marschner-lobb", Field::MarschnerLobb}})
+    for (const char* est : {"lsn", "spline"}) {
+      const std::string bname = std::string("orient/") + name + "/" + est;
+      benchmark::RegisterBenchmark(bname.c_str(), [f = f, n, est = std::string(est), name = std::string(name)](benchmark::State& st) {
+        static std::map<std::string, std::shared_ptr<std::pair<SparseGrid, Mesh>>> prepared;
+        auto& p = prepared[name];
+        if (!p) {
+          SparseGrid sp = sparse_convert(sample_field(f, n), 0);
+          Mesh m = extract(sp.grid, sp.classes, 0);
+          p = std::make_shared<std::pair<SparseGrid, Mesh>>(std::move(sp), std::move(m));
+        }
+        NormalOptions opt;
+        opt.method = *parse_estimator(est);
+        for (auto _ : st) {
+          estimate_mesh_normals(p->first.grid, p->first.classes, 0, p->second, opt, 1);  // single thread (§9.6)
+          benchmark::DoNotOptimize(p->second.normals.data());
+        }
+        st.counters["vertices"] = double(p->second.vertex_count());
+      })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+    }
+}
+
+void register_incremental(const Options& o) {
+  const int n = o.quick ? 128 : 256;
+  auto base = std::make_shared<const Grid>(sample_field(Field::MarschnerLobb, n));
+  auto surface = std::make_shared<server::LiveSurface>(*base, 0, NormalOptions{}, 16);
+  surface->remesh(o.threads);
+  const Index3 nb = surface->brick_counts();
+  // Bricks the surface passes through, in a fixed pseudo-random order.
+  std::vector<int> active;
+  {
+    Classes c = classify(*base, 0);
+    for (int b = 0; b < nb[0] * nb[1] * nb[2]; ++b) {
+      const Index3 bc{b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1])};
+      Mesh m;
+      ExtractWorkspace ws;
+      extract_box(*base, c, 0, {{bc[0] * 16, bc[1] * 16, bc[2] * 16}, {bc[0] * 16 + 16, bc[1] * 16 + 16, bc[2] * 16 + 16}}, m, ws);
+      if (m.triangle_count() > 50) active.push_back(b);
+    }
+    std::sort(active.begin(), active.end(), [](int a, int b) { return (a * 2654435761u) % 1000003 < (b * 2654435761u) % 1000003; });
+  }
+  const int total = nb[0] * nb[1] * nb[2];
+  for (auto [label, count] : {std::pair{"1brick", 1}, std::pair{"1pct", std::max(1, total / 100)},
+                              std::pair{"10pct", std::max(1, total / 10)}}) {
+    const std::string name = std::string("incremental/") + label;
+    benchmark::RegisterBenchmark(name.c_str(), [=](benchmark::State& st) {
+      // Each frame moves the surface inside the interior 12^3 samples of a
+      // brick (so exactly that brick reads them); alternate two offsets so
+      // every iteration changes the mesh.
+      std::size_t flip = 0, published = 0;
+      std::vector<std::vector<float>> frames;
+      for (auto _ : st) {
+        st.PauseTiming();
+        const float shift = (flip++ % 2) ? 0.02f : -0.02f;
+        std::vector<std::pair<server::PointBox, std::vector<float>>> writes;
+        for (int i = 0; i < count && i < int(active.size()); ++i) {
+          const int b = active[std::size_t(i)];
+          const Index3 bc{b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1])};
+          server::PointBox box{{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2}, {12, 12, 12}};
+          for (int a = 0; a < 3; ++a) box.size[a] = std::max(0, std::min(12, base->dims[a] - box.lo[a]));
+          std::vector<float> v;
+          for (int z = 0; z < box.size[2]; ++z)
+            for (int y = 0; y < box.size[1]; ++y)
+              for (int x = 0; x < box.size[0]; ++x)
+                v.push_back(base->values[base->index(box.lo[0] + x, box.lo[1] + y, box.lo[2] + z)] + shift);
+          writes.push_back({box, std::move(v)});
+        }
+        st.ResumeTiming();
+        for (auto& [box, v] : writes) surface->write(box, v);
+        published = surface->remesh(o.threads).size();
+      }
+      st.counters["bricks_published"] = double(published);
+    })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+  }
+  benchmark::RegisterBenchmark("incremental/full", [=](benchmark::State& st) {
+    Classes cls;
+    Mesh mesh;
+    ExtractBuffers buf;
+    for (auto _ : st) {
+      classify(*base, 0, cls);
+      extract(*base, cls, 0, o.threads, mesh, buf);
+      estimate_mesh_normals(*base, cls, 0, mesh, NormalOptions{}, o.threads);
+    }
+  })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+}
+
+// ---- end to end over loopback TCP -------------------------------------------------
+
+struct E2E {
+  double frames_per_s = 0, mb_per_s = 0, median_ms = 0, p99_ms = 0;
+  std::size_t frames = 0;
+};
+
+std::string frame_payload(const Grid& g, const std::string& gw, std::uint64_t seq, Index3 lo, int edge, float shift) {
+  wire::v1::SensorFrame f;
+  f.set_gateway_id(gw);
+  f.set_frame_seq(seq);
+  auto* b = f.mutable_box();
+  b->set_x0(std::uint32_t(lo[0])); b->set_y0(std::uint32_t(lo[1])); b->set_z0(std::uint32_t(lo[2]));
+  b->set_nx(std::uint32_t(edge)); b->set_ny(std::uint32_t(edge)); b->set_nz(std::uint32_t(edge));
+  std::vector<float> v;
+  for (int z = 0; z < edge; ++z)
+    for (int y = 0; y < edge; ++y)
+      for (int x = 0; x < edge; ++x) v.push_back(g.values[g.index(lo[0] + x, lo[1] + y, lo[2] + z)] + shift);
+  f.mutable_dense()->set_values_f32le(std::string(reinterpret_cast<const char*>(v.data()), v.size() * 4));
+  return f.SerializeAsString();
+}
+
+E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
+  Grid g = sample_field(Field::MarschnerLobb, n);
+  server::LiveSurface surface(g, 0, NormalOptions{}, 16);
+  server::Metrics metrics;
+  server::DaemonConfig cfg;
+  cfg.frames_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base);
+  cfg.publish_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base + 1);
+  cfg.snapshot_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base + 2);
+  cfg.threads = o.threads;
+  cfg.tick_ms = paced ? 10 : 10;
+  zmq::context_t ctx(1);
+  auto log = server::make_json_logger("bench", "off");
+  server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics);
+  const int stop = eventfd(0, 0);
+  std::thread dt([&] { daemon.run(stop); });
+  while (!metrics.ready) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+
+  // Two subscribers follow the stream; the first one timestamps arrivals.
+  std::atomic<bool> done{false};
+  std::atomic<std::uint64_t> seen_seq{0};
+  std::vector<std::thread> subs;
+  for (int s = 0; s < 2; ++s)
+    subs.emplace_back([&, s] {
+      client::CloneClient c(ctx, {cfg.publish_endpoint, cfg.snapshot_endpoint});
+      c.sync();
+      while (!done) {
+        c.poll(std::chrono::milliseconds(5));
+        if (s == 0) seen_seq = c.seq();
+      }
+    });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+
+  // A brick of the surface near the middle; frames cover its 12^3 interior.
+  const int b = n / 32;
+  const Index3 lo{b * 16 + 2, b * 16 + 2, n / 2 - 8 + 2};
+  E2E r;
+  std::vector<double> lat;
+  std::uint64_t bytes = 0;
+  const auto t0 = Clock::now();
+  if (paced) {
+    zmq::socket_t push(ctx, zmq::socket_type::push);
+    push.connect(cfg.frames_endpoint);
+    const int frames = o.quick ? 200 : 1000;
+    for (int i = 0; i < frames; ++i) {
+      std::this_thread::sleep_until(t0 + std::chrono::microseconds(10000 * i));  // 100 frames/s
+      const std::string p = frame_payload(g, "lat", std::uint64_t(i + 1), lo, 12, (i % 2) ? 0.02f : -0.02f);
+      const std::uint64_t before = metrics.publish_seq;
+      const auto sent = Clock::now();
+      wire::send3(push, wire::frame_topic("lat"), wire::make_header(wire::v1::KIND_FRAME, 0, 0), p);
+      while (seen_seq.load() <= before && Clock::now() - sent < std::chrono::seconds(1)) std::this_thread::yield();
+      lat.push_back(std::chrono::duration<double, std::milli>(Clock::now() - sent).count());
+      bytes += p.size();
+    }
+    r.frames = std::size_t(frames);
+  } else {
+    // Throughput: each gateway sends one-brick frames as fast as it can.
+    const int per = o.quick ? 500 : 3000;
+    std::vector<std::thread> gws;
+    std::atomic<std::uint64_t> total_bytes{0};
+    for (int k = 0; k < gateways; ++k)
+      gws.emplace_back([&, k] {
+        zmq::socket_t push(ctx, zmq::socket_type::push);
+        push.set(zmq::sockopt::sndhwm, 100000);
+        push.connect(cfg.frames_endpoint);
+        const std::string name = "gw" + std::to_string(k);
+        std::vector<std::string> payloads;
+        for (int v = 0; v < 2; ++v)
+          payloads.push_back(frame_payload(g, name, 0, {lo[0] + 16 * (k % 2), lo[1] + 16 * (k / 2), lo[2]}, 12, v ? 0.02f : -0.02f));
+        for (int i = 0; i < per; ++i) {
+          wire::v1::SensorFrame f;
+          f.ParseFromString(payloads[std::size_t(i % 2)]);
+          f.set_frame_seq(std::uint64_t(i + 1));
+          const std::string p = f.SerializeAsString();
+          wire::send3(push, wire::frame_topic(name), wire::make_header(wire::v1::KIND_FRAME, 0, 0), p);
+          total_bytes += p.size();
+        }
+      });
+    for (auto& t : gws) t.join();
+    const std::uint64_t want = std::uint64_t(per) * std::uint64_t(gateways);
+    while (metrics.frames_accepted < want) std::this_thread::sleep_for(std::chrono::microseconds(200));
+    r.frames = std::size_t(want);
+    bytes = total_bytes;
+  }
+  const double secs = std::chrono::duration<double>(Clock::now() - t0).count();
+  r.frames_per_s = double(r.frames) / secs;
+  r.mb_per_s = double(bytes) / secs / 1e6;
+  if (!lat.empty()) {
+    std::sort(lat.begin(), lat.end());
+    r.median_ms = lat[lat.size() / 2];
+    r.p99_ms = lat[std::min(lat.size() - 1, lat.size() * 99 / 100)];
+  }
+  done = true;
+  for (auto& t : subs) t.join();
+  const std::uint64_t one = 1;
+  (void)!write(stop, &one, sizeof one);
+  dt.join();
+  close(stop);
+  return r;
+}
+
+long peak_rss_kb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss;
+}
+
+int run_memory(int n) {
+  const long before = peak_rss_kb();
+  Grid g = sample_field(Field::Sphere, n);
+  const long grid_kb = peak_rss_kb();
+  server::LiveSurface s(std::move(g), 0, NormalOptions{}, 16);
+  s.remesh(2);
+  const long after = peak_rss_kb();
+  const double samples = double(n) * n * n;
+  std::printf("memory n=%d: samples %.0f, surface vertices %zu (per-brick), bricks %zu\n", n, samples, s.total_vertices(), s.nonempty_bricks());
+  std::printf("  grid: %.3f bytes/sample in the daemon's model (4 value + 3 bits validity/classes)\n",
+              (double(s.grid().values.size()) * 4 + 3.0 * double(s.grid().size()) / 8) / samples);
+  std::printf("  peak RSS: %.1f MiB (process start %.1f MiB, after sampling %.1f MiB)\n", double(after) / 1024,
+              double(before) / 1024, double(grid_kb) / 1024);
+  std::printf("  mesh: %.1f bytes per vertex held (peak RSS growth during remesh / vertices)\n",
+              double(after - grid_kb) * 1024 / double(std::max<std::size_t>(1, s.total_vertices())));
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  std::vector<char*> bargs = {argv[0]};
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--threads" && i + 1 < argc) o.threads = std::stoi(argv[++i]);
+    else if (a == "--quick") o.quick = true;
+    else if (a == "--sections" && i + 1 < argc) {
+      o.sections.clear();
+      std::stringstream ss(argv[++i]);
+      for (std::string s; std::getline(ss, s, ',');) o.sections.insert(s);
+    } else if (a == "--memory" && i + 1 < argc) o.memory_n = std::stoi(argv[++i]);
+    else if (a == "--help" || a == "-h") {
+      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e] [--memory N]\n"
+                  "  [Google Benchmark flags, e.g. --benchmark_filter=REGEX]\n"
+                  "Example: isostream-bench --threads 2 --sections extract\n");
+      return 0;
+    } else bargs.push_back(argv[i]);
+  }
+  if (o.memory_n) return run_memory(o.memory_n);
+  bench::vtk_set_threads(o.threads);
+  std::printf("isostream-bench: threads=%d vtk=%s quick=%d\n", o.threads, bench::vtk_available() ? "yes" : "no", int(o.quick));
+  if (o.sections.count("extract")) register_extract(o);
+  if (o.sections.count("orient")) register_orient(o);
+  if (o.sections.count("incremental")) register_incremental(o);
+  int bc = int(bargs.size());
+  benchmark::Initialize(&bc, bargs.data());
+  Collector rep;
+  benchmark::RunSpecifiedBenchmarks(&rep);
+  const auto& m = rep.median_ns;  // milliseconds
+
+  std::printf("\n== summary (threads=%d; medians; ratios within this run) ==\n", o.threads);
+  for (const auto& [name, ms] : m) {
+    if (name.rfind("extract/", 0) != 0) continue;
+    const auto p1 = name.find('/', 8), p2 = name.find('/', p1 + 1);
+    const std::string grid = name.substr(8, p1 - 8), mode = name.substr(p2 + 1);
+    auto v = m.find("vtk/" + grid + "/" + mode);
+    std::printf("%-44s %9.2f ms", name.c_str(), ms);
+    if (v != m.end()) std::printf("   isostream/VTK = %.2f%s", ms / v->second, ms / v->second <= 1.0 ? "  (target met)" : "");
+    std::printf("\n");
+  }
+  for (const char* f : {"flower", "six-peaks", "marschner-lobb"}) {
+    auto l = m.find(std::string("orient/") + f + "/lsn"), s = m.find(std::string("orient/") + f + "/spline");
+    if (l != m.end() && s != m.end())
+      std::printf("orient/%-15s lsn %8.2f ms  spline %8.2f ms  lsn/spline = %.2f (paper 2.6-2.7, target >= 3)\n", f, l->second, s->second, l->second / s->second);
+  }
+  if (m.count("incremental/full"))
+    for (const char* k : {"1brick", "1pct", "10pct"}) {
+      auto it = m.find(std::string("incremental/") + k);
+      if (it != m.end())
+        std::printf("incremental/%-8s %8.3f ms  = 1/%.0f of a full extraction (%.2f ms)\n", k, it->second,
+                    m.at("incremental/full") / it->second, m.at("incremental/full"));
+    }
+  if (o.sections.count("e2e")) {
+    const int n = o.quick ? 128 : 256;
+    for (int gw : {1, 4}) {
+      const E2E r = run_e2e(o, gw, false, n, 17550 + 10 * gw);
+      std::printf("e2e throughput: %d gateway(s), 2 subscribers, %d^3 grid: %.0f frames/s, %.1f MB/s (%zu one-brick frames)\n",
+                  gw, n, r.frames_per_s, r.mb_per_s, r.frames);
+    }
+    const E2E r = run_e2e(o, 1, true, n, 17600);
+    std::printf("e2e latency at 100 frames/s, one-brick frames, %d^3 grid: median %.2f ms, p99 %.2f ms over %zu frames%s\n",
+                n, r.median_ms, r.p99_ms, r.frames, r.p99_ms <= 5 ? "  (target p99 <= 5 ms met)" : "");
+  }
+  return 0;
+}
