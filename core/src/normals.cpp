@@ -39,8 +39,9 @@ struct Edge {
   int a = 0, b = 0, c = 0;
   std::ptrdiff_t sa = 0, sb = 0, sc = 0;
   double fP = 0, fQ = 0, t = 0;
-  std::uint8_t flag[2][3][3]{};
-  double value[2][3][3]{};
+  std::uint8_t flag[2][3][3];        // every entry written by load_edge
+  double value[2][3][3];             // meaningful only where flag has kValid
+  std::uint32_t inside_bits = 0, known_bits = 0, below_bits = 0;  // bit ia*9 + ib*3 + ic
 };
 
 // Linear index -> (x, y, z) without integer division: a double reciprocal
@@ -63,39 +64,49 @@ struct CoordDecoder {
   }
 };
 
-// `corners`: also the classes of the 8 block points off both axes b and c
-// (only the spline's cell cases need them); `classes`: classes at all.
-bool load_edge(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::uint64_t key, float iso,
-               bool classes, bool corners, Edge& e) {
-  e.p = key_point(key);
-  e.a = key_axis(key);
-  e.b = (e.a + 1) % 3;
-  e.c = (e.a + 2) % 3;
-  if (e.p >= g.size()) return false;
-  e.P = dec(e.p);
-  if (e.P[e.a] + 1 >= g.dims[e.a]) return false;
-  e.sa = std::ptrdiff_t(g.stride(e.a));
-  e.sb = std::ptrdiff_t(g.stride(e.b));
-  e.sc = std::ptrdiff_t(g.stride(e.c));
+// `classes`: load class bits at all; `corners`: also for the 8 block points
+// off both axes b and c (only the spline's cell cases need them). A template
+// on the edge axis so every offset below is a compile-time constant.
+template <int A>
+bool load_edge_axis(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::size_t p, float iso,
+                    bool classes, bool corners, Edge& e) {
+  constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
+  e.p = p;
+  e.a = A;
+  e.b = B;
+  e.c = C;
+  e.P = dec(p);
+  if (e.P[A] + 1 >= g.dims[A]) return false;
+  e.sa = std::ptrdiff_t(g.stride(A));
+  e.sb = std::ptrdiff_t(g.stride(B));
+  e.sc = std::ptrdiff_t(g.stride(C));
   const float* v = g.values.data();
   const std::uint64_t* K = cls.known.words().data();
-  const std::uint64_t* B = cls.below.words().data();
+  const std::uint64_t* Bl = cls.below.words().data();
   const std::uint64_t* Vd = g.valid.words().data();
-  for (int ib = 0; ib < 3; ++ib) {
-    const int yb = e.P[e.b] + ib - 1;
-    const bool in_b = yb >= 0 && yb < g.dims[e.b];
+  const bool inb[3] = {e.P[B] > 0, true, e.P[B] + 1 < g.dims[B]};
+  const bool inc[3] = {e.P[C] > 0, true, e.P[C] + 1 < g.dims[C]};
+  e.inside_bits = e.known_bits = e.below_bits = 0;
+  for (int ib = 0; ib < 3; ++ib)
     for (int ic = 0; ic < 3; ++ic) {
-      const int yc = e.P[e.c] + ic - 1;
-      const bool in = in_b && yc >= 0 && yc < g.dims[e.c];
+      const bool in = inb[ib] && inc[ic];
       const bool corner = ib != 1 && ic != 1;
+      const bool want_class = classes && (corners || !corner);
+      const std::ptrdiff_t off = (ib - 1) * e.sb + (ic - 1) * e.sc;
       for (int ia = 0; ia < 2; ++ia) {
+        const int bit = ia * 9 + ib * 3 + ic;
         std::uint8_t f = 0;
         if (in) {
-          const std::size_t q = std::size_t(std::ptrdiff_t(e.p) + ia * e.sa + (ib - 1) * e.sb + (ic - 1) * e.sc);
-          const std::size_t w = q >> 6, bit = q & 63;
+          const std::size_t q = std::size_t(std::ptrdiff_t(p) + ia * e.sa + off);
+          const std::size_t w = q >> 6, sh = q & 63;
           f = kInside;
-          if (classes && (corners || !corner) && ((K[w] >> bit) & 1u)) f |= ((B[w] >> bit) & 1u) ? (kKnown | kBelow) : kKnown;
-          if (!corner && ((Vd[w] >> bit) & 1u) && std::isfinite(v[q])) {
+          e.inside_bits |= 1u << bit;
+          if (want_class && ((K[w] >> sh) & 1u)) {
+            f |= kKnown;
+            e.known_bits |= 1u << bit;
+            if ((Bl[w] >> sh) & 1u) { f |= kBelow; e.below_bits |= 1u << bit; }
+          }
+          if (!corner && ((Vd[w] >> sh) & 1u) && std::isfinite(v[q])) {
             f |= kValid;
             e.value[ia][ib][ic] = v[q];
           }
@@ -103,7 +114,6 @@ bool load_edge(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::
         e.flag[ia][ib][ic] = f;
       }
     }
-  }
   if (!(e.flag[0][1][1] & kValid) || !(e.flag[1][1][1] & kValid)) return false;
   e.fP = e.value[0][1][1];
   e.fQ = e.value[1][1][1];
@@ -112,10 +122,22 @@ bool load_edge(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::
   return true;
 }
 
+bool load_edge(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::uint64_t key, float iso,
+               bool classes, bool corners, Edge& e) {
+  const std::size_t p = key_point(key);
+  if (p >= g.size()) return false;
+  switch (key_axis(key)) {
+    case 0: return load_edge_axis<0>(g, cls, dec, p, iso, classes, corners, e);
+    case 1: return load_edge_axis<1>(g, cls, dec, p, iso, classes, corners, e);
+    default: return load_edge_axis<2>(g, cls, dec, p, iso, classes, corners, e);
+  }
+}
+
 // Per (axis a, cell u along b, cell v along c): block index of each cell
 // corner, and the local MC edge id of the vertex's edge in that cell.
 struct CellTables {
-  std::uint8_t corner[3][2][2][8][3];
+  std::uint8_t bit[3][2][2][8];   // block bit of each cell corner
+  std::uint32_t mask[3][2][2];    // all 8 corner bits
   std::int8_t edge[3][2][2];
 };
 
@@ -127,9 +149,9 @@ const CellTables& cell_tables() {
       for (int u = 0; u < 2; ++u)
         for (int v = 0; v < 2; ++v) {
           for (int k = 0; k < 8; ++k) {
-            x.corner[a][u][v][k][0] = std::uint8_t(kCorner[k][a]);
-            x.corner[a][u][v][k][1] = std::uint8_t(1 - u + kCorner[k][b]);
-            x.corner[a][u][v][k][2] = std::uint8_t(1 - v + kCorner[k][c]);
+            const int bit = kCorner[k][a] * 9 + (1 - u + kCorner[k][b]) * 3 + (1 - v + kCorner[k][c]);
+            x.bit[a][u][v][k] = std::uint8_t(bit);
+            x.mask[a][u][v] |= 1u << bit;
           }
           int o[3] = {0, 0, 0};
           o[b] = u;
@@ -241,15 +263,11 @@ Vec3 spline(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats*
   int cells = 0;
   for (int u = 0; u < 2; ++u)
     for (int v = 0; v < 2; ++v) {
+      const std::uint32_t m = ct.mask[e.a][u][v];
+      if ((e.inside_bits & e.known_bits & m) != m) continue;  // cell outside or with an unknown corner
       int cs = 0;
-      bool ok = true;
-      for (int k = 0; k < 8 && ok; ++k) {
-        const auto* q = ct.corner[e.a][u][v][k];
-        const std::uint8_t f = e.flag[q[0]][q[1]][q[2]];
-        ok = (f & (kInside | kKnown)) == (kInside | kKnown);
-        cs |= ((f & kBelow) ? 1 : 0) << k;
-      }
-      if (!ok) continue;
+      const std::uint8_t* bits = ct.bit[e.a][u][v];
+      for (int k = 0; k < 8; ++k) cs |= int((e.below_bits >> bits[k]) & 1u) << k;
       TetChoice ch = table.cases[std::size_t(cs)].tet[std::size_t(ct.edge[e.a][u][v])];
       if (ch == TetChoice::None) continue;
       const int sb = u ? -1 : 1, sc = v ? -1 : 1;
