@@ -45,6 +45,7 @@ struct Options {
   bool quick = false;
   std::set<std::string> sections{"extract", "orient", "incremental", "e2e"};
   int memory_n = 0;
+  int tick_ms = 10;
 };
 
 // Medians (ns) reported by Google Benchmark, by benchmark name.
@@ -246,13 +247,17 @@ std::string frame_payload(const Grid& g, const std::string& gw, std::uint64_t se
 E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
   Grid g = sample_field(Field::MarschnerLobb, n);
   server::LiveSurface surface(g, 0, NormalOptions{}, 16);
+  // Bricks the surface passes through: frames move the surface inside them.
+  std::vector<Index3> busy;
+  for (const auto& b : surface.remesh(o.threads))
+    if (b.triangles > 200) busy.push_back(b.coords);
   server::Metrics metrics;
   server::DaemonConfig cfg;
   cfg.frames_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base);
   cfg.publish_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base + 1);
   cfg.snapshot_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base + 2);
   cfg.threads = o.threads;
-  cfg.tick_ms = paced ? 10 : 10;
+  cfg.tick_ms = o.tick_ms;
   zmq::context_t ctx(1);
   auto log = server::make_json_logger("bench", "off");
   server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics);
@@ -275,9 +280,13 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
     });
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
 
-  // A brick of the surface near the middle; frames cover its 12^3 interior.
-  const int b = n / 32;
-  const Index3 lo{b * 16 + 2, b * 16 + 2, n / 2 - 8 + 2};
+  // Frames cover the 12^3 interior of a surface brick, so exactly that brick
+  // is dirty and (with alternating offsets) its mesh changes every frame.
+  auto interior = [&](std::size_t i) {
+    const Index3 bc = busy[(i * 7919) % busy.size()];
+    return Index3{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2};
+  };
+  const Index3 lo = interior(0);
   E2E r;
   std::vector<double> lat;
   std::uint64_t bytes = 0;
@@ -310,7 +319,7 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
         const std::string name = "gw" + std::to_string(k);
         std::vector<std::string> payloads;
         for (int v = 0; v < 2; ++v)
-          payloads.push_back(frame_payload(g, name, 0, {lo[0] + 16 * (k % 2), lo[1] + 16 * (k / 2), lo[2]}, 12, v ? 0.02f : -0.02f));
+          payloads.push_back(frame_payload(g, name, 0, interior(std::size_t(k)), 12, v ? 0.02f : -0.02f));
         for (int i = 0; i < per; ++i) {
           wire::v1::SensorFrame f;
           f.ParseFromString(payloads[std::size_t(i % 2)]);
@@ -376,6 +385,7 @@ int main(int argc, char** argv) {
     const std::string a = argv[i];
     if (a == "--threads" && i + 1 < argc) o.threads = std::stoi(argv[++i]);
     else if (a == "--quick") o.quick = true;
+    else if (a == "--tick-ms" && i + 1 < argc) o.tick_ms = std::stoi(argv[++i]);
     else if (a == "--sections" && i + 1 < argc) {
       o.sections.clear();
       std::stringstream ss(argv[++i]);
@@ -388,6 +398,7 @@ int main(int argc, char** argv) {
       return 0;
     } else bargs.push_back(argv[i]);
   }
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);  // summaries interleave with Google Benchmark's output
   if (o.memory_n) return run_memory(o.memory_n);
   bench::vtk_set_threads(o.threads);
   std::printf("isostream-bench: threads=%d vtk=%s quick=%d\n", o.threads, bench::vtk_available() ? "yes" : "no", int(o.quick));

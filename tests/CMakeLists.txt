@@ -41,7 +41,7 @@ if(SHELLCHECK)
   add_test(NAME deploy.shellcheck
            COMMAND ${SHELLCHECK} -x ${PROJECT_SOURCE_DIR}/deploy/install-deps.sh ${PROJECT_SOURCE_DIR}/deploy/test.sh
                    ${PROJECT_SOURCE_DIR}/deploy/demo.sh ${PROJECT_SOURCE_DIR}/deploy/run-local.sh
-                   ${PROJECT_SOURCE_DIR}/.ci/run ${CMAKE_CURRENT_SOURCE_DIR}/run_local_smoke.sh
+                   ${PROJECT_SOURCE_DIR}/.ci/run ${CMAKE_CURRENT_SOURCE_DIR}/run_local_smoke.sh ${PROJECT_SOURCE_DIR}/bench/run.sh
            WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 endif()
 

@@ -115,9 +115,9 @@ TEST(Eval, QuickRunWritesReportTablesAndPictures) {
   cfg.jobs = 2;
   const Results r = run_all(cfg);
   EXPECT_GT(r.rows().size(), 200u);
-  for (const char* f : {"report.md", "results.tsv", "img/dropout-d2-six-peaks.svg", "img/noise-marschner-lobb.svg"})
+  for (const char* f : {"RESULTS.md", "results.tsv", "img/dropout-d2-six-peaks.svg", "img/noise-marschner-lobb.svg"})
     EXPECT_TRUE(std::filesystem::exists(out / f)) << f;
-  std::ifstream in(out / "report.md");
+  std::ifstream in(out / "RESULTS.md");
   const std::string md((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   for (const char* h : {"Table 1", "Table 3", "Table 5", "Per-base-topology", "dropout-d1", "Ablations"})
     EXPECT_NE(md.find(h), std::string::npos) << h;

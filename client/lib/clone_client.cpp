@@ -133,7 +133,7 @@ std::size_t CloneClient::poll(std::chrono::milliseconds timeout) {
       if (!handle(*parts)) sync();
       applied += stats_.deltas_applied - before;
     }
-  } while (Clock::now() < deadline);
+  } while (applied == 0 && Clock::now() < deadline);
   return applied;
 }
 

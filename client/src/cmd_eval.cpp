@@ -15,8 +15,8 @@ void add_eval(CLI::App& app) {
   cfg->jobs = hardware_threads();
   CLI::App* cmd = app.add_subcommand("eval", "reproduce the paper's Tables 1-5, dropout/noise studies, ablations, pictures");
   cmd->footer(
-      "Writes OUT/results.tsv, OUT/report.md and OUT/img/*. Examples:\n"
-      "  isostream eval --data ../shared/data --out docs       (the full report, docs/RESULTS.md)\n"
+      "Writes OUT/results.tsv, OUT/RESULTS.md and OUT/img/*. Examples:\n"
+      "  isostream eval --data ../shared/data --out docs       (regenerates docs/RESULTS.md)\n"
       "  isostream eval --quick --out /tmp/eval                (small version, seconds)");
   cmd->add_option("--data", cfg->data_dir, "folder with the shared volumes")->capture_default_str();
   cmd->add_option("--out", cfg->out_dir, "output folder")->capture_default_str();
@@ -26,7 +26,7 @@ void add_eval(CLI::App& app) {
   cmd->add_option("--seed", cfg->seed, "seed of the dropout and noise models")->capture_default_str();
   cmd->callback([cfg] {
     eval::run_all(*cfg);
-    std::cerr << "eval: wrote " << (std::filesystem::path(cfg->out_dir) / "report.md").string() << "\n";
+    std::cerr << "eval: wrote " << (std::filesystem::path(cfg->out_dir) / "RESULTS.md").string() << "\n";
   });
 }
 

@@ -47,7 +47,7 @@ Results run_all(const EvalConfig& cfg) {
 
   // Real volumes: Tables 1, 2, 4, 5 and the per-class analysis.
   const auto risk = at_risk_cases(LsnFaceRule::IsolateAbove, M_PI / 2);
-  std::shared_ptr<const Grid> picture_volume;
+  std::shared_ptr<const Grid> picture_volume, undefined_volume;
   for (const Volume8& v : kVolumes) {
     if (cfg.quick && v.name != "head-mr") continue;
     const fs::path path = fs::path(cfg.data_dir) / v.file;
@@ -58,6 +58,7 @@ Results run_all(const EvalConfig& cfg) {
     auto g = std::make_shared<const Grid>(load_volume(path.string()).grid);
     keep.push_back(g);
     if (v.name == (cfg.quick ? "head-mr" : "lobster")) picture_volume = g;
+    if (v.name == "head-mr") undefined_volume = g;  // the highest LSN failure rate at isovalue 40
     for (float iso : isovalues_for(*g, cfg.quick ? 5 : cfg.isovalues, true))
       tasks.push_back([g, iso, risk, name = v.name](Results& r) { real_volume_iso(name, *g, iso, risk, r); });
     if (v.eight_bit) tasks.push_back([g, name = v.name](Results& r) { undefined_counts(name, *g, 40, r); });
@@ -106,8 +107,8 @@ Results run_all(const EvalConfig& cfg) {
     const float iso = cfg.quick ? 40.f : 60.f;
     for (auto& f : render_pictures(*picture_volume, iso, cfg.quick ? "head-mr" : "lobster", cfg.out_dir)) images.push_back(f);
   }
-  if (picture_volume)
-    for (auto& f : render_undefined_picture(*picture_volume, 40, cfg.out_dir)) images.push_back(f);
+  if (undefined_volume)
+    for (auto& f : render_undefined_picture(*undefined_volume, 40, cfg.out_dir)) images.push_back(f);
   for (const char* e : {"dropout-d1", "dropout-d2", "noise"})
     for (Field f : {Field::MarschnerLobb, Field::SixPeaks}) {
       const std::string d(field_info(f).name);
@@ -121,9 +122,10 @@ Results run_all(const EvalConfig& cfg) {
   md += "\n## Pictures\n\n";
   for (const auto& img : images) md += "![" + img + "](" + img + ")\n\n";
   md += "Estimator panels, left to right: CD on the full grid, LSN and spline on the sparse grid; error maps: "
-        "LSN then spline, angle to CD from 0 (dark) to 0.5 rad (yellow). The undefined picture shows the same 8-bit "
-        "volume at isovalue 40 (Table 5): LSN's undefined normals in magenta (left); the spline (right) has none.\n";
-  std::ofstream(fs::path(cfg.out_dir) / "report.md") << md;
+        "LSN then spline, angle to CD from 0 (dark) to 0.5 rad (yellow). CD is drawn with one-sided differences at "
+        "the volume boundary. The undefined picture shows the 8-bit head-mr volume at isovalue 40 (Table 5): LSN's "
+        "undefined normals in magenta (left); the spline (right) has none.\n";
+  std::ofstream(fs::path(cfg.out_dir) / "RESULTS.md") << md;
   return all;
 }
 

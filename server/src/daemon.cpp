@@ -265,16 +265,33 @@ int Daemon::run(int stop_fd) {
   metrics_.ready = true;
   log_->info("ready epoch={} bricks={} triangles={}", epoch_, surface_.nonempty_bricks(), surface_.total_triangles());
 
-  const auto tick = std::chrono::milliseconds(cfg_.tick_ms);
+  // Publish pacing: a token bucket holding up to 2 publishes, refilled by one
+  // per tick. An isolated frame (or a steady stream at up to one frame per
+  // tick) is published as soon as it is applied; a flood is coalesced to one
+  // publish per tick. A fixed "publish once per tick" rule would lock onto
+  // the phase of a periodic stream and add up to a tick of latency to every
+  // frame.
+  const double tick_s = cfg_.tick_ms / 1000.0;
+  double tokens = 2;
+  auto refilled = Clock::now();
+  auto refill = [&] {
+    const auto now = Clock::now();
+    if (tick_s <= 0) tokens = 2;
+    else tokens = std::min(2.0, tokens + std::chrono::duration<double>(now - refilled).count() / tick_s);
+    refilled = now;
+  };
   const auto beat = std::chrono::milliseconds(cfg_.heartbeat_ms);
-  auto last_publish = Clock::now() - tick;
   auto next_beat = Clock::now() + beat;
   bool intake = true;
   while (true) {
     metrics_.loop_heartbeat_ns = steady_ns();
     const auto now = Clock::now();
     auto wake = next_beat;
-    if (surface_.dirty_count()) wake = std::min(wake, last_publish + tick);
+    if (surface_.dirty_count()) {
+      refill();
+      const double wait_s = tokens >= 1 ? 0 : (1 - tokens) * tick_s;
+      wake = std::min(wake, now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(wait_s)));
+    }
     const long timeout = std::max<long>(0, std::chrono::duration_cast<std::chrono::milliseconds>(wake - now).count());
     std::vector<zmq::pollitem_t> items = {
         {router_.handle(), 0, short(ZMQ_POLLIN | (jobs_.empty() ? 0 : ZMQ_POLLOUT)), 0},
@@ -306,9 +323,12 @@ int Daemon::run(int stop_fd) {
       handle_request(*parts);
     }
     pump_snapshots();
-    if (surface_.dirty_count() && Clock::now() >= last_publish + tick) {
-      publish_dirty();
-      last_publish = Clock::now();
+    if (surface_.dirty_count()) {
+      refill();
+      if (tokens >= 1) {
+        tokens -= 1;
+        publish_dirty();
+      }
     }
     if (Clock::now() >= next_beat) {
       heartbeat();

@@ -112,7 +112,7 @@ int main(int argc, char** argv) {
   app.add_option("--snapshot", a.cfg.snapshot_endpoint, "ROUTER endpoint for snapshots and control")->capture_default_str();
   app.add_option("--metrics", a.metrics, "HOST:PORT for /metrics, /healthz, /readyz (empty = off)")->capture_default_str();
   app.add_option("--brick", a.brick, "cells per brick edge")->capture_default_str()->check(CLI::Range(1, 1024));
-  app.add_option("--tick-ms", a.cfg.tick_ms, "each brick is published at most once per tick")->capture_default_str()->check(CLI::Range(0, 60000));
+  app.add_option("--tick-ms", a.cfg.tick_ms, "publish pacing: floods are coalesced to one publish per tick (bursts of 2)")->capture_default_str()->check(CLI::Range(0, 60000));
   app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256));
   app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str();
   app.add_option("--log-level", a.log_level, "trace, debug, info, warn, error")->capture_default_str()

@@ -48,8 +48,8 @@ class CloneClient {
 
   // Loads a snapshot (throws SnapshotTimeout if the daemon does not answer).
   void sync();
-  // Processes SUB messages for up to `timeout`; resyncs as needed. Returns
-  // the number of brick updates applied.
+  // Processes SUB messages until at least one brick update was applied or
+  // `timeout` passed; resyncs as needed. Returns the number applied.
   std::size_t poll(std::chrono::milliseconds timeout);
 
   const MeshStore& store() const { return store_; }

@@ -69,7 +69,7 @@ struct EvalConfig {
 };
 
 // Everything above over the configured datasets, on `jobs` threads, with
-// progress on stderr; writes results.tsv, report.md and the pictures.
+// progress on stderr; writes results.tsv, RESULTS.md and the pictures.
 Results run_all(const EvalConfig& cfg);
 
 }  // namespace iso::eval

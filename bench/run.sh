@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Every figure of docs/PERFORMANCE.md: isostream-bench at 1 and 2 threads
+# (separate processes: VTK's TBB thread count is fixed per process) and the
+# 512^3 memory measurement. Installs VTK (the same-run baseline) first.
+#   bench/run.sh [OUT_DIR]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-bench-out}
+mkdir -p "$out"
+deploy/install-deps.sh --bench
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release
+cmake --build build --parallel "$(nproc)" --target isostream-bench
+for t in 1 2; do
+  build/bench/isostream-bench --threads "$t" --benchmark_color=false | tee "$out/bench-$t-threads.txt"
+done
+build/bench/isostream-bench --memory 512 | tee "$out/memory-512.txt"
