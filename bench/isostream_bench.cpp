@@ -51,6 +51,7 @@ struct Options {
 // Medians (ns) reported by Google Benchmark, by benchmark name.
 class Collector : public benchmark::ConsoleReporter {
  public:
+  explicit Collector(OutputOptions o) : ConsoleReporter(o) {}
   std::map<std::string, double> median_ns;
   void ReportRuns(const std::vector<Run>& runs) override {
     for (const Run& r : runs)
@@ -105,7 +106,7 @@ void register_extract(const Options& o) {
               malloc_trim(0);  // give pages back so the next run touches fresh memory
               st.ResumeTiming();
             }
-            classify(*g, 0, *cls);
+            classify(*g, 0, *cls, o.threads);
             extract(*g, *cls, 0, o.threads, *mesh, *buf);
             estimate_mesh_normals(*g, *cls, 0, *mesh, opt, o.threads);
             tris = mesh->triangle_count();
@@ -215,7 +216,7 @@ void register_incremental(const Options& o) {
     Mesh mesh;
     ExtractBuffers buf;
     for (auto _ : st) {
-      classify(*base, 0, cls);
+      classify(*base, 0, cls, o.threads);
       extract(*base, cls, 0, o.threads, mesh, buf);
       estimate_mesh_normals(*base, cls, 0, mesh, NormalOptions{}, o.threads);
     }
@@ -399,6 +400,11 @@ int main(int argc, char** argv) {
     } else bargs.push_back(argv[i]);
   }
   std::setvbuf(stdout, nullptr, _IOLBF, 0);  // summaries interleave with Google Benchmark's output
+  // Keep freed memory in the heap (no mmap per large array, no trimming), so
+  // "warm" runs of both isostream and VTK reuse pages already touched; the
+  // "fresh" runs call malloc_trim(0) before each iteration to hand them back.
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, -1);
   if (o.memory_n) return run_memory(o.memory_n);
   bench::vtk_set_threads(o.threads);
   std::printf("isostream-bench: threads=%d vtk=%s quick=%d\n", o.threads, bench::vtk_available() ? "yes" : "no", int(o.quick));
@@ -407,7 +413,9 @@ int main(int argc, char** argv) {
   if (o.sections.count("incremental")) register_incremental(o);
   int bc = int(bargs.size());
   benchmark::Initialize(&bc, bargs.data());
-  Collector rep;
+  bool color = true;
+  for (char* a : bargs) color &= std::string(a) != "--benchmark_color=false";
+  Collector rep(color ? benchmark::ConsoleReporter::OO_Defaults : benchmark::ConsoleReporter::OO_Tabular);
   benchmark::RunSpecifiedBenchmarks(&rep);
   const auto& m = rep.median_ns;  // milliseconds
 

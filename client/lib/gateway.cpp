@@ -1,6 +1,7 @@
 // gateway.cpp: sources, fault models and frame encoding.
 #include "isostream/client/gateway.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -18,6 +19,9 @@ class FieldSource : public SampleSource {
       : field_(f), grid_(sample_field(f, n)), evolution_(e), period_(period) {
     const FieldInfo& info = field_info(f);
     extent_ = info.hi[0] - info.lo[0];
+    // Pulse amplitude: 2 % of the sampled range, so every field breathes visibly.
+    const auto [lo, hi] = std::minmax_element(grid_.values.begin(), grid_.values.end());
+    amplitude_ = 0.02 * (double(*hi) - double(*lo));
   }
   const Grid& geometry() const override { return grid_; }
   float value(int x, int y, int z, double t) const override {
@@ -25,26 +29,18 @@ class FieldSource : public SampleSource {
     const double phase = std::sin(2 * M_PI * t / period_);
     Vec3 p = grid_.position(x, y, z);
     if (evolution_ == Evolution::Drift) {
-      p.x -= 0.08 * extent_ * phase;
+      p.x -= 0.08 * extent_ * phase;  // back and forth along x by 8 % of the domain
       return float(field_value(field_, p));
     }
-    // Pulse: a small fraction of the field's range around the level set.
-    return float(field_value(field_, p) + 0.04 * phase * scale());
+    return float(field_value(field_, p) + amplitude_ * phase);
   }
 
  private:
-  double scale() const {
-    switch (field_) {
-      case Field::Genus3: return 200.0;
-      case Field::Peaks: return 1.0;
-      default: return 1.0;
-    }
-  }
   Field field_;
   Grid grid_;
   Evolution evolution_;
   double period_;
-  double extent_ = 2;
+  double extent_ = 2, amplitude_ = 0;
 };
 
 class VolumeSource : public SampleSource {

@@ -8,7 +8,9 @@
 int main(int argc, char** argv) {
   CLI::App app{"isostream: shaded isosurfaces from sensor-array grids with dropouts"};
   app.require_subcommand(1);
-  app.footer("Run 'isostream SUBCOMMAND --help' for the options of one subcommand.");
+  app.footer(
+      "Run 'isostream SUBCOMMAND --help' for the options of one subcommand. Example:\n"
+      "  isostream extract --field genus3 --n 128 --iso 0 -o genus3.ply");
   iso::cli::add_extract(app);
   iso::cli::add_gateway(app);
   iso::cli::add_watch(app);

@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "isostream/mc_table.hpp"
+#include "isostream/parallel.hpp"
 
 namespace iso {
 
@@ -20,7 +21,7 @@ Grid make_grid(Index3 dims, std::array<double, 3> spacing, std::array<double, 3>
   return g;
 }
 
-void classify(const Grid& grid, float iso, Classes& c) {
+void classify(const Grid& grid, float iso, Classes& c, int threads) {
   const std::size_t n = grid.size();
   c.known.assign(n, false);
   c.below.assign(n, false);
@@ -28,7 +29,9 @@ void classify(const Grid& grid, float iso, Classes& c) {
   auto& below = c.below.words_mutable();
   const auto& valid = grid.valid.words();
   const float* v = grid.values.data();
-  for (std::size_t w = 0; w < known.size(); ++w) {
+  const std::size_t words = known.size(), chunk = 4096;
+  parallel_for((words + chunk - 1) / chunk, threads, [&](std::size_t ch, int) {
+  for (std::size_t w = ch * chunk; w < std::min(words, (ch + 1) * chunk); ++w) {
     const std::size_t base = w * 64, count = std::min<std::size_t>(64, n - base);
     std::uint64_t k = 0, b = 0;
     for (std::size_t i = 0; i < count; ++i) {
@@ -41,6 +44,7 @@ void classify(const Grid& grid, float iso, Classes& c) {
     known[w] = k;
     below[w] = b & k;
   }
+  });
 }
 
 Classes classify(const Grid& grid, float iso) {

@@ -161,13 +161,14 @@ void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh&
   if (all.empty()) return;
   const int nz = all.hi[2];
   const int slabs = threads <= 1 ? 1 : std::min(nz, threads * 4);
-  buf.parts.resize(std::size_t(slabs));
-  buf.stats.assign(std::size_t(slabs), ExtractStats{});
   buf.workspaces.resize(std::size_t(std::max(1, threads)));
   if (slabs == 1) {
     extract_box(grid, cls, iso, all, result, buf.workspaces[0], stats);
     return;
   }
+  buf.parts.resize(std::size_t(slabs));
+  buf.stats.assign(std::size_t(slabs), ExtractStats{});
+  buf.local.resize(std::size_t(slabs));
   auto slab_lo = [&](int s) { return int(std::int64_t(nz) * s / slabs); };
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
     CellBox b = all;
@@ -176,41 +177,59 @@ void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh&
     buf.parts[s].clear();
     extract_box(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s]);
   });
-  // Only x/y edges on the plane shared by two adjacent slabs can repeat.
-  std::size_t nv = 0, nt = 0;
-  for (auto& p : buf.parts) { nv += p.keys.size(); nt += p.triangles.size(); }
-  result.keys.reserve(nv);
-  result.positions.reserve(nv);
-  result.triangles.reserve(nt);
+  // A vertex on an x/y edge of the plane between slabs s-1 and s may have
+  // been created by both. For each vertex of slab s: its index among the
+  // slab's own vertices, or (as ~local index) the vertex of slab s-1 it
+  // repeats. Vertices are created cell layer by cell layer, so the previous
+  // slab's plane vertices are found by scanning back from its end.
   const std::size_t layer = std::size_t(grid.dims[0]) * grid.dims[1];
-  std::unordered_map<std::uint64_t, std::uint32_t> shared;
-  for (int s = 0; s < slabs; ++s) {
-    const Mesh& p = buf.parts[std::size_t(s)];
-    const std::size_t plane = std::size_t(slab_lo(s));
-    shared.clear();
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+    const Mesh& p = buf.parts[s];
+    std::vector<std::int64_t>& own = buf.local[s];
+    own.resize(p.keys.size());
+    const std::size_t plane = std::size_t(slab_lo(int(s)));
+    std::unordered_map<std::uint64_t, std::uint32_t> prev;
     if (s > 0) {
-      const Mesh& q = buf.parts[std::size_t(s - 1)];
+      const Mesh& q = buf.parts[s - 1];
       for (std::size_t v = q.keys.size(); v-- > 0;) {
-        // Vertices are created cell layer by cell layer: once one lies below
-        // plane - 1, no earlier one can lie on the plane.
         if (key_point(q.keys[v]) / layer + 1 < plane) break;
-        if (key_axis(q.keys[v]) != 2 && key_point(q.keys[v]) / layer == plane)
-          shared.emplace(q.keys[v], buf.prev_remap[v]);
+        if (key_axis(q.keys[v]) != 2 && key_point(q.keys[v]) / layer == plane) prev.emplace(q.keys[v], std::uint32_t(v));
       }
     }
-    buf.remap.resize(p.keys.size());
+    std::int64_t n = 0;
     for (std::size_t v = 0; v < p.keys.size(); ++v) {
-      if (!shared.empty() && key_point(p.keys[v]) / layer == plane) {
-        auto it = shared.find(p.keys[v]);
-        if (it != shared.end()) { buf.remap[v] = it->second; continue; }
-      }
-      buf.remap[v] = std::uint32_t(result.keys.size());
-      result.keys.push_back(p.keys[v]);
-      result.positions.push_back(p.positions[v]);
+      auto it = prev.empty() || key_point(p.keys[v]) / layer != plane ? prev.end() : prev.find(p.keys[v]);
+      own[v] = it == prev.end() ? n++ : ~std::int64_t(it->second);
     }
-    for (std::uint32_t v : p.triangles) result.triangles.push_back(buf.remap[v]);
-    std::swap(buf.remap, buf.prev_remap);
+  });
+  std::vector<std::size_t> vbase(std::size_t(slabs) + 1, 0), tbase(std::size_t(slabs) + 1, 0);
+  for (int s = 0; s < slabs; ++s) {
+    std::size_t own = 0;
+    for (std::int64_t x : buf.local[std::size_t(s)]) own += x >= 0;
+    vbase[std::size_t(s) + 1] = vbase[std::size_t(s)] + own;
+    tbase[std::size_t(s) + 1] = tbase[std::size_t(s)] + buf.parts[std::size_t(s)].triangles.size();
   }
+  result.keys.resize(vbase.back());
+  result.positions.resize(vbase.back());
+  result.triangles.resize(tbase.back());
+  // Copy every slab into its place in parallel.
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+    const Mesh& p = buf.parts[s];
+    const auto& own = buf.local[s];
+    auto final_index = [&](std::size_t v) -> std::uint32_t {
+      const std::int64_t x = own[v];
+      if (x >= 0) return std::uint32_t(vbase[s] + std::size_t(x));
+      const std::size_t pv = std::size_t(~x);  // own vertex of slab s-1 (its top plane)
+      return std::uint32_t(vbase[s - 1] + std::size_t(buf.local[s - 1][pv]));
+    };
+    for (std::size_t v = 0; v < p.keys.size(); ++v)
+      if (own[v] >= 0) {
+        result.keys[vbase[s] + std::size_t(own[v])] = p.keys[v];
+        result.positions[vbase[s] + std::size_t(own[v])] = p.positions[v];
+      }
+    std::uint32_t* out = result.triangles.data() + tbase[s];
+    for (std::size_t t = 0; t < p.triangles.size(); ++t) out[t] = final_index(p.triangles[t]);
+  });
   if (stats)
     for (auto& st : buf.stats) stats->add(st);
 }

@@ -122,6 +122,7 @@ int main(int argc, char** argv) {
   int probe_timeout = 2000;
   CLI::App* probe = app.add_subcommand("probe", "exit 0 when GET URL answers 200 (for container healthchecks)");
   probe->add_option("url", probe_url, "URL to check")->capture_default_str();
+  probe->footer("Example:\n  isostreamd probe http://127.0.0.1:9100/readyz --timeout-ms 500");
   probe->add_option("--timeout-ms", probe_timeout, "connect and read timeout")->capture_default_str();
 
   try {

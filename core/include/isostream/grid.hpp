@@ -53,7 +53,7 @@ struct Classes {
 
 // Classes straight from the data: known = valid and finite; below = f < iso.
 Classes classify(const Grid& grid, float iso);
-void classify(const Grid& grid, float iso, Classes& out);  // reuses out's memory
+void classify(const Grid& grid, float iso, Classes& out, int threads = 1);  // reuses out's memory
 
 // Cell index of case bits (Bourke numbering); -1 when a corner is unknown.
 int cell_case(const Grid& grid, const Classes& cls, int i, int j, int k);

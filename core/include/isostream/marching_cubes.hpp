@@ -47,7 +47,7 @@ struct ExtractBuffers {
   std::vector<Mesh> parts;
   std::vector<ExtractWorkspace> workspaces;
   std::vector<ExtractStats> stats;
-  std::vector<std::uint32_t> remap, prev_remap;
+  std::vector<std::vector<std::int64_t>> local;  // per slab: own index or ~index in the previous slab
 };
 
 // Whole grid, split into z slabs over `threads` threads and merged into `out`
