@@ -22,3 +22,6 @@ if(VTK_FOUND)
 else()
   message(STATUS "VTK not found: isostream-bench runs without the VTK baseline")
 endif()
+
+add_executable(isostream-stage-times stage_times.cpp)
+target_link_libraries(isostream-stage-times PRIVATE isostream_core)

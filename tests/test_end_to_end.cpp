@@ -5,9 +5,11 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <set>
 
+#include "isostream/client/clone_client.hpp"
 #include "isostream/mesh_io.hpp"
 #include "isostream/random.hpp"
 #include "isostream/wire.hpp"
@@ -154,6 +156,54 @@ TEST_F(EndToEnd, ADaemonRestartMakesEveryWatcherResyncToTheNewEpoch) {
   EXPECT_TRUE(same_ply(path("b.ply"), path("field.ply")));
   d2.signal(SIGTERM);
   EXPECT_EQ(d2.wait(5s), 0);
+}
+
+TEST_F(EndToEnd, RecordedFramesReplayToTheSameSurface) {
+  // Record a run against one daemon, replay the file to a fresh one: both end
+  // with the same surface as the grid the gateway saved.
+  {
+    Process d = daemon("daemon1");
+    Process gw = Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40",
+                                 "--evolve", "pulse", "--dropout", "0.05", "--box", "8", "--rate", "0", "--count",
+                                 "200", "--connect", frames, "--record", path("frames.rec"), "--save-grid",
+                                 path("final.nrrd")},
+                                path("recorder"));
+    ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
+    d.signal(SIGTERM);
+    ASSERT_EQ(d.wait(5s), 0);
+  }
+  Process d = daemon("daemon2");
+  Process w = watcher("replayed", 2.0);
+  Process gw = Process::start({test::bin("client/isostream"), "gateway", "--replay", path("frames.rec"), "--rate", "0",
+                               "--connect", frames, "--id", "replayer"},
+                              path("replayer"));
+  ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
+  EXPECT_NE(gw.read_err().find("sent 200 frames"), std::string::npos) << gw.read_err();
+  ASSERT_EQ(w.wait(30s), 0) << w.read_err();
+  offline(path("final.nrrd"), path("offline.ply"));
+  EXPECT_TRUE(same_ply(path("replayed.ply"), path("offline.ply")));
+}
+
+TEST_F(EndToEnd, DaemonSettingsComeFromFlagsThenEnvironmentThenConfigFile) {
+  std::ofstream(path("isostreamd.toml")) << "field = \"sphere\"\nn = 20\niso = 0.3\nbrick = 4\n";
+  auto iso_of = [&](const std::string& tag, std::vector<std::string> extra_env, std::vector<std::string> extra_args) {
+    std::vector<std::string> argv = {"/usr/bin/env"};
+    for (auto& e : extra_env) argv.push_back(e);
+    argv.insert(argv.end(), {test::bin("server/isostreamd"), "--config", path("isostreamd.toml"), "--frames", frames,
+                             "--publish", pub, "--snapshot", snap, "--metrics", "", "--log-level", "warn"});
+    for (auto& a : extra_args) argv.push_back(a);
+    Process d = Process::start(argv, path(tag));
+    zmq::context_t ctx;
+    client::CloneClient c(ctx, {pub, snap, 10000ms});
+    c.sync();
+    d.signal(SIGTERM);
+    EXPECT_EQ(d.wait(5s), 0);
+    EXPECT_EQ(c.grid_info().brick_size(), 4u);  // from the file in every case
+    return c.grid_info().isovalue();
+  };
+  EXPECT_FLOAT_EQ(iso_of("file", {}, {}), 0.3f);
+  EXPECT_FLOAT_EQ(iso_of("env", {"ISOSTREAM_ISO=0.2"}, {}), 0.2f);
+  EXPECT_FLOAT_EQ(iso_of("flag", {"ISOSTREAM_ISO=0.2"}, {"--iso", "0.1"}), 0.1f);
 }
 
 TEST_F(EndToEnd, GatewayFailsClearlyWhenTheDaemonIsUnreachable) {

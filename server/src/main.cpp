@@ -126,7 +126,11 @@ int main(int argc, char** argv) {
   probe->add_option("--timeout-ms", probe_timeout, "connect and read timeout")->capture_default_str();
 
   try {
-    app.parse(argc, argv);
+    // Environment before config file; flags still win (see env.hpp).
+    std::vector<std::string> args = iso::cli::args_with_env_first(app, "ISOSTREAM_", argc, argv);
+    std::vector<char*> cargs;
+    for (auto& s : args) cargs.push_back(s.data());
+    app.parse(int(cargs.size()), cargs.data());
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
   }
