@@ -29,7 +29,7 @@ build_pkgs=(
   libtinygltf-dev nlohmann-json3-dev libstb-dev
   docker-compose shellcheck
 )
-bench_pkgs=(libvtk9-dev)
+bench_pkgs=(libvtk9-dev python3-vtk9)
 
 pkgs=()
 if [ "$mode" = runtime ]; then pkgs=("${runtime_pkgs[@]}"); else pkgs=("${runtime_pkgs[@]}" "${build_pkgs[@]}"); fi
