@@ -14,22 +14,13 @@
 #include "isostream/random.hpp"
 #include "support/daemon_harness.hpp"
 #include "support/mesh_compare.hpp"
+#include "support/random_frames.hpp"
 
 namespace iso {
 namespace {
 
 using namespace std::chrono_literals;
 namespace v1 = wire::v1;
-
-Mesh full_mesh(const Grid& g, float iso, Estimator e) {
-  NormalOptions opt;
-  opt.method = e;
-  const Classes c = classify(g, iso);
-  Mesh m = extract(g, c, iso);
-  estimate_mesh_normals(g, c, iso, m, opt);
-  for (auto& n : m.normals) n = to_f(normalized(to_d(n)));
-  return m;
-}
 
 // Follows the stream until the client has applied everything published.
 void catch_up(client::CloneClient& c, test::DaemonHarness& d) {
@@ -49,27 +40,9 @@ struct Gateway {
   }
 };
 
-// Random boxes of a drifting field with 10 % dropouts; applies each to `mirror`.
 std::string random_frame(Grid& mirror, std::uint64_t seed, std::uint64_t seq) {
-  server::PointBox box;
-  for (int a = 0; a < 3; ++a) {
-    box.size[a] = 1 + int(uniform01(seed, 10 + a, seq) * 10);
-    box.lo[a] = int(uniform01(seed, 20 + a, seq) * (mirror.dims[a] - box.size[a] + 1));
-  }
-  const double shift = 0.3 * (uniform01(seed, 30, seq) - 0.5);
-  std::vector<float> v;
-  for (int k = 0; k < box.size[2]; ++k)
-    for (int j = 0; j < box.size[1]; ++j)
-      for (int i = 0; i < box.size[0]; ++i) {
-        const int x = box.lo[0] + i, y = box.lo[1] + j, z = box.lo[2] + k;
-        const std::size_t p = mirror.index(x, y, z);
-        float val = float(field_value(Field::SixPeaks, mirror.position(x, y, z) + Vec3{0, shift, 0}));
-        if (uniform01(seed, 50 + seq, p) < 0.1) val = std::numeric_limits<float>::quiet_NaN();
-        v.push_back(val);
-        mirror.valid.set(p, std::isfinite(val));
-        mirror.values[p] = std::isfinite(val) ? val : std::numeric_limits<float>::quiet_NaN();
-      }
-  return test::dense_frame("gw-" + std::to_string(seed), seq, box, v);
+  const test::RandomBox r = test::random_box(mirror, seed, seq, 10, 1, 0.3);
+  return test::dense_frame("gw-" + std::to_string(seed), seq, r.box, r.values);
 }
 
 TEST(Daemon, IncrementalEqualsFullAndLateJoinerConverges) {
@@ -88,7 +61,7 @@ TEST(Daemon, IncrementalEqualsFullAndLateJoinerConverges) {
     }
     ASSERT_TRUE(d.wait_handled(sent));
     catch_up(early, d);
-    EXPECT_TRUE(test::same_surface(early.store().merged(), full_mesh(mirror, 0, Estimator::Spline)))
+    EXPECT_TRUE(test::same_surface(early.store().merged(), test::full_mesh(mirror, 0, Estimator::Spline)))
         << "after sequence " << seed;
   }
   EXPECT_EQ(d.metrics.frames_accepted, sent);
@@ -177,7 +150,7 @@ TEST(Daemon, ControlMessageStartsANewEpochAndSubscribersResync) {
   EXPECT_GE(c.stats().resyncs, 1u);
   EXPECT_FLOAT_EQ(c.grid_info().isovalue(), 0.1f);
   EXPECT_EQ(c.grid_info().estimator(), v1::ESTIMATOR_LSN);
-  EXPECT_TRUE(test::same_surface(c.store().merged(), full_mesh(g, 0.1f, Estimator::Lsn)));
+  EXPECT_TRUE(test::same_surface(c.store().merged(), test::full_mesh(g, 0.1f, Estimator::Lsn)));
   // A bad control is refused and counted; the epoch stays.
   v1::Control bad;
   bad.set_isovalue(std::numeric_limits<float>::quiet_NaN());
@@ -210,7 +183,7 @@ TEST(Daemon, ASubscriberThatDropsUpdatesResyncsAndConverges) {
   catch_up(c, d);
   EXPECT_GE(c.stats().gaps, 1u);
   EXPECT_GE(c.stats().resyncs, 1u);
-  EXPECT_TRUE(test::same_surface(c.store().merged(), full_mesh(mirror, 0, Estimator::Spline)));
+  EXPECT_TRUE(test::same_surface(c.store().merged(), test::full_mesh(mirror, 0, Estimator::Spline)));
 }
 
 TEST(Daemon, SigtermStopsTheRealBinaryCleanlyWithinTwoSeconds) {

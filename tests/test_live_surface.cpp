@@ -10,17 +10,10 @@
 #include "isostream/server/live_surface.hpp"
 #include "isostream/wire.hpp"
 #include "support/mesh_compare.hpp"
+#include "support/random_frames.hpp"
 
 namespace iso {
 namespace {
-
-Mesh full_mesh(const Grid& g, float iso, const NormalOptions& opt) {
-  const Classes c = classify(g, iso);
-  Mesh m = extract(g, c, iso);
-  estimate_mesh_normals(g, c, iso, m, opt);
-  for (auto& n : m.normals) n = to_f(normalized(to_d(n)));
-  return m;
-}
 
 struct Mirror {
   std::map<int, Mesh> bricks;
@@ -37,31 +30,9 @@ struct Mirror {
   }
 };
 
-// Writes random boxes of a shifted field with dropouts and non-finite values.
 void random_write(server::LiveSurface& s, Grid& mirror, std::uint64_t seed, int frame) {
-  const Grid& g = s.grid();
-  server::PointBox box;
-  for (int a = 0; a < 3; ++a) {
-    box.size[a] = 1 + int(uniform01(seed, 10 + a, frame) * 12);
-    box.size[a] = std::min(box.size[a], g.dims[a]);
-    box.lo[a] = int(uniform01(seed, 20 + a, frame) * (g.dims[a] - box.size[a] + 1));
-  }
-  const double shift = 0.2 * (uniform01(seed, 30, frame) - 0.5);
-  std::vector<float> v;
-  for (int k = 0; k < box.size[2]; ++k)
-    for (int j = 0; j < box.size[1]; ++j)
-      for (int i = 0; i < box.size[0]; ++i) {
-        const int x = box.lo[0] + i, y = box.lo[1] + j, z = box.lo[2] + k;
-        const std::size_t p = g.index(x, y, z);
-        const double u = uniform01(seed, 40 + frame, p);
-        float val = float(field_value(Field::SixPeaks, g.position(x, y, z) + Vec3{shift, 0, 0}));
-        if (u < 0.1) val = std::numeric_limits<float>::quiet_NaN();
-        else if (u < 0.11) val = std::numeric_limits<float>::infinity();
-        v.push_back(val);
-        mirror.valid.set(p, std::isfinite(val));
-        mirror.values[p] = std::isfinite(val) ? val : std::numeric_limits<float>::quiet_NaN();
-      }
-  s.write(box, v);
+  const test::RandomBox r = test::random_box(mirror, seed, std::uint64_t(frame));
+  s.write(r.box, r.values);
 }
 
 TEST(LiveSurface, UnionOfBricksEqualsFullExtractionAfterRandomWrites) {
@@ -74,11 +45,11 @@ TEST(LiveSurface, UnionOfBricksEqualsFullExtractionAfterRandomWrites) {
     server::LiveSurface s(g, 0, opt, 7);
     Mirror m;
     for (auto& u : s.remesh(2)) m.apply(u);
-    ASSERT_TRUE(test::same_surface(m.merged(), full_mesh(mirror, 0, opt)));
+    ASSERT_TRUE(test::same_surface(m.merged(), test::full_mesh(mirror, 0, opt)));
     for (int round = 0; round < 6; ++round) {
       for (int f = 0; f < 5; ++f) random_write(s, mirror, 77 + std::uint64_t(e), round * 5 + f);
       for (auto& u : s.remesh(round % 2 + 1)) m.apply(u);
-      ASSERT_TRUE(test::same_surface(m.merged(), full_mesh(mirror, 0, opt))) << "round " << round;
+      ASSERT_TRUE(test::same_surface(m.merged(), test::full_mesh(mirror, 0, opt))) << "round " << round;
     }
   }
 }
