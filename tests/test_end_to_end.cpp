@@ -56,7 +56,7 @@ class EndToEnd : public ::testing::Test {
   std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
   void SetUp() override { fs::create_directories(dir); }
   void TearDown() override {
-    if (!HasFailure()) fs::remove_all(dir);
+    if (!HasFailure() && !std::getenv("ISOSTREAM_KEEP_TEST_FILES")) fs::remove_all(dir);
   }
   std::string path(const std::string& name) const { return (dir / name).string(); }
   Process daemon(const std::string& tag) {
@@ -204,6 +204,27 @@ TEST_F(EndToEnd, DaemonSettingsComeFromFlagsThenEnvironmentThenConfigFile) {
   EXPECT_FLOAT_EQ(iso_of("file", {}, {}), 0.3f);
   EXPECT_FLOAT_EQ(iso_of("env", {"ISOSTREAM_ISO=0.2"}, {}), 0.2f);
   EXPECT_FLOAT_EQ(iso_of("flag", {"ISOSTREAM_ISO=0.2"}, {"--iso", "0.1"}), 0.1f);
+}
+
+TEST_F(EndToEnd, AWatcherThatCannotKeepUpGivesUpLoudly) {
+  // Queues of 2 messages on both sides of the PUB pipe and a flood of
+  // whole-grid changes: the watcher keeps losing updates, resyncs each time,
+  // and after more than --max-resyncs within the window exits with code 3.
+  Process d = Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--brick", "4",
+                              "--tick-ms", "0", "--pub-hwm", "2", "--frames", frames, "--publish", pub, "--snapshot",
+                              snap, "--metrics", "", "--log-level", "warn"},
+                             path("daemon"));
+  Process w = Process::start({test::bin("client/isostream"), "watch", "--publish", pub, "--snapshot", snap, "--out",
+                              dir.string(), "--interval", "0", "--rcvhwm", "2", "--max-resyncs", "2",
+                              "--resync-window", "30", "--duration", "60", "--no-png", "--no-glb", "--quiet"},
+                             path("watch"));
+  Process gw = Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40",
+                               "--evolve", "pulse", "--period", "0.05", "--box", "40", "--rate", "200", "--duration",
+                               "30", "--connect", frames},
+                              path("gw"));
+  EXPECT_EQ(w.wait(40s), 3) << w.read_err();
+  EXPECT_NE(w.read_err().find("cannot keep up"), std::string::npos) << w.read_err();
+  EXPECT_GE(test::json_field(w.read_out(), "resyncs"), 3);
 }
 
 TEST_F(EndToEnd, GatewayFailsClearlyWhenTheDaemonIsUnreachable) {

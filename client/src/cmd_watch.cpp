@@ -144,6 +144,7 @@ void add_watch(CLI::App& app) {
   cmd->add_option("--elevation", a->render.camera.elevation_deg, "camera elevation (degrees)")->capture_default_str();
   cmd->add_option("--zoom", a->render.camera.zoom, "camera zoom")->capture_default_str();
   cmd->add_option("--snapshot-timeout-ms", a->clone.snapshot_timeout, "wait this long for a snapshot");
+  cmd->add_option("--rcvhwm", a->clone.rcvhwm, "SUB receive queue, messages")->capture_default_str()->check(CLI::Range(1, 100000000));
   cmd->add_flag("--quiet", a->quiet, "no status line");
   env_from_option_names(*cmd, "ISOSTREAM_WATCH_");
   cmd->callback([a] {
