@@ -372,8 +372,11 @@ int run_memory(int n) {
               (double(s.grid().values.size()) * 4 + 3.0 * double(s.grid().size()) / 8) / samples);
   std::printf("  peak RSS: %.1f MiB (process start %.1f MiB, after sampling %.1f MiB)\n", double(after) / 1024,
               double(before) / 1024, double(grid_kb) / 1024);
-  std::printf("  mesh: %.1f bytes per vertex held (peak RSS growth during remesh / vertices)\n",
-              double(after - grid_kb) * 1024 / double(std::max<std::size_t>(1, s.total_vertices())));
+  std::size_t held = 0;
+  for (const auto& b : s.snapshot()) held += b.payload->size() + sizeof(std::string) + 64;  // message + bookkeeping
+  const double verts = double(std::max<std::size_t>(1, s.total_vertices()));
+  std::printf("  mesh: %.1f bytes per vertex held between remeshes (serialized brick messages), %.1f at the peak of a full remesh\n",
+              double(held) / verts, double(after - grid_kb) * 1024 / verts);
   return 0;
 }
 

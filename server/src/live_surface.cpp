@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
+#include <utility>
 
 #include "isostream/parallel.hpp"
 #include "isostream/wire.hpp"
@@ -74,16 +75,44 @@ void LiveSurface::reset_surface(float iso, const NormalOptions& options) {
   options_ = options;
   classes_ = classify(grid_, iso_);
   for (std::size_t b = 0; b < bricks_.size(); ++b) {
-    bricks_[b].geometry.clear();  // forces every non-empty brick to be reported
+    bricks_[b].force = true;  // every non-empty brick is reported once more
     mark_brick(int(b));
   }
 }
+
+namespace {
+// 64-bit mix of the encoded arrays; a match is confirmed byte for byte
+// against the stored message before a brick counts as unchanged.
+std::uint64_t hash_arrays(const wire::v1::BrickMesh& m) {
+  std::uint64_t h = 0x9E3779B97F4A7C15ull;
+  for (const std::string* f : {&m.positions_f32le(), &m.normals_f32le(), &m.indices_u32le(), &m.keys_u64le()}) {
+    std::size_t i = 0;
+    for (; i + 8 <= f->size(); i += 8) {
+      std::uint64_t w;
+      std::memcpy(&w, f->data() + i, 8);
+      h = (h ^ w) * 0xBF58476D1CE4E5B9ull;
+      h ^= h >> 31;
+    }
+    for (; i < f->size(); ++i) h = (h ^ std::uint8_t((*f)[i])) * 0x94D049BB133111EBull;
+    h ^= f->size();
+  }
+  return h;
+}
+
+bool same_arrays(const std::string& payload, const wire::v1::BrickMesh& m) {
+  wire::v1::BrickMesh old;
+  if (!old.ParseFromString(payload)) return false;
+  return old.positions_f32le() == m.positions_f32le() && old.normals_f32le() == m.normals_f32le() &&
+         old.indices_u32le() == m.indices_u32le() && old.keys_u64le() == m.keys_u64le();
+}
+}  // namespace
 
 std::vector<BrickUpdate> LiveSurface::remesh(int threads) {
   std::sort(dirty_list_.begin(), dirty_list_.end());
   const std::size_t n = dirty_list_.size();
   struct Result {
-    std::string geometry;
+    wire::v1::BrickMesh msg;
+    std::uint64_t hash = 0;
     std::size_t vertices = 0, triangles = 0;
   };
   std::vector<Result> results(n);
@@ -100,12 +129,11 @@ std::vector<BrickUpdate> LiveSurface::remesh(int threads) {
     m.normals.resize(m.keys.size());
     estimate_normals(grid_, classes_, iso_, m.keys, m.normals, options_);
     if (m.triangles.empty()) return;
-    wire::v1::BrickMesh msg;
-    wire::encode_brick(m, msg);
     Result& r = results[d];
+    wire::encode_brick(m, r.msg);
+    r.hash = hash_arrays(r.msg);
     r.vertices = m.vertex_count();
     r.triangles = m.triangle_count();
-    r.geometry = msg.positions_f32le() + msg.normals_f32le() + msg.indices_u32le() + msg.keys_u64le();
   });
 
   std::vector<BrickUpdate> updates;
@@ -116,30 +144,21 @@ std::vector<BrickUpdate> LiveSurface::remesh(int threads) {
     Result& r = results[d];
     const bool was_empty = brick.payload == nullptr;
     const bool now_empty = r.triangles == 0;
+    const bool forced = std::exchange(brick.force, false);
     if (now_empty && was_empty) continue;
-    if (!now_empty && !was_empty && r.geometry == brick.geometry) continue;
+    if (!now_empty && !was_empty && !forced && r.hash == brick.hash && same_arrays(*brick.payload, r.msg)) continue;
     const Index3 bc = brick_coords(b);
     BrickUpdate u;
     u.brick = b;
     u.coords = bc;
     u.version = ++brick.version;
     u.removed = now_empty;
-    wire::v1::BrickMesh msg;
+    wire::v1::BrickMesh& msg = r.msg;  // the encoded arrays, if any
     msg.set_bx(bc[0]);
     msg.set_by(bc[1]);
     msg.set_bz(bc[2]);
     msg.set_version(u.version);
-    if (now_empty) {
-      msg.set_removed(true);
-    } else {
-      // Rebuild the message from the stored arrays (cheaper than re-extracting).
-      const std::size_t v = r.vertices, t = r.triangles;
-      std::size_t off = 0;
-      msg.set_positions_f32le(r.geometry.substr(off, v * 12)); off += v * 12;
-      msg.set_normals_f32le(r.geometry.substr(off, v * 12)); off += v * 12;
-      msg.set_indices_u32le(r.geometry.substr(off, t * 12)); off += t * 12;
-      msg.set_keys_u64le(r.geometry.substr(off, v * 8));
-    }
+    if (now_empty) msg.set_removed(true);
     u.payload = std::make_shared<const std::string>(msg.SerializeAsString());
     u.vertices = r.vertices;
     u.triangles = r.triangles;
@@ -148,7 +167,7 @@ std::vector<BrickUpdate> LiveSurface::remesh(int threads) {
     triangles_ += r.triangles - brick.triangles;
     brick.vertices = r.vertices;
     brick.triangles = r.triangles;
-    brick.geometry = std::move(r.geometry);
+    brick.hash = r.hash;
     brick.payload = now_empty ? nullptr : u.payload;
     updates.push_back(std::move(u));
   }

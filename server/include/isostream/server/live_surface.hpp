@@ -72,8 +72,9 @@ class LiveSurface {
  private:
   struct Brick {
     std::uint64_t version = 0;
-    std::string geometry;  // encoded arrays, to tell a real change from a no-op
-    std::shared_ptr<const std::string> payload;  // null when empty
+    std::uint64_t hash = 0;  // of the encoded arrays; a match is confirmed against payload
+    bool force = false;      // report on the next remesh even if unchanged (new surface definition)
+    std::shared_ptr<const std::string> payload;  // serialized BrickMesh, null when empty
     std::size_t vertices = 0, triangles = 0;
   };
   void mark_point(int x, int y, int z);
