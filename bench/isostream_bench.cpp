@@ -302,7 +302,9 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
       const std::uint64_t before = metrics.publish_seq;
       const auto sent = Clock::now();
       wire::send3(push, wire::frame_topic("lat"), wire::make_header(wire::v1::KIND_FRAME, 0, 0), p);
-      while (seen_seq.load() <= before && Clock::now() - sent < std::chrono::seconds(1)) std::this_thread::yield();
+      // Sleep-poll rather than spin: a spinning measurer would take a core from the daemon.
+      while (seen_seq.load() <= before && Clock::now() - sent < std::chrono::seconds(1))
+        std::this_thread::sleep_for(std::chrono::microseconds(20));
       lat.push_back(std::chrono::duration<double, std::milli>(Clock::now() - sent).count());
       bytes += p.size();
     }
