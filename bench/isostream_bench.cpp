@@ -30,6 +30,7 @@
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
+#include "isostream/parallel.hpp"
 #include "isostream/server/daemon.hpp"
 #include "isostream/sparse.hpp"
 #include "isostream/wire.hpp"
@@ -355,6 +356,61 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
   return r;
 }
 
+// Per-stage timing at o.threads (warm buffers, min of 5) plus two machine
+// probes — a latency-bound compute loop and a strided memory read — that show
+// how far two threads can speed up each kind of work on this machine.
+void run_stages(const Options& o) {
+  using ms = std::chrono::duration<double, std::milli>;
+  const Grid g = sample_field(Field::MarschnerLobb, o.quick ? 128 : 256);
+  Classes c;
+  Mesh m;
+  ExtractBuffers b;
+  double best[4] = {1e9, 1e9, 1e9, 1e9};
+  for (int r = 0; r < 5; ++r) {
+    const auto t0 = Clock::now();
+    classify(g, 0, c, o.threads);
+    const auto t1 = Clock::now();
+    extract(g, c, 0, o.threads, m, b);
+    const auto t2 = Clock::now();
+    estimate_mesh_normals(g, c, 0, m, NormalOptions{}, o.threads);
+    const auto t3 = Clock::now();
+    NormalOptions central;
+    central.method = Estimator::Central;
+    estimate_mesh_normals(g, c, 0, m, central, o.threads);
+    const auto t4 = Clock::now();
+    best[0] = std::min(best[0], ms(t1 - t0).count());
+    best[1] = std::min(best[1], ms(t2 - t1).count());
+    best[2] = std::min(best[2], ms(t3 - t2).count());
+    best[3] = std::min(best[3], ms(t4 - t3).count());
+  }
+  std::printf("stages (threads=%d, %d^3 Marschner-Lobb, warm, min of 5): classify %.1f ms, extract %.1f ms, "
+              "spline normals %.1f ms, central normals %.1f ms\n",
+              o.threads, g.dims[0], best[0], best[1], best[2], best[3]);
+  double compute = 1e9, memory = 1e9;
+  std::vector<float> big(std::size_t(1) << 26, 1.0f);
+  for (int r = 0; r < 5; ++r) {
+    std::atomic<double> sink{0};
+    auto t0 = Clock::now();
+    parallel_for(64, o.threads, [&](std::size_t i, int) {
+      double a = 0;
+      for (int k = 0; k < 500000; ++k) a += std::sqrt(double(k) + double(i));
+      sink = sink + a;
+    });
+    compute = std::min(compute, ms(Clock::now() - t0).count());
+    t0 = Clock::now();
+    parallel_for(256, o.threads, [&](std::size_t ch, int) {
+      double a = 0;
+      const std::size_t n = big.size() / 256;
+      for (std::size_t i = ch * n; i < (ch + 1) * n; i += 16) a += big[i];
+      sink = sink + a;
+    });
+    memory = std::min(memory, ms(Clock::now() - t0).count());
+    benchmark::DoNotOptimize(sink.load());
+  }
+  std::printf("machine probes (threads=%d): compute loop %.1f ms, strided read of 256 MiB %.1f ms\n", o.threads,
+              compute, memory);
+}
+
 long peak_rss_kb() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
@@ -398,7 +454,7 @@ int main(int argc, char** argv) {
       for (std::string s; std::getline(ss, s, ',');) o.sections.insert(s);
     } else if (a == "--memory" && i + 1 < argc) o.memory_n = std::stoi(argv[++i]);
     else if (a == "--help" || a == "-h") {
-      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e] [--memory N]\n"
+      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages] [--memory N]\n"
                   "  [Google Benchmark flags, e.g. --benchmark_filter=REGEX]\n"
                   "Example: isostream-bench --threads 2 --sections extract\n");
       return 0;
@@ -446,6 +502,7 @@ int main(int argc, char** argv) {
         std::printf("incremental/%-8s %8.3f ms  = 1/%.0f of a full extraction (%.2f ms)\n", k, it->second,
                     m.at("incremental/full") / it->second, m.at("incremental/full"));
     }
+  if (o.sections.count("stages")) run_stages(o);
   if (o.sections.count("e2e")) {
     const int n = o.quick ? 128 : 256;
     for (int gw : {1, 4}) {
