@@ -216,7 +216,8 @@ TEST_F(EndToEnd, AWatcherThatCannotKeepUpGivesUpLoudly) {
                              path("daemon"));
   Process w = Process::start({test::bin("client/isostream"), "watch", "--publish", pub, "--snapshot", snap, "--out",
                               dir.string(), "--interval", "0", "--rcvhwm", "2", "--max-resyncs", "2",
-                              "--resync-window", "30", "--duration", "60", "--no-png", "--no-glb", "--quiet"},
+                              "--resync-window", "30", "--duration", "60", "--no-png", "--no-glb", "--quiet",
+                              "--snapshot-timeout-ms", "20000"},
                              path("watch"));
   Process gw = Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40",
                                "--evolve", "pulse", "--period", "0.05", "--box", "40", "--rate", "200", "--duration",

@@ -47,7 +47,9 @@ void Daemon::bind() {
   pull_.set(zmq::sockopt::maxmsgsize, std::int64_t(cfg_.max_frame_bytes) * 2 + 4096);
   pull_.set(zmq::sockopt::rcvhwm, 10000);
   pub_.set(zmq::sockopt::sndhwm, cfg_.pub_hwm);
-  router_.set(zmq::sockopt::sndhwm, cfg_.pub_hwm);
+  // Snapshots stream through the ROUTER with their own generous queue: a tiny
+  // PUB queue (which only makes a slow subscriber resync) must not starve them.
+  router_.set(zmq::sockopt::sndhwm, 100000);
   router_.set(zmq::sockopt::router_mandatory, 1);
   router_.set(zmq::sockopt::maxmsgsize, std::int64_t(1) << 20);
   pull_.bind(cfg_.frames_endpoint);
