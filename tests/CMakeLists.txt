@@ -15,6 +15,7 @@ set(ISOSTREAM_TEST_LIBS isostream_core)
 isostream_test(test_mc_table test_mc_table.cpp)
 isostream_test(test_extract test_extract.cpp)
 isostream_test(test_normals test_normals.cpp)
+isostream_test(test_render test_render.cpp)
 isostream_test(test_volume_io test_volume_io.cpp)
 target_link_libraries(test_volume_io PRIVATE ZLIB::ZLIB)
 

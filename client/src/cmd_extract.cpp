@@ -27,10 +27,6 @@ struct ExtractArgs {
   int threads = hardware_threads();
 };
 
-bool ends_with(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
 void run(const ExtractArgs& a) {
   const auto t0 = std::chrono::steady_clock::now();
   Grid grid = load_source(a.source);
@@ -49,7 +45,7 @@ void run(const ExtractArgs& a) {
   finish_estimator_options(opt, a.normals);
   NormalStats ns;
   estimate_mesh_normals(grid, cls, a.iso, mesh, opt, a.threads, &ns);
-  if (ends_with(a.out, ".glb")) write_glb(mesh, a.out);
+  if (a.out.ends_with(".glb")) write_glb(mesh, a.out);
   else write_ply(mesh, a.out);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::cerr << "grid " << grid.dims[0] << "x" << grid.dims[1] << "x" << grid.dims[2] << " iso " << a.iso

@@ -28,7 +28,6 @@ CellBox clamp_cells(const Grid& grid, CellBox box) {
 void ExtractStats::add(const ExtractStats& o) {
   active_cells += o.active_cells;
   hole_cells += o.hole_cells;
-  for (int i = 0; i < kRotationClasses; ++i) class_cells[i] += o.class_cells[i];
 }
 
 namespace {
@@ -127,7 +126,6 @@ void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, M
         if (cs == 0 || cs == 255) continue;
         const McCase& mc = table.cases[std::size_t(cs)];
         ++local.active_cells;
-        ++local.class_cells[mc.rotation_class];
         const int gi = box.lo[0] + i, gj = box.lo[1] + j;
         const int entry[5] = {j * cx + i, j * cx + i, j * px + i, j * px + i, j * px + i};
         for (int t = 0; t < 3 * mc.ntri; ++t) {

@@ -26,7 +26,6 @@ CellBox clamp_cells(const Grid& grid, CellBox box);
 struct ExtractStats {
   std::size_t active_cells = 0;  // cells with triangles
   std::size_t hole_cells = 0;    // unknown corner while the known corners disagree
-  std::array<std::size_t, kRotationClasses> class_cells{};
   void add(const ExtractStats& o);
 };
 
