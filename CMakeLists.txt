@@ -25,6 +25,8 @@ find_package(ZLIB REQUIRED)
 find_package(PNG REQUIRED)
 
 add_subdirectory(core)
+add_subdirectory(io)
+add_subdirectory(cli)
 add_subdirectory(eval)
 add_subdirectory(proto)
 add_subdirectory(server)

@@ -33,7 +33,8 @@
 #include "isostream/parallel.hpp"
 #include "isostream/server/daemon.hpp"
 #include "isostream/sparse.hpp"
-#include "isostream/wire.hpp"
+#include "isostream/proto/codec.hpp"
+#include "isostream/proto/transport.hpp"
 #include "vtk_baseline.hpp"
 
 namespace {
@@ -192,11 +193,11 @@ void register_incremental(const Options& o) {
       for (auto _ : st) {
         st.PauseTiming();
         const float shift = (flip++ % 2) ? 0.02f : -0.02f;
-        std::vector<std::pair<server::PointBox, std::vector<float>>> writes;
+        std::vector<std::pair<PointBox, std::vector<float>>> writes;
         for (int i = 0; i < count && i < int(active.size()); ++i) {
           const int b = active[std::size_t(i)];
           const Index3 bc{b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1])};
-          server::PointBox box{{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2}, {12, 12, 12}};
+          PointBox box{{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2}, {12, 12, 12}};
           for (int a = 0; a < 3; ++a) box.size[a] = std::max(0, std::min(12, base->dims[a] - box.lo[a]));
           std::vector<float> v;
           for (int z = 0; z < box.size[2]; ++z)
@@ -231,19 +232,19 @@ struct E2E {
   std::size_t frames = 0;
 };
 
-std::string frame_payload(const Grid& g, const std::string& gw, std::uint64_t seq, Index3 lo, int edge, float shift) {
-  wire::v1::SensorFrame f;
-  f.set_gateway_id(gw);
-  f.set_frame_seq(seq);
-  auto* b = f.mutable_box();
-  b->set_x0(std::uint32_t(lo[0])); b->set_y0(std::uint32_t(lo[1])); b->set_z0(std::uint32_t(lo[2]));
-  b->set_nx(std::uint32_t(edge)); b->set_ny(std::uint32_t(edge)); b->set_nz(std::uint32_t(edge));
-  std::vector<float> v;
+proto::SensorFrame frame_of(const Grid& g, const std::string& gw, std::uint64_t seq, Index3 lo, int edge, float shift) {
+  proto::SensorFrame f;
+  f.gateway_id = gw;
+  f.frame_seq = seq;
+  f.box = {lo, {edge, edge, edge}};
   for (int z = 0; z < edge; ++z)
     for (int y = 0; y < edge; ++y)
-      for (int x = 0; x < edge; ++x) v.push_back(g.values[g.index(lo[0] + x, lo[1] + y, lo[2] + z)] + shift);
-  f.mutable_dense()->set_values_f32le(std::string(reinterpret_cast<const char*>(v.data()), v.size() * 4));
-  return f.SerializeAsString();
+      for (int x = 0; x < edge; ++x) f.samples.push_back(g.values[g.index(lo[0] + x, lo[1] + y, lo[2] + z)] + shift);
+  return f;
+}
+
+std::string frame_payload(const Grid& g, const std::string& gw, std::uint64_t seq, Index3 lo, int edge, float shift) {
+  return proto::encode_frame(frame_of(g, gw, seq, lo, edge, shift));
 }
 
 E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
@@ -252,7 +253,7 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
   // Bricks the surface passes through: frames move the surface inside them.
   std::vector<Index3> busy;
   for (const auto& b : surface.remesh(o.threads))
-    if (b.triangles > 200) busy.push_back(b.coords);
+    if (b.mesh.triangle_count() > 200) busy.push_back(b.coords);
   server::Metrics metrics;
   server::DaemonConfig cfg;
   cfg.frames_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base);
@@ -302,7 +303,7 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
       const std::string p = frame_payload(g, "lat", std::uint64_t(i + 1), lo, 12, (i % 2) ? 0.02f : -0.02f);
       const std::uint64_t before = metrics.publish_seq;
       const auto sent = Clock::now();
-      wire::send3(push, wire::frame_topic("lat"), wire::make_header(wire::v1::KIND_FRAME, 0, 0), p);
+      proto::send(push, proto::frame_topic("lat"), proto::make_header(proto::Kind::Frame, 0, 0), p);
       // Sleep-poll rather than spin: a spinning measurer would take a core from the daemon.
       while (seen_seq.load() <= before && Clock::now() - sent < std::chrono::seconds(1))
         std::this_thread::sleep_for(std::chrono::microseconds(20));
@@ -321,15 +322,14 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
         push.set(zmq::sockopt::sndhwm, 100000);
         push.connect(cfg.frames_endpoint);
         const std::string name = "gw" + std::to_string(k);
-        std::vector<std::string> payloads;
+        std::vector<proto::SensorFrame> frames;
         for (int v = 0; v < 2; ++v)
-          payloads.push_back(frame_payload(g, name, 0, interior(std::size_t(k)), 12, v ? 0.02f : -0.02f));
+          frames.push_back(frame_of(g, name, 0, interior(std::size_t(k)), 12, v ? 0.02f : -0.02f));
         for (int i = 0; i < per; ++i) {
-          wire::v1::SensorFrame f;
-          f.ParseFromString(payloads[std::size_t(i % 2)]);
-          f.set_frame_seq(std::uint64_t(i + 1));
-          const std::string p = f.SerializeAsString();
-          wire::send3(push, wire::frame_topic(name), wire::make_header(wire::v1::KIND_FRAME, 0, 0), p);
+          proto::SensorFrame& f = frames[std::size_t(i % 2)];
+          f.frame_seq = std::uint64_t(i + 1);
+          const std::string p = proto::encode_frame(f);
+          proto::send(push, proto::frame_topic(name), proto::make_header(proto::Kind::Frame, 0, 0), p);
           total_bytes += p.size();
         }
       });
@@ -422,7 +422,8 @@ int run_memory(int n) {
   Grid g = sample_field(Field::Sphere, n);
   const long grid_kb = peak_rss_kb();
   server::LiveSurface s(std::move(g), 0, NormalOptions{}, 16);
-  s.remesh(2);
+  server::BrickCache cache;
+  for (auto& b : s.remesh(2)) cache.apply(std::move(b));
   const long after = peak_rss_kb();
   const double samples = double(n) * n * n;
   std::printf("memory n=%d: samples %.0f, surface vertices %zu (per-brick), bricks %zu\n", n, samples, s.total_vertices(), s.nonempty_bricks());
@@ -430,8 +431,7 @@ int run_memory(int n) {
               (double(s.grid().values.size()) * 4 + 3.0 * double(s.grid().size()) / 8) / samples);
   std::printf("  peak RSS: %.1f MiB (process start %.1f MiB, after sampling %.1f MiB)\n", double(after) / 1024,
               double(before) / 1024, double(grid_kb) / 1024);
-  std::size_t held = 0;
-  for (const auto& b : s.snapshot()) held += b.payload->size() + sizeof(std::string) + 64;  // message + bookkeeping
+  const std::size_t held = cache.payload_bytes() + cache.size() * (sizeof(server::BrickCache::Entry) + 64);  // messages + bookkeeping
   const double verts = double(std::max<std::size_t>(1, s.total_vertices()));
   std::printf("  mesh: %.1f bytes per vertex held between remeshes (serialized brick messages), %.1f at the peak of a full remesh\n",
               double(held) / verts, double(after - grid_kb) * 1024 / verts);

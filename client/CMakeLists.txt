@@ -4,15 +4,17 @@ add_library(isostream_client
   lib/mesh_store.cpp
   lib/clone_client.cpp
   lib/gateway.cpp
+  lib/recording.cpp
 )
 target_include_directories(isostream_client PUBLIC include)
-target_link_libraries(isostream_client PUBLIC isostream_wire)
+target_link_libraries(isostream_client PUBLIC isostream_proto isostream_io)
 
 add_executable(isostream
   src/main.cpp
   src/cmd_extract.cpp
   src/cmd_gateway.cpp
   src/cmd_watch.cpp
+  src/cmd_control.cpp
   src/cmd_eval.cpp
 )
-target_link_libraries(isostream PRIVATE isostream_client isostream_eval)
+target_link_libraries(isostream PRIVATE isostream_client isostream_eval isostream_cli)

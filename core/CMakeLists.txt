@@ -1,6 +1,6 @@
-# core/: grid, Marching Cubes, orientation estimators, fields, volume and mesh
-# I/O, software renderer. No networking.
-find_package(TinyGLTF REQUIRED)
+# core/: algorithms only: grid, Marching Cubes and its table, orientation
+# estimators, sparse conversion and fault models, analytic fields. No I/O,
+# no networking, no third-party library.
 add_library(isostream_core
   src/grid.cpp
   src/mesh.cpp
@@ -9,9 +9,6 @@ add_library(isostream_core
   src/normals.cpp
   src/sparse.cpp
   src/fields.cpp
-  src/volume_io.cpp
-  src/mesh_io.cpp
-  src/render.cpp
 )
 target_include_directories(isostream_core PUBLIC include)
-target_link_libraries(isostream_core PUBLIC Threads::Threads PRIVATE ZLIB::ZLIB PNG::PNG TinyGLTF::TinyGLTF)
+target_link_libraries(isostream_core PUBLIC Threads::Threads)

@@ -7,4 +7,4 @@ add_library(isostream_eval
   src/run_all.cpp
 )
 target_include_directories(isostream_eval PUBLIC include)
-target_link_libraries(isostream_eval PUBLIC isostream_core)
+target_link_libraries(isostream_eval PUBLIC isostream_core isostream_io)

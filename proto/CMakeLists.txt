@@ -1,11 +1,18 @@
-# proto/: the wire schema, generated with Debian's protoc at build time, and
-# the small helpers every socket user shares (topics, framing, brick codec).
+# proto/: the wire schema, generated with Debian's protoc at build time, the
+# codec between it and plain C++ types (messages.hpp), and the ZeroMQ
+# framing. The only target that knows protobuf: the generated header is a
+# private include, so nothing built on isostream_proto can reach it.
 find_package(Protobuf REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 protobuf_generate_cpp(PROTO_SRCS PROTO_HDRS isostream.proto)
-add_library(isostream_wire ${PROTO_SRCS} wire.cpp)
-target_include_directories(isostream_wire PUBLIC ${CMAKE_CURRENT_BINARY_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(isostream_wire PUBLIC protobuf::libprotobuf PkgConfig::ZMQ isostream_core)
+add_library(isostream_proto ${PROTO_SRCS} src/codec.cpp src/transport.cpp)
+target_include_directories(isostream_proto PUBLIC include PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
+target_link_libraries(isostream_proto PUBLIC PkgConfig::ZMQ isostream_core PRIVATE protobuf::libprotobuf)
 # Generated code is not ours to lint.
 set_source_files_properties(${PROTO_SRCS} PROPERTIES COMPILE_OPTIONS "-Wno-pedantic;-Wno-unused-parameter")
+# Tests that forge malformed messages field by field need the generated
+# types; they, and only they, link this.
+add_library(isostream_proto_schema INTERFACE)
+target_include_directories(isostream_proto_schema INTERFACE ${CMAKE_CURRENT_BINARY_DIR})
+target_link_libraries(isostream_proto_schema INTERFACE isostream_proto protobuf::libprotobuf)

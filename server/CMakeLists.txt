@@ -5,13 +5,16 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_library(isostream_server
   src/live_surface.cpp
+  src/brick_cache.cpp
   src/frame_decoder.cpp
+  src/frame_sequencer.cpp
+  src/publish_pacer.cpp
   src/metrics.cpp
   src/logging.cpp
   src/http.cpp
   src/daemon.cpp
 )
 target_include_directories(isostream_server PUBLIC include)
-target_link_libraries(isostream_server PUBLIC isostream_wire spdlog::spdlog Threads::Threads PRIVATE PkgConfig::HTTPLIB)
+target_link_libraries(isostream_server PUBLIC isostream_proto spdlog::spdlog Threads::Threads PRIVATE PkgConfig::HTTPLIB)
 add_executable(isostreamd src/main.cpp)
-target_link_libraries(isostreamd PRIVATE isostream_server)
+target_link_libraries(isostreamd PRIVATE isostream_server isostream_cli)

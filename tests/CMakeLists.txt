@@ -13,16 +13,26 @@ endfunction()
 
 set(ISOSTREAM_TEST_LIBS isostream_core)
 isostream_test(test_mc_table test_mc_table.cpp)
-isostream_test(test_extract test_extract.cpp)
 isostream_test(test_normals test_normals.cpp)
+
+set(ISOSTREAM_TEST_LIBS isostream_io)
+isostream_test(test_extract test_extract.cpp)
 isostream_test(test_render test_render.cpp)
 isostream_test(test_volume_io test_volume_io.cpp)
+isostream_test(test_mesh_io test_mesh_io.cpp)
+find_package(TinyGLTF REQUIRED)
+target_link_libraries(test_mesh_io PRIVATE TinyGLTF::TinyGLTF)
 target_link_libraries(test_volume_io PRIVATE ZLIB::ZLIB)
+
+set(ISOSTREAM_TEST_LIBS isostream_proto_schema)
+isostream_test(test_codec test_codec.cpp)
 
 set(ISOSTREAM_TEST_LIBS isostream_server)
 isostream_test(test_live_surface test_live_surface.cpp)
+isostream_test(test_frame_path test_frame_path.cpp)
 
-set(ISOSTREAM_TEST_LIBS isostream_server isostream_client)
+set(ISOSTREAM_TEST_LIBS isostream_server isostream_client isostream_proto_schema)
+isostream_test(test_mesh_store test_mesh_store.cpp)
 isostream_test(test_daemon test_daemon.cpp)
 add_dependencies(test_daemon isostreamd)
 isostream_test(test_end_to_end test_end_to_end.cpp)

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <limits>
 
+#include "isostream.pb.h"
 #include "isostream/client/clone_client.hpp"
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
@@ -20,7 +21,8 @@ namespace iso {
 namespace {
 
 using namespace std::chrono_literals;
-namespace v1 = wire::v1;
+namespace v1 = ::isostream::v1;  // forging malformed messages field by field
+using proto::Kind;
 
 // Follows the stream until the client has applied everything published.
 void catch_up(client::CloneClient& c, test::DaemonHarness& d) {
@@ -77,10 +79,10 @@ TEST(Daemon, EachBadInputKindIsRejectedAndCountedWhileValidTrafficContinues) {
   Grid g = sample_field(Field::Sphere, 24);
   test::DaemonHarness d(g, 0, NormalOptions{}, 8);
   Gateway gw(d.ctx, d.cfg.frames_endpoint);
-  const server::PointBox box{{4, 4, 4}, {3, 3, 3}};
+  const PointBox box{{4, 4, 4}, {3, 3, 3}};
   const std::vector<float> ones(27, 1.0f);
   const std::string good = test::dense_frame("good", 1, box, ones);
-  const std::string hdr = wire::make_header(v1::KIND_FRAME, 0, 0).SerializeAsString();
+  const std::string hdr = proto::encode_header(proto::make_header(Kind::Frame, 0, 0));
   auto raw = [&](std::vector<std::string> parts) {
     for (std::size_t i = 0; i < parts.size(); ++i)
       gw.push.send(zmq::buffer(parts[i]), i + 1 < parts.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
@@ -89,10 +91,10 @@ TEST(Daemon, EachBadInputKindIsRejectedAndCountedWhileValidTrafficContinues) {
   raw({"F/x", hdr});                                                   ++n;  // frames
   raw({"F/x", hdr, good, "extra"});                                   ++n;  // frames
   raw({"F/x", std::string("\xff\xff\xff", 3), good});                 ++n;  // header
-  v1::Header h2 = wire::make_header(v1::KIND_FRAME, 0, 0);
-  h2.set_schema(2);
-  raw({"F/x", h2.SerializeAsString(), good});                         ++n;  // schema
-  raw({"F/x", wire::make_header(v1::KIND_BRICK, 0, 0).SerializeAsString(), good});  ++n;  // kind
+  proto::Header h2 = proto::make_header(Kind::Frame, 0, 0);
+  h2.schema = 2;
+  raw({"F/x", proto::encode_header(h2), good});                       ++n;  // schema
+  raw({"F/x", proto::encode_header(proto::make_header(Kind::Brick, 0, 0)), good});  ++n;  // kind
   raw({"F/x", hdr, std::string("\x0a\xff\x01", 3)});                   ++n;  // payload
   raw({"F/x", hdr, test::dense_frame("bad", 1, {{22, 4, 4}, {3, 3, 3}}, ones)});  ++n;  // box
   raw({"F/x", hdr, test::dense_frame("bad", 2, box, std::vector<float>(26, 1.0f))});  ++n;  // count
@@ -106,10 +108,14 @@ TEST(Daemon, EachBadInputKindIsRejectedAndCountedWhileValidTrafficContinues) {
   sp.mutable_sparse()->add_value(1);
   raw({"F/x", hdr, sp.SerializeAsString()});                           ++n;  // index
   raw({"F/x", hdr, std::string(std::size_t(2) << 20, 'x')});           ++n;  // oversize (limit 1 MiB)
-  raw({"F/x", hdr, good});                                             ++n;  // accepted
-  raw({"F/x", hdr, good});                                             ++n;  // duplicate
-  raw({"F/x", hdr, test::dense_frame("good", 5, box, ones)});          ++n;  // accepted, 3 lost
-  raw({"F/x", hdr, test::dense_frame("good", 4, box, ones)});          ++n;  // stale
+  raw({"F/x", hdr, good});                                             ++n;  // topic: not F/good
+  raw({"F/good", hdr, test::dense_frame("good", 0, box, ones)});       ++n;  // seq: counts from 1
+  raw({"F/" + std::string(65, 'g'), hdr, test::dense_frame(std::string(65, 'g'), 1, box, ones)});  ++n;  // identity
+  raw({"F/good", hdr, good});                                          ++n;  // accepted
+  raw({"F/good", hdr, good});                                          ++n;  // duplicate
+  raw({"F/good", hdr, test::dense_frame("good", 5, box, ones)});       ++n;  // accepted, 3 lost
+  raw({"F/good", hdr, test::dense_frame("good", 4, box, ones)});       ++n;  // stale
+  raw({"F/good", hdr, test::dense_frame("good", 5 + 2'000'000, box, ones)});  ++n;  // seq_jump
   ASSERT_TRUE(d.wait_handled(n));
   using server::Reject;
   EXPECT_EQ(d.rejected(Reject::Frames), 2u);
@@ -123,6 +129,10 @@ TEST(Daemon, EachBadInputKindIsRejectedAndCountedWhileValidTrafficContinues) {
   EXPECT_EQ(d.rejected(Reject::Oversize), 1u);
   EXPECT_EQ(d.rejected(Reject::Duplicate), 1u);
   EXPECT_EQ(d.rejected(Reject::Stale), 1u);
+  EXPECT_EQ(d.rejected(Reject::Topic), 1u);
+  EXPECT_EQ(d.rejected(Reject::Seq), 1u);
+  EXPECT_EQ(d.rejected(Reject::Identity), 1u);
+  EXPECT_EQ(d.rejected(Reject::SeqJump), 1u);
   EXPECT_EQ(d.metrics.frames_accepted, 2u);
   EXPECT_EQ(d.metrics.lost_frames, 3u);
   // The accepted frames really changed the surface (samples set outside the sphere).
@@ -137,27 +147,64 @@ TEST(Daemon, ControlMessageStartsANewEpochAndSubscribersResync) {
   client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
   c.sync();
   const std::uint64_t first_epoch = c.epoch();
-  v1::Control ctl;
-  ctl.set_isovalue(0.1f);
-  ctl.set_estimator(v1::ESTIMATOR_LSN);
+  proto::Control ctl;
+  ctl.isovalue = 0.1f;
+  ctl.estimator = Estimator::Lsn;
   const auto reply = client::send_control(d.ctx, d.cfg.snapshot_endpoint, ctl, 5s);
-  ASSERT_TRUE(reply.ok()) << reply.error();
-  EXPECT_NE(reply.epoch(), first_epoch);
+  ASSERT_TRUE(reply.ok) << reply.error;
+  EXPECT_GT(reply.epoch, first_epoch);  // epochs are ordered
   std::this_thread::sleep_for(50ms);
   catch_up(c, d);
-  EXPECT_EQ(c.epoch(), reply.epoch());
+  EXPECT_EQ(c.epoch(), reply.epoch);
   EXPECT_EQ(c.stats().epoch_changes, 1u);
   EXPECT_GE(c.stats().resyncs, 1u);
-  EXPECT_FLOAT_EQ(c.grid_info().isovalue(), 0.1f);
-  EXPECT_EQ(c.grid_info().estimator(), v1::ESTIMATOR_LSN);
+  EXPECT_FLOAT_EQ(c.grid_info().isovalue, 0.1f);
+  EXPECT_EQ(c.grid_info().estimator, Estimator::Lsn);
   EXPECT_TRUE(test::same_surface(c.store().merged(), test::full_mesh(g, 0.1f, Estimator::Lsn)));
   // A bad control is refused and counted; the epoch stays.
-  v1::Control bad;
-  bad.set_isovalue(std::numeric_limits<float>::quiet_NaN());
+  proto::Control bad;
+  bad.isovalue = std::numeric_limits<float>::quiet_NaN();
   const auto r2 = client::send_control(d.ctx, d.cfg.snapshot_endpoint, bad, 5s);
-  EXPECT_FALSE(r2.ok());
-  EXPECT_EQ(r2.epoch(), reply.epoch());
+  EXPECT_FALSE(r2.ok);
+  EXPECT_EQ(r2.epoch, reply.epoch);
   EXPECT_EQ(d.metrics.requests_rejected, 1u);
+}
+
+TEST(Daemon, MalformedRequestsGetAnErrorReplyNotSilence) {
+  Grid g = sample_field(Field::Sphere, 16);
+  test::DaemonHarness d(g, 0, NormalOptions{}, 8);
+  zmq::socket_t dealer(d.ctx, zmq::socket_type::dealer);
+  dealer.set(zmq::sockopt::linger, 0);
+  dealer.connect(d.cfg.snapshot_endpoint);
+  auto answer = [&]() -> std::string {
+    zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, std::chrono::milliseconds(5000));
+    auto msg = proto::receive(dealer, true);
+    if (!msg || msg->parts_seen != 3) return "no answer";
+    if (proto::decode_header(msg->part(1)).kind != Kind::RequestError) return "not an error";
+    return proto::decode_request_error(msg->part(2)).error;
+  };
+  const std::string good_hdr = proto::encode_header(proto::make_header(Kind::SnapshotRequest, 0, 0));
+  dealer.send(zmq::str_buffer("ICANHAZ"), zmq::send_flags::none);  // 1 part after the identity
+  EXPECT_NE(answer().find("expected 4 parts"), std::string::npos);
+  proto::send(dealer, "ICANHAZ", std::string("\xff\xff", 2), "");
+  EXPECT_NE(answer().find("header"), std::string::npos);
+  proto::send(dealer, "ICANHAZ", good_hdr, std::string("\x0a\xff\x01", 3));
+  EXPECT_NE(answer().find("SnapshotRequest"), std::string::npos);
+  proto::send(dealer, "ICANHAZ", proto::encode_header(proto::make_header(Kind::Brick, 0, 0)), "");
+  EXPECT_NE(answer().find("not a request"), std::string::npos);
+  EXPECT_EQ(d.metrics.requests_rejected, 4u);
+  // The client library turns the error into an exception, not a timeout.
+  v1::Control unknown;
+  unknown.set_estimator(v1::Estimator(99));
+  proto::send(dealer, "CONTROL", proto::encode_header(proto::make_header(Kind::Control, 0, 0)), unknown.SerializeAsString());
+  zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
+  zmq::poll(&item, 1, std::chrono::milliseconds(5000));
+  auto msg = proto::receive(dealer, true);
+  ASSERT_TRUE(msg);
+  const auto reply = proto::decode_control_reply(msg->part(2));
+  EXPECT_FALSE(reply.ok);
+  EXPECT_NE(reply.error.find("unknown estimator"), std::string::npos);
 }
 
 TEST(Daemon, ASubscriberThatDropsUpdatesResyncsAndConverges) {

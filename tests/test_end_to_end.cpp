@@ -10,9 +10,9 @@
 #include <set>
 
 #include "isostream/client/clone_client.hpp"
-#include "isostream/mesh_io.hpp"
+#include "isostream/io/mesh_io.hpp"
 #include "isostream/random.hpp"
-#include "isostream/wire.hpp"
+#include "isostream/proto/transport.hpp"
 #include "support/daemon_harness.hpp"
 #include "support/process.hpp"
 
@@ -98,7 +98,7 @@ TEST_F(EndToEnd, TwoWatchersOneLateConvergeToOfflineExtractDespiteAGarbageGatewa
     for (int i = 0; i < 200; ++i) {
       std::string junk(std::size_t(1 + uniform01(3, 1, std::uint64_t(i)) * 300), char(i));
       if (i % 3 == 0) push.send(zmq::buffer(junk), zmq::send_flags::none);
-      else wire::send3(push, "F/evil", wire::make_header(wire::v1::KIND_FRAME, 0, 0), junk);
+      else proto::send(push, "F/evil", proto::make_header(proto::Kind::Frame, 0, 0), junk);
       std::this_thread::sleep_for(2ms);
     }
   });
@@ -198,8 +198,8 @@ TEST_F(EndToEnd, DaemonSettingsComeFromFlagsThenEnvironmentThenConfigFile) {
     c.sync();
     d.signal(SIGTERM);
     EXPECT_EQ(d.wait(5s), 0);
-    EXPECT_EQ(c.grid_info().brick_size(), 4u);  // from the file in every case
-    return c.grid_info().isovalue();
+    EXPECT_EQ(c.grid_info().brick_size, 4);  // from the file in every case
+    return c.grid_info().isovalue;
   };
   EXPECT_FLOAT_EQ(iso_of("file", {}, {}), 0.3f);
   EXPECT_FLOAT_EQ(iso_of("env", {"ISOSTREAM_ISO=0.2"}, {}), 0.2f);

@@ -8,7 +8,7 @@
 
 #include "isostream/eval/experiments.hpp"
 #include "isostream/eval/report.hpp"
-#include "isostream/volume_io.hpp"
+#include "isostream/io/volume_io.hpp"
 #include "support/test_util.hpp"
 
 namespace iso::eval {

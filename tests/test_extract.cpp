@@ -7,7 +7,7 @@
 
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
-#include "isostream/volume_io.hpp"
+#include "isostream/io/volume_io.hpp"
 #include "support/test_util.hpp"
 
 namespace iso {

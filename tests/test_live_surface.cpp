@@ -8,7 +8,6 @@
 #include "isostream/fields.hpp"
 #include "isostream/random.hpp"
 #include "isostream/server/live_surface.hpp"
-#include "isostream/wire.hpp"
 #include "support/mesh_compare.hpp"
 #include "support/random_frames.hpp"
 
@@ -17,11 +16,9 @@ namespace {
 
 struct Mirror {
   std::map<int, Mesh> bricks;
-  void apply(const server::BrickUpdate& u) {
-    wire::v1::BrickMesh b;
-    ASSERT_TRUE(b.ParseFromString(*u.payload));
-    if (b.removed()) bricks.erase(u.brick);
-    else bricks[u.brick] = wire::decode_brick(b);
+  void apply(const server::BrickChange& u) {
+    if (u.removed) bricks.erase(u.brick);
+    else bricks[u.brick] = u.mesh;
   }
   Mesh merged() const {
     Mesh m;

@@ -9,7 +9,7 @@
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
-#include "isostream/render.hpp"
+#include "isostream/io/render.hpp"
 
 namespace iso {
 namespace {

@@ -7,7 +7,7 @@
 #include <fstream>
 #include <limits>
 
-#include "isostream/volume_io.hpp"
+#include "isostream/io/volume_io.hpp"
 #include "support/sha256.hpp"
 #include "support/test_util.hpp"
 

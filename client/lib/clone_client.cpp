@@ -1,12 +1,13 @@
 // clone_client.cpp: snapshot + ordered deltas + resync (see header).
 #include "isostream/client/clone_client.hpp"
 
-#include "isostream/wire.hpp"
+#include "isostream/proto/codec.hpp"
+#include "isostream/proto/transport.hpp"
 
 namespace iso::client {
 
-namespace v1 = ::isostream::v1;
 using Clock = std::chrono::steady_clock;
+using proto::Kind;
 
 CloneClient::CloneClient(zmq::context_t& ctx, CloneOptions options)
     : ctx_(ctx), opt_(std::move(options)), sub_(ctx_, zmq::socket_type::sub) {
@@ -14,22 +15,23 @@ CloneClient::CloneClient(zmq::context_t& ctx, CloneOptions options)
   sub_.set(zmq::sockopt::rcvhwm, opt_.rcvhwm);
   sub_.set(zmq::sockopt::heartbeat_ivl, 1000);
   sub_.set(zmq::sockopt::heartbeat_timeout, 3000);
-  for (auto topic : {wire::kBrickPrefix, wire::kHeartbeatTopic, wire::kInfoTopic})
+  for (auto topic : {proto::kBrickPrefix, proto::kHeartbeatTopic, proto::kInfoTopic})
     sub_.set(zmq::sockopt::subscribe, topic);
   sub_.connect(opt_.publish_endpoint);
 }
 
 namespace {
 // One request on a fresh DEALER, so a late answer to an earlier timed-out
-// request can never be mistaken for this one.
+// request can never be mistaken for this one. on_message(header, payload)
+// returns true when the answer is complete.
 template <class OnMessage>
-void request(zmq::context_t& ctx, const std::string& endpoint, std::string_view topic, const v1::Header& h,
+void request(zmq::context_t& ctx, const std::string& endpoint, std::string_view topic, Kind kind,
              const std::string& payload, std::chrono::milliseconds timeout, OnMessage&& on_message) {
   zmq::socket_t dealer(ctx, zmq::socket_type::dealer);
   dealer.set(zmq::sockopt::linger, 0);
   dealer.set(zmq::sockopt::rcvhwm, 0);
   dealer.connect(endpoint);
-  wire::send3(dealer, topic, h, payload);
+  proto::send(dealer, topic, proto::make_header(kind, 0, 0), payload);
   const auto deadline = Clock::now() + timeout;
   while (true) {
     const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
@@ -38,33 +40,36 @@ void request(zmq::context_t& ctx, const std::string& endpoint, std::string_view 
     zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
     zmq::poll(&item, 1, left);
     if (!(item.revents & ZMQ_POLLIN)) continue;
-    auto parts = wire::recv_all(dealer, true);
-    if (!parts || parts->size() != 3) continue;
-    v1::Header rh;
-    if (!rh.ParseFromArray((*parts)[1].data(), int((*parts)[1].size()))) continue;
-    if (on_message(rh, (*parts)[2])) return;
+    auto msg = proto::receive(dealer, true);
+    if (!msg || msg->parts_seen != 3) continue;
+    proto::Header h;
+    try {
+      h = proto::decode_header(msg->part(1));
+      if (h.kind == Kind::RequestError)
+        throw RequestRefused("daemon refused the request: " + proto::decode_request_error(msg->part(2)).error);
+      if (on_message(h, msg->part(2))) return;
+    } catch (const proto::DecodeError&) {
+      continue;  // not an answer we can read; wait for the rest or the deadline
+    }
   }
 }
 }  // namespace
 
 void CloneClient::sync() {
   MeshStore fresh;
-  v1::GridInfo info;
+  proto::GridInfo info;
   std::uint64_t seq = 0, epoch = 0;
-  v1::SnapshotRequest req;
-  request(ctx_, opt_.snapshot_endpoint, wire::kSnapshotRequestTopic,
-          wire::make_header(v1::KIND_SNAPSHOT_REQUEST, 0, 0), req.SerializeAsString(), opt_.snapshot_timeout,
-          [&](const v1::Header& h, const zmq::message_t& payload) {
-            if (h.kind() == v1::KIND_GRID_INFO) {
-              info.ParseFromArray(payload.data(), int(payload.size()));
-            } else if (h.kind() == v1::KIND_BRICK) {
-              v1::BrickMesh b;
-              if (b.ParseFromArray(payload.data(), int(payload.size()))) fresh.apply(b);
-            } else if (h.kind() == v1::KIND_SNAPSHOT_END) {
-              v1::SnapshotEnd end;
-              end.ParseFromArray(payload.data(), int(payload.size()));
-              seq = end.seq();
-              epoch = end.epoch();
+  request(ctx_, opt_.snapshot_endpoint, proto::kSnapshotRequestTopic, Kind::SnapshotRequest,
+          proto::encode_snapshot_request({}), opt_.snapshot_timeout,
+          [&](const proto::Header& h, std::string_view payload) {
+            if (h.kind == Kind::GridInfo) {
+              info = proto::decode_grid_info(payload);
+            } else if (h.kind == Kind::Brick) {
+              fresh.apply(proto::decode_brick(payload));
+            } else if (h.kind == Kind::SnapshotEnd) {
+              const proto::SnapshotEnd end = proto::decode_snapshot_end(payload);
+              seq = end.seq;
+              epoch = end.epoch;
               return true;
             }
             return false;
@@ -86,32 +91,42 @@ void CloneClient::sync() {
   }
 }
 
-bool CloneClient::handle(std::vector<zmq::message_t>& parts) {
-  if (parts.size() != 3) return true;
-  v1::Header h;
-  if (!h.ParseFromArray(parts[1].data(), int(parts[1].size()))) return true;
-  if (h.epoch() != epoch_) {
+bool CloneClient::handle(const proto::Received& msg) {
+  if (msg.parts_seen != 3) return true;
+  proto::Header h;
+  try {
+    h = proto::decode_header(msg.part(1));
+  } catch (const proto::DecodeError&) {
+    return true;
+  }
+  if (h.epoch != epoch_) {
+    // Epochs only increase: an older one is left behind, still draining from
+    // the queue; a newer one means the surface was redefined.
+    if (h.epoch < epoch_) return true;
     for (std::uint64_t e : old_epochs_)
-      if (e == h.epoch()) return true;  // left behind, still draining from the queue
+      if (e == h.epoch) return true;
     return false;
   }
-  switch (h.kind()) {
-    case v1::KIND_BRICK: {
-      if (h.seq() <= seq_) { ++stats_.deltas_skipped; return true; }
-      if (h.seq() != seq_ + 1) { ++stats_.gaps; return false; }
-      v1::BrickMesh b;
-      if (!b.ParseFromArray(parts[2].data(), int(parts[2].size()))) return false;
-      store_.apply(b);
-      seq_ = h.seq();
+  switch (h.kind) {
+    case Kind::Brick: {
+      if (h.seq <= seq_) { ++stats_.deltas_skipped; return true; }
+      if (h.seq != seq_ + 1) { ++stats_.gaps; return false; }
+      try {
+        store_.apply(proto::decode_brick(msg.part(2)));
+      } catch (const proto::DecodeError&) {
+        return false;  // a brick we cannot read: the snapshot is the way back
+      }
+      seq_ = h.seq;
       ++stats_.deltas_applied;
       stats_.daemon_seq = std::max(stats_.daemon_seq, seq_);
-      stats_.last_delta_age_s = double(wire::now_unix_ns() - std::min(wire::now_unix_ns(), h.sent_unix_ns())) * 1e-9;
+      const std::uint64_t now = proto::now_unix_ns();
+      stats_.last_delta_age_s = double(now - std::min(now, h.sent_unix_ns)) * 1e-9;
       return true;
     }
-    case v1::KIND_HEARTBEAT: {
+    case Kind::Heartbeat: {
       ++stats_.heartbeats;
-      stats_.daemon_seq = h.seq();
-      if (h.seq() > seq_) { ++stats_.gaps; return false; }
+      stats_.daemon_seq = h.seq;
+      if (h.seq > seq_) { ++stats_.gaps; return false; }
       return true;
     }
     default:
@@ -120,30 +135,45 @@ bool CloneClient::handle(std::vector<zmq::message_t>& parts) {
 }
 
 std::size_t CloneClient::poll(std::chrono::milliseconds timeout) {
-  if (epoch_ == 0) sync();
+  if (epoch_ == 0 || need_sync_) {
+    need_sync_ = false;
+    sync();
+  }
   std::size_t applied = 0;
+  int resyncs = 0;
   const auto deadline = Clock::now() + timeout;
   do {
     const auto left = std::max<long>(0, std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()).count());
     zmq::pollitem_t item{sub_.handle(), 0, ZMQ_POLLIN, 0};
     zmq::poll(&item, 1, std::chrono::milliseconds(left));
     if (!(item.revents & ZMQ_POLLIN)) continue;
-    while (auto parts = wire::recv_all(sub_, true)) {
+    // Drain what is queued, but not past the deadline, and resync at most
+    // max_resyncs_per_poll times: a flood of new epochs must not keep one
+    // poll busy for ever (the next poll resyncs first).
+    while (auto msg = proto::receive(sub_, true)) {
       const std::uint64_t before = stats_.deltas_applied;
-      if (!handle(*parts)) sync();
+      if (!handle(*msg)) {
+        if (resyncs >= opt_.max_resyncs_per_poll) {
+          need_sync_ = true;
+          return applied;
+        }
+        ++resyncs;
+        sync();
+      }
       applied += stats_.deltas_applied - before;
+      if (Clock::now() >= deadline) break;
     }
   } while (applied == 0 && Clock::now() < deadline);
   return applied;
 }
 
-v1::ControlReply send_control(zmq::context_t& ctx, const std::string& endpoint, const v1::Control& control,
-                              std::chrono::milliseconds timeout) {
-  v1::ControlReply reply;
-  request(ctx, endpoint, wire::kControlTopic, wire::make_header(v1::KIND_CONTROL, 0, 0), control.SerializeAsString(),
-          timeout, [&](const v1::Header& h, const zmq::message_t& payload) {
-            if (h.kind() != v1::KIND_CONTROL_REPLY) return false;
-            reply.ParseFromArray(payload.data(), int(payload.size()));
+proto::ControlReply send_control(zmq::context_t& ctx, const std::string& endpoint, const proto::Control& control,
+                                 std::chrono::milliseconds timeout) {
+  proto::ControlReply reply;
+  request(ctx, endpoint, proto::kControlTopic, Kind::Control, proto::encode_control(control), timeout,
+          [&](const proto::Header& h, std::string_view payload) {
+            if (h.kind != Kind::ControlReply) return false;
+            reply = proto::decode_control_reply(payload);
             return true;
           });
   return reply;

@@ -7,7 +7,7 @@
 #include <limits>
 
 #include "isostream/random.hpp"
-#include "isostream/wire.hpp"
+#include "isostream/proto/codec.hpp"
 
 namespace iso::client {
 
@@ -75,29 +75,29 @@ std::vector<std::pair<Index3, Index3>> tile_boxes(const Index3& dims, int box) {
   return out;
 }
 
-BoxFrame build_frame(const SampleSource& src, const FaultModel& fm, const FrameBuilder& fb,
+proto::SensorFrame build_frame(const SampleSource& src, const FaultModel& fm, const FrameBuilder& fb,
                      std::uint64_t frame_index, double t, std::uint64_t frame_seq) {
   const Grid& g = src.geometry();
   const auto tiles = tile_boxes(g.dims, fb.box);
   const std::size_t tile = std::size_t(frame_index % tiles.size());
   const std::uint64_t sweep = frame_index / tiles.size();
-  BoxFrame out;
-  out.lo = tiles[tile].first;
-  out.size = tiles[tile].second;
-  const std::size_t n = std::size_t(out.size[0]) * out.size[1] * out.size[2];
-  out.reported.resize(n);
+  proto::SensorFrame out;
+  out.box.lo = tiles[tile].first;
+  out.box.size = tiles[tile].second;
+  const std::size_t n = out.box.count();
+  out.samples.resize(n);
   // Burst: one sub-box of this frame lost.
   const bool burst = fm.burst > 0 && uniform01(fm.seed, kBurst, frame_index) < fm.burst;
   Index3 blo{0, 0, 0};
   for (int a = 0; a < 3; ++a)
-    blo[a] = int(uniform01(fm.seed, kBurstAt + std::uint64_t(a), frame_index) * std::max(1, out.size[a] - fm.burst_size + 1));
+    blo[a] = int(uniform01(fm.seed, kBurstAt + std::uint64_t(a), frame_index) * std::max(1, out.box.size[a] - fm.burst_size + 1));
   const std::uint64_t window = fm.failure_frames > 0 ? sweep / std::uint64_t(fm.failure_frames) : sweep;
-  std::size_t s = 0, valid = 0;
+  std::size_t s = 0;
   const float nan = std::numeric_limits<float>::quiet_NaN();
-  for (int k = 0; k < out.size[2]; ++k)
-    for (int j = 0; j < out.size[1]; ++j)
-      for (int i = 0; i < out.size[0]; ++i, ++s) {
-        const int x = out.lo[0] + i, y = out.lo[1] + j, z = out.lo[2] + k;
+  for (int k = 0; k < out.box.size[2]; ++k)
+    for (int j = 0; j < out.box.size[1]; ++j)
+      for (int i = 0; i < out.box.size[0]; ++i, ++s) {
+        const int x = out.box.lo[0] + i, y = out.box.lo[1] + j, z = out.box.lo[2] + k;
         const std::uint64_t p = g.index(x, y, z);
         const bool stuck = fm.stuck > 0 && uniform01(fm.seed, kStuck, p) < fm.stuck;
         float v = src.value(x, y, z, stuck ? 0.0 : t);
@@ -106,41 +106,25 @@ BoxFrame build_frame(const SampleSource& src, const FaultModel& fm, const FrameB
         lost |= fm.sensor_failure > 0 && uniform01(fm.seed, kFail, p * 0x10001ull + window) < fm.sensor_failure;
         lost |= burst && i >= blo[0] && i < blo[0] + fm.burst_size && j >= blo[1] && j < blo[1] + fm.burst_size &&
                 k >= blo[2] && k < blo[2] + fm.burst_size;
-        out.reported[s] = lost || !std::isfinite(v) ? nan : v;
-        valid += !lost && std::isfinite(v);
+        out.samples[s] = lost || !std::isfinite(v) ? nan : v;
       }
-
-  auto& f = out.frame;
-  f.set_gateway_id(fb.gateway_id);
-  f.set_array_id(fb.array_id);
-  f.set_frame_seq(frame_seq);
-  f.set_capture_unix_ns(wire::now_unix_ns());
-  auto* b = f.mutable_box();
-  b->set_x0(std::uint32_t(out.lo[0])); b->set_y0(std::uint32_t(out.lo[1])); b->set_z0(std::uint32_t(out.lo[2]));
-  b->set_nx(std::uint32_t(out.size[0])); b->set_ny(std::uint32_t(out.size[1])); b->set_nz(std::uint32_t(out.size[2]));
-  // Dense costs 4.125 B per sample, sparse about 5 B per valid one.
-  if (valid * 5 < n * 4) {
-    auto* sp = f.mutable_sparse();
-    std::uint64_t prev = 0;
-    bool first = true;
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!std::isfinite(out.reported[i])) continue;
-      sp->add_index_delta(std::uint32_t(first ? i : i - prev));
-      sp->add_value(out.reported[i]);
-      prev = i;
-      first = false;
-    }
-  } else {
-    auto* d = f.mutable_dense();
-    d->set_values_f32le(std::string(reinterpret_cast<const char*>(out.reported.data()), n * 4));
-    if (valid < n) {
-      std::string bits((n + 7) / 8, '\0');
-      for (std::size_t i = 0; i < n; ++i)
-        if (std::isfinite(out.reported[i])) bits[i >> 3] = char(bits[i >> 3] | (1 << (i & 7)));
-      d->set_valid_bits(std::move(bits));
-    }
-  }
+  out.gateway_id = fb.gateway_id;
+  out.array_id = fb.array_id;
+  out.frame_seq = frame_seq;
+  out.capture_unix_ns = proto::now_unix_ns();
   return out;
+}
+
+void apply_frame(Grid& grid, const proto::SensorFrame& f) {
+  std::size_t s = 0;
+  for (int k = 0; k < f.box.size[2]; ++k)
+    for (int j = 0; j < f.box.size[1]; ++j)
+      for (int i = 0; i < f.box.size[0]; ++i, ++s) {
+        const std::size_t p = grid.index(f.box.lo[0] + i, f.box.lo[1] + j, f.box.lo[2] + k);
+        const bool valid = std::isfinite(f.samples[s]);
+        grid.values[p] = valid ? f.samples[s] : std::numeric_limits<float>::quiet_NaN();
+        grid.valid.set(p, valid);
+      }
 }
 
 }  // namespace iso::client

@@ -1,20 +1,17 @@
 // mesh_store.cpp
 #include "isostream/client/mesh_store.hpp"
 
-#include "isostream/wire.hpp"
-
 namespace iso::client {
 
-bool MeshStore::apply(const ::isostream::v1::BrickMesh& b) {
-  const BrickKey key{b.bx(), b.by(), b.bz()};
+bool MeshStore::apply(proto::BrickMessage b) {
+  const BrickKey key{b.coords[0], b.coords[1], b.coords[2]};
   auto it = bricks_.find(key);
-  if (it != bricks_.end() && b.version() <= it->second.version) return false;
-  if (b.removed()) {
+  if (it != bricks_.end() && b.version <= it->second.version) return false;
+  if (b.removed) {
     if (it != bricks_.end()) bricks_.erase(it);
     return true;
   }
-  Entry e{b.version(), wire::decode_brick(b)};
-  bricks_[key] = std::move(e);
+  bricks_[key] = Entry{b.version, std::move(b.mesh)};
   return true;
 }
 

@@ -8,7 +8,7 @@
 #include "isostream/cli/estimator_options.hpp"
 #include "isostream/cli/source_options.hpp"
 #include "isostream/marching_cubes.hpp"
-#include "isostream/mesh_io.hpp"
+#include "isostream/io/mesh_io.hpp"
 #include "isostream/parallel.hpp"
 #include "isostream/sparse.hpp"
 
@@ -24,12 +24,14 @@ struct ExtractArgs {
   double dropout = 0;
   std::uint64_t seed = 1;
   std::string out;
+  std::vector<double> origin;
   int threads = hardware_threads();
 };
 
 void run(const ExtractArgs& a) {
   const auto t0 = std::chrono::steady_clock::now();
   Grid grid = load_source(a.source);
+  if (a.origin.size() == 3) grid.origin = {a.origin[0], a.origin[1], a.origin[2]};
   if (a.dropout > 0) grid = dropout_d2(grid, a.dropout, a.seed);
   Classes cls;
   if (a.sparse) {
@@ -69,6 +71,7 @@ void add_extract(CLI::App& app) {
       "  isostream extract --field marschner-lobb --n 128 --iso 0 --normals lsn -o ml.ply");
   add_source_options(*cmd, args->source, true);
   cmd->add_option("--iso", args->iso, "isovalue")->capture_default_str();
+  cmd->add_option("--origin", args->origin, "grid origin x y z (overrides the file's; as isostreamd --origin)")->expected(3);
   add_estimator_options(*cmd, args->opt, args->normals);
   cmd->add_flag("--sparse", args->sparse, "keep only the endpoints of intersected edges (spec §3)");
   cmd->add_option("--dropout", args->dropout, "drop each sample with this probability (sensor failures)")

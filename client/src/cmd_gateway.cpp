@@ -3,8 +3,6 @@
 #include <zmq.hpp>
 
 #include <chrono>
-#include <cstring>
-#include <fstream>
 #include <iostream>
 #include <memory>
 #include <thread>
@@ -13,14 +11,14 @@
 #include "isostream/cli/env.hpp"
 #include "isostream/cli/source_options.hpp"
 #include "isostream/client/gateway.hpp"
-#include "isostream/volume_io.hpp"
-#include "isostream/wire.hpp"
+#include "isostream/client/recording.hpp"
+#include "isostream/io/volume_io.hpp"
+#include "isostream/proto/codec.hpp"
+#include "isostream/proto/transport.hpp"
 
 namespace iso::cli {
 
 namespace {
-namespace v1 = ::isostream::v1;
-constexpr char kRecordMagic[] = "ISOFRAMES1\n";
 
 struct GatewayArgs {
   SourceOptions source;
@@ -36,29 +34,12 @@ struct GatewayArgs {
   double connect_timeout = 5;
 };
 
-std::vector<std::string> read_recording(const std::string& path) {
-  const std::string b = read_file_bytes(path, false);
-  const std::size_t m = sizeof kRecordMagic - 1;
-  if (b.compare(0, m, kRecordMagic) != 0) throw CommandError(path + ": not an isostream frame recording");
-  std::vector<std::string> frames;
-  for (std::size_t off = m; off < b.size();) {
-    if (b.size() - off < 4) throw CommandError(path + ": truncated recording");
-    std::uint32_t len;
-    std::memcpy(&len, b.data() + off, 4);
-    off += 4;
-    if (b.size() - off < len) throw CommandError(path + ": truncated recording");
-    frames.push_back(b.substr(off, len));
-    off += len;
-  }
-  return frames;
-}
-
 void run(GatewayArgs a) {
   using Clock = std::chrono::steady_clock;
   std::unique_ptr<client::SampleSource> src;
-  std::vector<std::string> replay;
+  std::vector<proto::SensorFrame> replay;
   if (!a.replay.empty()) {
-    replay = read_recording(a.replay);
+    replay = client::read_recording(a.replay);
     if (replay.empty()) throw CommandError(a.replay + ": recording holds no frames");
   } else if (!a.volume.empty()) {
     SourceOptions s = a.source;
@@ -72,12 +53,8 @@ void run(GatewayArgs a) {
                                 : a.evolve == "drift" ? client::Evolution::Drift : client::Evolution::None;
     src = client::make_field_source(*f, a.source.n, e, a.period);
   }
-  std::ofstream record;
-  if (!a.record.empty()) {
-    record.open(a.record, std::ios::binary);
-    if (!record) throw CommandError(a.record + ": cannot open for writing");
-    record << kRecordMagic;
-  }
+  std::unique_ptr<client::RecordingWriter> record;
+  if (!a.record.empty()) record = std::make_unique<client::RecordingWriter>(a.record);
   Grid mirror;
   if (src && !a.save_grid.empty()) mirror = src->geometry();
 
@@ -100,33 +77,18 @@ void run(GatewayArgs a) {
     if (a.duration > 0 && elapsed >= a.duration) break;
     if (a.rate > 0) std::this_thread::sleep_until(t0 + std::chrono::duration<double>(double(i) / a.rate));
     const double t = a.rate > 0 ? double(i) / a.rate : double(i) / 100.0;
-    std::string payload;
+    proto::SensorFrame f;
     if (!replay.empty()) {
-      v1::SensorFrame f;
-      if (!f.ParseFromString(replay[i % replay.size()])) throw CommandError(a.replay + ": frame does not parse");
-      f.set_gateway_id(a.fb.gateway_id);
-      f.set_frame_seq(i + 1);
-      payload = f.SerializeAsString();
+      f = replay[i % replay.size()];
+      f.gateway_id = a.fb.gateway_id;
+      f.frame_seq = i + 1;
     } else {
-      client::BoxFrame bf = client::build_frame(*src, a.faults, a.fb, i, t, i + 1);
-      payload = bf.frame.SerializeAsString();
-      if (!mirror.values.empty()) {
-        std::size_t s = 0;
-        for (int k = 0; k < bf.size[2]; ++k)
-          for (int j = 0; j < bf.size[1]; ++j)
-            for (int x = 0; x < bf.size[0]; ++x, ++s) {
-              const std::size_t p = mirror.index(bf.lo[0] + x, bf.lo[1] + j, bf.lo[2] + k);
-              mirror.values[p] = bf.reported[s];
-              mirror.valid.set(p, std::isfinite(bf.reported[s]));
-            }
-      }
+      f = client::build_frame(*src, a.faults, a.fb, i, t, i + 1);
+      if (!mirror.values.empty()) client::apply_frame(mirror, f);
     }
-    if (record.is_open()) {
-      const std::uint32_t len = std::uint32_t(payload.size());
-      record.write(reinterpret_cast<const char*>(&len), 4);
-      record << payload;
-    }
-    if (!wire::send3(push, wire::frame_topic(a.fb.gateway_id), wire::make_header(v1::KIND_FRAME, 0, 0), payload))
+    const std::string payload = proto::encode_frame(f);
+    if (record) record->write(payload);
+    if (!proto::send(push, proto::frame_topic(a.fb.gateway_id), proto::make_header(proto::Kind::Frame, 0, 0), payload))
       throw CommandError("daemon unreachable at " + a.endpoint + " for " + std::to_string(a.connect_timeout) + " s");
     ++sent;
     bytes += payload.size();

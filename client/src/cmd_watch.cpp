@@ -14,9 +14,8 @@
 #include "commands.hpp"
 #include "isostream/cli/env.hpp"
 #include "isostream/client/clone_client.hpp"
-#include "isostream/mesh_io.hpp"
-#include "isostream/render.hpp"
-#include "isostream/wire.hpp"
+#include "isostream/io/mesh_io.hpp"
+#include "isostream/io/render.hpp"
 
 namespace iso::cli {
 
@@ -150,26 +149,6 @@ void add_watch(CLI::App& app) {
   cmd->callback([a] {
     const int rc = run(*a);
     if (rc) throw CLI::RuntimeError(rc);
-  });
-}
-
-void add_control(CLI::App& app) {
-  auto endpoint = std::make_shared<std::string>("tcp://127.0.0.1:5556");
-  auto iso = std::make_shared<std::optional<float>>();
-  auto normals = std::make_shared<std::string>();
-  CLI::App* cmd = app.add_subcommand("control", "change the daemon's isovalue or estimator (starts a new epoch)");
-  cmd->footer("Example:\n  isostream control --snapshot tcp://127.0.0.1:5556 --iso 0.1 --normals lsn");
-  cmd->add_option("--snapshot", *endpoint, "daemon snapshot/control endpoint")->capture_default_str();
-  cmd->add_option("--iso", *iso, "new isovalue");
-  cmd->add_option("--normals", *normals, "new estimator")->check(CLI::IsMember({"central", "lsn", "spline", "edge-trilinear"}));
-  cmd->callback([=] {
-    ::isostream::v1::Control c;
-    if (*iso) c.set_isovalue(**iso);
-    if (!normals->empty()) c.set_estimator(wire::to_wire(*parse_estimator(*normals)));
-    zmq::context_t ctx(1);
-    const auto r = client::send_control(ctx, *endpoint, c, std::chrono::seconds(5));
-    if (!r.ok()) throw CommandError("daemon refused: " + r.error());
-    std::cout << "ok, epoch " << r.epoch() << "\n";
   });
 }
 

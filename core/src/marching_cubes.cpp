@@ -1,7 +1,23 @@
-// marching_cubes.cpp: cell-layer sweep with rolling per-layer edge tables.
-// Each cell layer reads two point layers of classification codes; vertex ids
-// for the x/y edges of both point layers and the z edges between them live in
-// flat arrays reused across layers, so no per-vertex allocation happens.
+// marching_cubes.cpp: Marching Cubes (Lorensen & Cline, SIGGRAPH 1987) over a
+// grid whose samples may be missing, with the 256-case table derived in
+// mc_table.cpp (spec algorithms.md §2).
+//
+// The algorithm. A cell's 8 corner classes (below the isovalue or not) form
+// its case; the table gives its triangles as triples of cut cell edges. Every
+// cut grid edge holds one vertex, placed by linear interpolation (§1.2) and
+// keyed by (lower endpoint, axis), so neighbouring cells, bricks and slabs
+// share vertices exactly. A cell with a corner of unknown class is skipped:
+// a hole, counted when its known corners disagree.
+//
+// extract_box sweeps cell layers in z with rolling per-layer edge tables:
+// each layer reads two point layers of classification codes; the vertex ids
+// of the x/y edges of both point layers and of the z edges between them live
+// in flat arrays reused across layers, so no per-vertex allocation happens;
+// rows whose cells are all inside or all outside are skipped by word tests.
+//
+// extract (whole grid) runs in three passes on `threads` workers: z slabs
+// extracted independently, the vertices two slabs share on their common
+// plane matched up, then every slab stitched into its place of the output.
 #include "isostream/marching_cubes.hpp"
 
 #include <algorithm>
@@ -152,40 +168,38 @@ void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   if (stats) stats->add(local);
 }
 
-void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh& result, ExtractBuffers& buf,
-             ExtractStats* stats) {
-  result.clear();
+namespace {
+
+int slab_lo(int nz, int slabs, int s) { return int(std::int64_t(nz) * s / slabs); }
+
+// Pass 1: each z slab of cells extracted on its own, into buf.parts[s].
+void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads, int slabs, ExtractBuffers& buf) {
   const CellBox all = all_cells(grid);
-  if (all.empty()) return;
-  const int nz = all.hi[2];
-  const int slabs = threads <= 1 ? 1 : std::min(nz, threads * 4);
-  buf.workspaces.resize(std::size_t(std::max(1, threads)));
-  if (slabs == 1) {
-    extract_box(grid, cls, iso, all, result, buf.workspaces[0], stats);
-    return;
-  }
   buf.parts.resize(std::size_t(slabs));
   buf.stats.assign(std::size_t(slabs), ExtractStats{});
-  buf.local.resize(std::size_t(slabs));
-  auto slab_lo = [&](int s) { return int(std::int64_t(nz) * s / slabs); };
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
     CellBox b = all;
-    b.lo[2] = slab_lo(int(s));
-    b.hi[2] = slab_lo(int(s) + 1);
+    b.lo[2] = slab_lo(all.hi[2], slabs, int(s));
+    b.hi[2] = slab_lo(all.hi[2], slabs, int(s) + 1);
     buf.parts[s].clear();
     extract_box(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s]);
   });
-  // A vertex on an x/y edge of the plane between slabs s-1 and s may have
-  // been created by both. For each vertex of slab s: its index among the
-  // slab's own vertices, or (as ~local index) the vertex of slab s-1 it
-  // repeats. Vertices are created cell layer by cell layer, so the previous
-  // slab's plane vertices are found by scanning back from its end.
+}
+
+// Pass 2: a vertex on an x/y edge of the plane between slabs s-1 and s may
+// have been created by both. For each vertex of slab s: its index among the
+// slab's own vertices, or (as ~local index) the vertex of slab s-1 it
+// repeats. Vertices are created cell layer by cell layer, so the previous
+// slab's plane vertices are found by scanning back from its end.
+void find_shared_plane_vertices(const Grid& grid, int threads, int slabs, ExtractBuffers& buf) {
   const std::size_t layer = std::size_t(grid.dims[0]) * grid.dims[1];
+  const int nz = all_cells(grid).hi[2];
+  buf.local.resize(std::size_t(slabs));
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
     const Mesh& p = buf.parts[s];
     std::vector<std::int64_t>& own = buf.local[s];
     own.resize(p.keys.size());
-    const std::size_t plane = std::size_t(slab_lo(int(s)));
+    const std::size_t plane = std::size_t(slab_lo(nz, slabs, int(s)));
     std::unordered_map<std::uint64_t, std::uint32_t> prev;
     if (s > 0) {
       const Mesh& q = buf.parts[s - 1];
@@ -200,6 +214,11 @@ void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh&
       own[v] = it == prev.end() ? n++ : ~std::int64_t(it->second);
     }
   });
+}
+
+// Pass 3: prefix sums give each slab its output offsets; every slab copies
+// its own vertices and its triangles (indices remapped) into place in parallel.
+void stitch_slabs(int threads, int slabs, const ExtractBuffers& buf, Mesh& result) {
   std::vector<std::size_t> vbase(std::size_t(slabs) + 1, 0), tbase(std::size_t(slabs) + 1, 0);
   for (int s = 0; s < slabs; ++s) {
     std::size_t own = 0;
@@ -210,7 +229,6 @@ void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh&
   result.keys.resize(vbase.back());
   result.positions.resize(vbase.back());
   result.triangles.resize(tbase.back());
-  // Copy every slab into its place in parallel.
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
     const Mesh& p = buf.parts[s];
     const auto& own = buf.local[s];
@@ -228,6 +246,25 @@ void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh&
     std::uint32_t* out = result.triangles.data() + tbase[s];
     for (std::size_t t = 0; t < p.triangles.size(); ++t) out[t] = final_index(p.triangles[t]);
   });
+}
+
+}  // namespace
+
+void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh& result, ExtractBuffers& buf,
+             ExtractStats* stats) {
+  result.clear();
+  const CellBox all = all_cells(grid);
+  if (all.empty()) return;
+  const int nz = all.hi[2];
+  const int slabs = threads <= 1 ? 1 : std::min(nz, threads * 4);
+  buf.workspaces.resize(std::size_t(std::max(1, threads)));
+  if (slabs == 1) {
+    extract_box(grid, cls, iso, all, result, buf.workspaces[0], stats);
+    return;
+  }
+  extract_slabs(grid, cls, iso, threads, slabs, buf);
+  find_shared_plane_vertices(grid, threads, slabs, buf);
+  stitch_slabs(threads, slabs, buf, result);
   if (stats)
     for (auto& st : buf.stats) stats->add(st);
 }

@@ -60,7 +60,10 @@ double min_angle(Vec3 a, Vec3 b, Vec3 c) {
   return std::min({ang(a, b, c), ang(b, c, a), ang(c, a, b)});
 }
 
-void build_case(int k, const std::array<Face, 6>& faces, McCase& out) {
+// Pass 1 of a case: which edges are cut, and the directed contour segment on
+// every cube face (an ambiguous face isolates each below corner). Returns
+// next[e] = the edge a segment from e leads to, -1 where none starts.
+std::array<int, 12> contour_segments(int k, const std::array<Face, 6>& faces, McCase& out) {
   auto below = [k](int c) { return (k >> c) & 1; };
   std::array<int, 12> next;
   next.fill(-1);
@@ -101,12 +104,17 @@ void build_case(int k, const std::array<Face, 6>& faces, McCase& out) {
       }
     }
   }
+  return next;
+}
 
-  // Chain directed segments into loops, then fan-triangulate each loop.
+// Pass 2: chain the segments into loops and fan-triangulate each loop from
+// the vertex whose fan has no same-face diagonal and the largest minimum angle.
+std::vector<int> triangulate_loops(const std::array<int, 12>& next, std::uint16_t edge_mask,
+                                   const std::array<Face, 6>& faces) {
   std::vector<int> tris;
   std::array<bool, 12> used{};
   for (int start = 0; start < 12; ++start) {
-    if (!(out.edge_mask & (1u << start)) || used[start]) continue;
+    if (!(edge_mask & (1u << start)) || used[start]) continue;
     std::vector<int> loop;
     for (int e = start; !used[e]; e = next[e]) {
       if (next[e] < 0) throw std::logic_error("mc_table: open loop");
@@ -141,10 +149,12 @@ void build_case(int k, const std::array<Face, 6>& faces, McCase& out) {
     }
   }
   if (tris.size() > 15) throw std::logic_error("mc_table: more than 5 triangles");
-  out.ntri = std::uint8_t(tris.size() / 3);
-  out.tri.fill(-1);
-  std::copy(tris.begin(), tris.end(), out.tri.begin());
+  return tris;
+}
 
+// Pass 3 (§6.4): for a vertex on each cut edge, the corner tetrahedron (at
+// P or Q) its triangles in this cell lie in, or Tie.
+void select_tetrahedra(const std::vector<int>& tris, McCase& out) {
   // Tetrahedron selection (§6.4) for a vertex on each intersected edge.
   out.tet.fill(TetChoice::None);
   for (int e = 0; e < 12; ++e) {
@@ -181,6 +191,15 @@ void build_case(int k, const std::array<Face, 6>& faces, McCase& out) {
     }
     out.tet[e] = nP > nQ ? TetChoice::P : (nQ > nP ? TetChoice::Q : TetChoice::Tie);
   }
+}
+
+void build_case(int k, const std::array<Face, 6>& faces, McCase& out) {
+  const std::array<int, 12> next = contour_segments(k, faces, out);
+  const std::vector<int> tris = triangulate_loops(next, out.edge_mask, faces);
+  out.ntri = std::uint8_t(tris.size() / 3);
+  out.tri.fill(-1);
+  std::copy(tris.begin(), tris.end(), out.tri.begin());
+  select_tetrahedra(tris, out);
 }
 
 std::array<std::array<int, 8>, 24> make_rotations() {

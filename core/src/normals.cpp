@@ -1,4 +1,26 @@
-// normals.cpp: the four orientation estimators (see normals.hpp).
+// normals.cpp: orientation estimators for Marching Cubes vertices on grids
+// with missing samples (see normals.hpp for the list and options).
+//
+// Every estimator answers for one vertex, on the grid edge P -> Q = P + e_a
+// with P the lower endpoint and t its interpolation parameter, and reads only
+// the 2x3x3 block of samples around that edge (load_edge gathers it once with
+// its validity and class bits), so a missing sample can never leak in.
+//
+//  central  Central differences at P and Q, (f(x+h) - f(x-h)) / 2h per axis,
+//           blended (1-t, t) along the edge (spec algorithms.md §4). Undefined
+//           when any of the needed neighbours is missing.
+//  lsn      Nielson's Locally Supported Normals (spec §5; G. M. Nielson,
+//           "Dual Marching Cubes" line of work): the virtual triangles between
+//           the vertex and the crossings on the four faces around the edge,
+//           their unit normals averaged.
+//  spline   B. Wood and T. S. Newman, tetrahedral-spline orientation for
+//           sparse grids (../shared/paper): in each cell around the edge the
+//           MC table names the corner tetrahedron (at P or Q) the vertex's
+//           triangles lie in; the gradient of the linear Bézier interpolant on
+//           that tetrahedron is exact along the edge and one-sided across it
+//           (spec §6.2-6.4); cells are averaged (§6.5); a missing transverse
+//           sample is taken from the other apex (§6.6).
+//  edge-trilinear  the gradients at both apexes blended by t (§6.5 variant).
 #include "isostream/normals.hpp"
 
 #include <array>
@@ -431,9 +453,15 @@ std::string_view estimator_name(Estimator e) {
 }
 
 std::optional<Estimator> parse_estimator(std::string_view s) {
-  for (Estimator e : {Estimator::Central, Estimator::Lsn, Estimator::Spline, Estimator::EdgeTrilinear})
+  for (Estimator e : kEstimators)
     if (s == estimator_name(e)) return e;
   return std::nullopt;
+}
+
+std::vector<std::string> estimator_names() {
+  std::vector<std::string> v;
+  for (Estimator e : kEstimators) v.emplace_back(estimator_name(e));
+  return v;
 }
 
 }  // namespace iso

@@ -9,7 +9,7 @@
 #include <sstream>
 
 #include "isostream/marching_cubes.hpp"
-#include "isostream/render.hpp"
+#include "isostream/io/render.hpp"
 #include "isostream/sparse.hpp"
 
 namespace iso::eval {
@@ -61,7 +61,7 @@ std::vector<std::string> params(const Results& r, const std::string& e, const st
 
 std::string sweep_svg(const Results& r, const std::string& e, const std::string& d, const std::string& title,
                       const std::string& xlabel) {
-  const std::vector<std::string> methods = {"central", "lsn", "spline", "edge-trilinear"};
+  const std::vector<std::string> methods = estimator_names();
   const char* colors[] = {"#1b9e77", "#d95f02", "#7570b3", "#e7298a"};
   std::map<std::string, std::vector<std::pair<double, double>>> lines;
   double xmax = 0, ymax = 0, xmin = 1e300;

@@ -12,7 +12,7 @@
 #include "isostream/eval/experiments.hpp"
 #include "isostream/eval/report.hpp"
 #include "isostream/parallel.hpp"
-#include "isostream/volume_io.hpp"
+#include "isostream/io/volume_io.hpp"
 
 namespace iso::eval {
 

@@ -5,33 +5,30 @@
 #include <unistd.h>
 
 #include <chrono>
-#include <random>
 
+#include "isostream/proto/codec.hpp"
 #include "isostream/server/frame_decoder.hpp"
-#include "isostream/wire.hpp"
+#include "isostream/server/publish_pacer.hpp"
 
 namespace iso::server {
 
-namespace v1 = wire::v1;
 using Clock = std::chrono::steady_clock;
+using proto::Kind;
 
 namespace {
 std::int64_t steady_ns() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()).count();
 }
-std::uint64_t random_epoch() {
-  std::random_device rd;
-  std::uint64_t e = 0;
-  while (e == 0) e = (std::uint64_t(rd()) << 32) ^ rd() ^ wire::now_unix_ns();
-  return e;
-}
 }  // namespace
+
+std::uint64_t next_epoch(std::uint64_t previous) { return std::max(proto::now_unix_ns(), previous + 1); }
 
 Daemon::Daemon(zmq::context_t& ctx, DaemonConfig cfg, LiveSurface surface, std::shared_ptr<spdlog::logger> log,
                Metrics& metrics)
-    : ctx_(ctx), cfg_(std::move(cfg)), surface_(std::move(surface)), log_(std::move(log)), metrics_(metrics),
-      pull_(ctx_, zmq::socket_type::pull), pub_(ctx_, zmq::socket_type::pub), router_(ctx_, zmq::socket_type::router) {
-  epoch_ = random_epoch();
+    : ctx_(ctx), cfg_(std::move(cfg)), surface_(std::move(surface)), sequencer_(cfg_.sequencer), log_(std::move(log)),
+      metrics_(metrics), pull_(ctx_, zmq::socket_type::pull), pub_(ctx_, zmq::socket_type::pub),
+      router_(ctx_, zmq::socket_type::router) {
+  epoch_ = next_epoch(0);
   metrics_.epoch = epoch_;
 }
 
@@ -60,91 +57,107 @@ void Daemon::bind() {
 }
 
 std::string Daemon::grid_info() const {
-  v1::GridInfo gi;
+  proto::GridInfo gi;
   const Grid& g = surface_.grid();
-  for (int a = 0; a < 3; ++a) {
-    gi.add_dims(std::uint32_t(g.dims[a]));
-    gi.add_spacing(g.spacing[a]);
-    gi.add_origin(g.origin[a]);
-  }
-  gi.set_isovalue(surface_.iso());
-  gi.set_estimator(wire::to_wire(surface_.options().method));
-  gi.set_brick_size(std::uint32_t(surface_.brick_size()));
-  gi.set_epoch(epoch_);
-  return gi.SerializeAsString();
+  gi.dims = g.dims;
+  gi.spacing = g.spacing;
+  gi.origin = g.origin;
+  gi.isovalue = surface_.iso();
+  gi.estimator = surface_.options().method;
+  gi.brick_size = surface_.brick_size();
+  gi.epoch = epoch_;
+  return proto::encode_grid_info(gi);
 }
 
 void Daemon::publish_info() {
-  wire::send3(pub_, wire::kInfoTopic, wire::make_header(v1::KIND_GRID_INFO, epoch_, seq_), grid_info());
+  proto::send(pub_, proto::kInfoTopic, proto::make_header(Kind::GridInfo, epoch_, seq_), grid_info());
 }
 
 void Daemon::heartbeat() {
-  v1::Heartbeat hb;
-  hb.set_seq(seq_);
-  hb.set_bricks(std::uint32_t(surface_.nonempty_bricks()));
-  wire::send3(pub_, wire::kHeartbeatTopic, wire::make_header(v1::KIND_HEARTBEAT, epoch_, seq_),
-              hb.SerializeAsString());
+  const proto::Heartbeat hb{seq_, std::uint32_t(surface_.nonempty_bricks())};
+  proto::send(pub_, proto::kHeartbeatTopic, proto::make_header(Kind::Heartbeat, epoch_, seq_),
+              proto::encode_heartbeat(hb));
   ++metrics_.heartbeats;
 }
 
 void Daemon::new_epoch() {
-  epoch_ = random_epoch();
+  epoch_ = next_epoch(epoch_);
   seq_ = 0;
   metrics_.epoch = epoch_;
   metrics_.publish_seq = 0;
   publish_info();
 }
 
-void Daemon::handle_frame(const std::vector<zmq::message_t>& parts) {
-  auto result = decode_frame(parts, surface_.grid().dims, cfg_.max_frame_bytes);
+void Daemon::handle_frame(const proto::Received& msg) {
+  std::vector<std::string_view> parts;
+  for (std::size_t i = 0; i < msg.parts.size(); ++i) parts.push_back(msg.part(i));
+  auto result = decode_frame(parts, msg.parts_seen, surface_.grid().dims, cfg_.max_frame_bytes);
   auto reject = [&](Reject r, const std::string& detail) {
     ++metrics_.frames_rejected[std::size_t(r)];
     rate_log_.warn(*log_, std::string(reject_name(r)), "frame rejected reason=" + std::string(reject_name(r)) +
                                                           " detail=\"" + detail + "\"");
   };
   if (auto* rej = std::get_if<Rejection>(&result)) return reject(rej->reason, rej->detail);
-  DecodedFrame& f = std::get<DecodedFrame>(result);
-  const auto key = std::make_pair(f.gateway_id, f.array_id);
-  auto it = last_frame_seq_.find(key);
-  if (it == last_frame_seq_.end()) {
-    if (last_frame_seq_.size() >= cfg_.max_gateways)
-      return reject(Reject::Gateways, "more than " + std::to_string(cfg_.max_gateways) + " gateway arrays");
-    it = last_frame_seq_.emplace(key, 0).first;
-    log_->info("new gateway id={} array={} first_seq={}", f.gateway_id, f.array_id, f.frame_seq);
-  } else if (f.frame_seq == it->second) {
-    return reject(Reject::Duplicate, "gateway " + f.gateway_id + " frame_seq " + std::to_string(f.frame_seq) + " again");
-  } else if (f.frame_seq < it->second) {
-    return reject(Reject::Stale, "gateway " + f.gateway_id + " frame_seq " + std::to_string(f.frame_seq) +
-                                     " after " + std::to_string(it->second));
-  } else if (f.frame_seq > it->second + 1) {
-    metrics_.lost_frames += f.frame_seq - it->second - 1;
+  DecodedFrame& d = std::get<DecodedFrame>(result);
+  const proto::SensorFrame& f = d.frame;
+  const auto v = sequencer_.admit(f.gateway_id, f.array_id, f.frame_seq, Clock::now());
+  if (v.reject) {
+    const std::string at = "gateway " + f.gateway_id + " array " + std::to_string(f.array_id) + " frame_seq " +
+                           std::to_string(f.frame_seq);
+    switch (*v.reject) {
+      case Reject::Seq: return reject(*v.reject, at + ": frame_seq counts from 1");
+      case Reject::Gateways:
+        return reject(*v.reject, "more than " + std::to_string(cfg_.sequencer.max_streams) + " active streams");
+      case Reject::SeqJump:
+        return reject(*v.reject, at + " jumps more than " + std::to_string(cfg_.sequencer.max_seq_jump) +
+                                     " past " + std::to_string(v.last));
+      default: return reject(*v.reject, at + " after " + std::to_string(v.last));
+    }
   }
-  it->second = f.frame_seq;
+  if (v.new_stream)
+    rate_log_.info(*log_, "new-gateway", "new gateway id=" + f.gateway_id + " array=" + std::to_string(f.array_id) +
+                                             " first_seq=" + std::to_string(f.frame_seq));
+  metrics_.lost_frames += v.lost;
+  metrics_.gateway_streams = sequencer_.streams();
   const std::size_t changed = surface_.write(f.box, f.samples);
   ++metrics_.frames_accepted;
-  metrics_.frame_bytes += f.wire_bytes;
+  metrics_.frame_bytes += d.wire_bytes;
   metrics_.samples_received += f.samples.size();
   metrics_.samples_changed += changed;
-  if (changed) pending_sent_ns_.push_back(f.sent_unix_ns);
+  if (changed) pending_sent_ns_.push_back(d.sent_unix_ns);
 }
 
-void Daemon::apply_control(const std::string& identity, const std::string& payload) {
-  v1::Control c;
-  v1::ControlReply reply;
+void Daemon::reply(const std::string& identity, std::string_view topic, Kind kind, const std::string& payload) {
+  // Never blocks: a peer that does not read its replies loses them.
+  const auto r = proto::send_to(router_, identity, topic, proto::encode_header(proto::make_header(kind, epoch_, seq_)),
+                                payload);
+  if (r != proto::RouteResult::Sent) {
+    ++metrics_.replies_dropped;
+    rate_log_.warn(*log_, "reply-dropped", std::string("reply dropped: peer ") +
+                                               (r == proto::RouteResult::WouldBlock ? "not reading" : "gone"));
+  }
+}
+
+void Daemon::reply_error(const std::string& identity, const std::string& why) {
+  ++metrics_.requests_rejected;
+  rate_log_.warn(*log_, "request", "request rejected: " + why);
+  reply(identity, proto::kErrorTopic, Kind::RequestError, proto::encode_request_error({why}));
+}
+
+void Daemon::apply_control(const std::string& identity, std::string_view payload) {
+  proto::ControlReply r;
   NormalOptions opt = surface_.options();
   float iso = surface_.iso();
-  bool ok = c.ParseFromString(payload);
-  std::string error = ok ? "" : "Control does not parse";
-  if (ok && c.has_isovalue()) {
-    if (!std::isfinite(c.isovalue())) { ok = false; error = "isovalue must be finite"; }
-    else iso = c.isovalue();
+  try {
+    const proto::Control c = proto::decode_control(payload);
+    if (c.isovalue && !std::isfinite(*c.isovalue)) r.error = "isovalue must be finite";
+    if (c.isovalue) iso = *c.isovalue;
+    if (c.estimator) opt.method = *c.estimator;
+  } catch (const proto::DecodeError& e) {
+    r.error = e.what();
   }
-  if (ok && c.estimator() != v1::ESTIMATOR_UNSPECIFIED) {
-    auto e = wire::from_wire(c.estimator());
-    if (!e) { ok = false; error = "unknown estimator"; }
-    else opt.method = *e;
-  }
-  if (ok) {
+  r.ok = r.error.empty();
+  if (r.ok) {
     surface_.reset_surface(iso, opt);
     new_epoch();
     ++metrics_.controls_applied;
@@ -152,83 +165,78 @@ void Daemon::apply_control(const std::string& identity, const std::string& paylo
   } else {
     ++metrics_.requests_rejected;
   }
-  reply.set_ok(ok);
-  reply.set_error(error);
-  reply.set_epoch(epoch_);
-  try {
-    router_.send(zmq::buffer(identity), zmq::send_flags::sndmore);
-    wire::send3(router_, wire::kControlTopic, wire::make_header(v1::KIND_CONTROL_REPLY, epoch_, seq_),
-                reply.SerializeAsString());
-  } catch (const zmq::error_t& e) {
-    if (e.num() != EHOSTUNREACH) throw;
-  }
+  r.epoch = epoch_;
+  reply(identity, proto::kControlTopic, Kind::ControlReply, proto::encode_control_reply(r));
 }
 
-void Daemon::handle_request(std::vector<zmq::message_t>& parts) {
+void Daemon::handle_request(const proto::Received& msg) {
   // ROUTER: [identity][topic][header][payload]
-  auto bad = [&](const std::string& why) {
-    ++metrics_.requests_rejected;
-    rate_log_.warn(*log_, "request", "request rejected: " + why);
-  };
-  if (parts.size() != 4) return bad("expected 4 parts, got " + std::to_string(parts.size()));
-  v1::Header h;
-  if (!h.ParseFromArray(parts[2].data(), int(parts[2].size()))) return bad("header does not parse");
-  if (h.schema() != wire::kSchema) return bad("unsupported schema");
-  const std::string identity = parts[0].to_string();
-  if (h.kind() == v1::KIND_SNAPSHOT_REQUEST) {
-    v1::SnapshotRequest req;
-    if (!req.ParseFromArray(parts[3].data(), int(parts[3].size()))) return bad("SnapshotRequest does not parse");
+  if (msg.parts.empty()) return;
+  const std::string identity(msg.part(0));
+  if (msg.parts_seen != 4) return reply_error(identity, "expected 4 parts, got " + std::to_string(msg.parts_seen));
+  proto::Header h;
+  try {
+    h = proto::decode_header(msg.part(2));
+  } catch (const proto::DecodeError& e) {
+    return reply_error(identity, e.what());
+  }
+  if (h.kind == Kind::SnapshotRequest) {
+    proto::SnapshotRequest req;
+    try {
+      req = proto::decode_snapshot_request(msg.part(3));
+    } catch (const proto::DecodeError& e) {
+      return reply_error(identity, e.what());
+    }
     SnapshotJob job;
     job.identity = identity;
     job.seq = seq_;
     job.epoch = epoch_;
-    for (auto& b : surface_.snapshot())
-      if (wire::brick_topic(b.coords[0], b.coords[1], b.coords[2]).starts_with(req.prefix()))
-        job.bricks.push_back(std::move(b));
+    job.bricks = cache_.snapshot(req.prefix);
     log_->debug("snapshot requested bricks={} seq={}", job.bricks.size(), job.seq);
     jobs_.push_back(std::move(job));
-  } else if (h.kind() == v1::KIND_CONTROL) {
-    apply_control(identity, parts[3].to_string());
+  } else if (h.kind == Kind::Control) {
+    apply_control(identity, msg.part(3));
   } else {
-    bad("kind " + std::to_string(int(h.kind())) + " is not a request");
+    reply_error(identity, "kind " + std::to_string(std::uint32_t(h.kind)) + " is not a request");
   }
 }
 
 bool Daemon::pump_snapshots() {
   while (!jobs_.empty()) {
     SnapshotJob& j = jobs_.front();
-    try {
-      auto send_part = [&](std::string_view topic, const v1::Header& h, const std::string& payload) {
-        if (!router_.send(zmq::buffer(j.identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait))
-          return false;
-        wire::send3(router_, topic, h, payload);
-        return true;
-      };
-      if (!j.info_sent) {
-        if (!send_part(wire::kInfoTopic, wire::make_header(v1::KIND_GRID_INFO, j.epoch, j.seq), grid_info()))
-          return false;
-        j.info_sent = true;
-      }
-      const std::string header = wire::make_header(v1::KIND_BRICK, j.epoch, 0).SerializeAsString();
-      for (; j.next < j.bricks.size(); ++j.next) {
-        const auto& b = j.bricks[j.next];
-        if (!router_.send(zmq::buffer(j.identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait))
-          return false;
-        wire::send3(router_, wire::brick_topic(b.coords[0], b.coords[1], b.coords[2]), header, *b.payload);
-      }
-      v1::SnapshotEnd end;
-      end.set_seq(j.seq);
-      end.set_epoch(j.epoch);
-      end.set_bricks(std::uint32_t(j.bricks.size()));
-      if (!send_part(wire::kSnapshotEndTopic, wire::make_header(v1::KIND_SNAPSHOT_END, j.epoch, j.seq),
-                     end.SerializeAsString()))
+    bool gone = false;
+    auto send_part = [&](std::string_view topic, std::string_view header, std::string_view payload) {
+      const auto r = proto::send_to(router_, j.identity, topic, header, payload);
+      gone = r == proto::RouteResult::Unreachable;
+      return r == proto::RouteResult::Sent;
+    };
+    auto finish = [&] {
+      if (gone) log_->warn("snapshot client went away");
+      jobs_.pop_front();
+    };
+    if (!j.info_sent) {
+      if (!send_part(proto::kInfoTopic, proto::encode_header(proto::make_header(Kind::GridInfo, j.epoch, j.seq)),
+                     grid_info())) {
+        if (gone) { finish(); continue; }
         return false;
-      ++metrics_.snapshots_served;
-      log_->info("snapshot served bricks={} seq={}", j.bricks.size(), j.seq);
-    } catch (const zmq::error_t& e) {
-      if (e.num() != EHOSTUNREACH) throw;
-      log_->warn("snapshot client went away");
+      }
+      j.info_sent = true;
     }
+    const std::string header = proto::encode_header(proto::make_header(Kind::Brick, j.epoch, 0));
+    for (; j.next < j.bricks.size(); ++j.next) {
+      const auto& b = j.bricks[j.next];
+      if (!send_part(b.topic, header, *b.payload)) break;
+    }
+    if (gone) { finish(); continue; }
+    if (j.next < j.bricks.size()) return false;
+    const proto::SnapshotEnd end{j.seq, j.epoch, std::uint32_t(j.bricks.size())};
+    if (!send_part(proto::kSnapshotEndTopic, proto::encode_header(proto::make_header(Kind::SnapshotEnd, j.epoch, j.seq)),
+                   proto::encode_snapshot_end(end))) {
+      if (gone) { finish(); continue; }
+      return false;
+    }
+    ++metrics_.snapshots_served;
+    log_->info("snapshot served bricks={} seq={}", j.bricks.size(), j.seq);
     jobs_.pop_front();
   }
   return true;
@@ -242,10 +250,10 @@ void Daemon::publish_dirty() {
   auto updates = surface_.remesh(cfg_.threads);
   metrics_.remesh_seconds.observe(std::chrono::duration<double>(Clock::now() - t0).count());
   metrics_.bricks_remeshed += dirty;
-  for (const auto& u : updates) {
+  for (auto& u : updates) {
+    const BrickCache::Entry e = cache_.apply(std::move(u));
     ++seq_;
-    wire::send3(pub_, wire::brick_topic(u.coords[0], u.coords[1], u.coords[2]),
-                wire::make_header(v1::KIND_BRICK, epoch_, seq_), *u.payload);
+    proto::send(pub_, e.topic, proto::make_header(Kind::Brick, epoch_, seq_), *e.payload);
   }
   metrics_.bricks_published += updates.size();
   metrics_.publish_seq = seq_;
@@ -253,7 +261,7 @@ void Daemon::publish_dirty() {
   metrics_.vertices = surface_.total_vertices();
   metrics_.triangles = surface_.total_triangles();
   metrics_.dirty_bricks = 0;
-  const std::uint64_t now = wire::now_unix_ns();
+  const std::uint64_t now = proto::now_unix_ns();
   for (std::uint64_t sent : pending_sent_ns_)
     if (sent && sent <= now) metrics_.frame_to_publish_seconds.observe(double(now - sent) * 1e-9);
   pending_sent_ns_.clear();
@@ -267,21 +275,7 @@ int Daemon::run(int stop_fd) {
   metrics_.ready = true;
   log_->info("ready epoch={} bricks={} triangles={}", epoch_, surface_.nonempty_bricks(), surface_.total_triangles());
 
-  // Publish pacing: a token bucket holding up to 2 publishes, refilled by one
-  // per tick. An isolated frame (or a steady stream at up to one frame per
-  // tick) is published as soon as it is applied; a flood is coalesced to one
-  // publish per tick. A fixed "publish once per tick" rule would lock onto
-  // the phase of a periodic stream and add up to a tick of latency to every
-  // frame.
-  const double tick_s = cfg_.tick_ms / 1000.0;
-  double tokens = 2;
-  auto refilled = Clock::now();
-  auto refill = [&] {
-    const auto now = Clock::now();
-    if (tick_s <= 0) tokens = 2;
-    else tokens = std::min(2.0, tokens + std::chrono::duration<double>(now - refilled).count() / tick_s);
-    refilled = now;
-  };
+  PublishPacer pacer(std::chrono::milliseconds(cfg_.tick_ms), 2, Clock::now());
   const auto beat = std::chrono::milliseconds(cfg_.heartbeat_ms);
   auto next_beat = Clock::now() + beat;
   bool intake = true;
@@ -289,11 +283,7 @@ int Daemon::run(int stop_fd) {
     metrics_.loop_heartbeat_ns = steady_ns();
     const auto now = Clock::now();
     auto wake = next_beat;
-    if (surface_.dirty_count()) {
-      refill();
-      const double wait_s = tokens >= 1 ? 0 : (1 - tokens) * tick_s;
-      wake = std::min(wake, now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(wait_s)));
-    }
+    if (surface_.dirty_count()) wake = std::min(wake, now + pacer.wait(now));
     const long timeout = std::max<long>(0, std::chrono::duration_cast<std::chrono::milliseconds>(wake - now).count());
     std::vector<zmq::pollitem_t> items = {
         {router_.handle(), 0, short(ZMQ_POLLIN | (jobs_.empty() ? 0 : ZMQ_POLLOUT)), 0},
@@ -314,24 +304,18 @@ int Daemon::run(int stop_fd) {
       // Drain what is queued, bounded so requests and heartbeats stay timely.
       const auto until = Clock::now() + std::chrono::milliseconds(20);
       for (int n = 0; n < 10000 && Clock::now() < until; ++n) {
-        auto parts = wire::recv_all(pull_, true);
-        if (!parts) break;
-        handle_frame(*parts);
+        auto msg = proto::receive(pull_, true);
+        if (!msg) break;
+        handle_frame(*msg);
       }
     }
     for (int n = 0; n < 1000; ++n) {
-      auto parts = wire::recv_all(router_, true);
-      if (!parts) break;
-      handle_request(*parts);
+      auto msg = proto::receive(router_, true);
+      if (!msg) break;
+      handle_request(*msg);
     }
     pump_snapshots();
-    if (surface_.dirty_count()) {
-      refill();
-      if (tokens >= 1) {
-        tokens -= 1;
-        publish_dirty();
-      }
-    }
+    if (surface_.dirty_count() && pacer.try_take(Clock::now())) publish_dirty();
     if (Clock::now() >= next_beat) {
       heartbeat();
       next_beat = Clock::now() + beat;

@@ -2,11 +2,8 @@
 // first problem found is the one reported.
 #include "isostream/server/frame_decoder.hpp"
 
-#include <cmath>
-#include <cstring>
-#include <limits>
-
-#include "isostream/wire.hpp"
+#include "isostream/proto/codec.hpp"
+#include "isostream/proto/transport.hpp"
 
 namespace iso::server {
 
@@ -21,18 +18,53 @@ std::string_view reject_name(Reject r) {
     case Reject::Box: return "box";
     case Reject::Count: return "count";
     case Reject::Index: return "index";
+    case Reject::Topic: return "topic";
+    case Reject::Identity: return "identity";
+    case Reject::Seq: return "seq";
     case Reject::Stale: return "stale";
     case Reject::Duplicate: return "duplicate";
+    case Reject::SeqJump: return "seq_jump";
     case Reject::Gateways: return "gateways";
   }
   return "?";
 }
 
-std::variant<DecodedFrame, Rejection> decode_frame(const std::vector<zmq::message_t>& parts,
+std::string printable_prefix(std::string_view s, std::size_t max) {
+  std::string out;
+  for (std::size_t i = 0; i < s.size() && i < max; ++i) {
+    const unsigned char c = static_cast<unsigned char>(s[i]);
+    out += (c >= 0x20 && c < 0x7f && c != '"' && c != '\\') ? char(c) : '?';
+  }
+  if (s.size() > max) out += "...(" + std::to_string(s.size()) + " bytes)";
+  return out;
+}
+
+namespace {
+Reject reject_for(proto::Fault f) {
+  switch (f) {
+    case proto::Fault::Header: return Reject::Header;
+    case proto::Fault::Schema: return Reject::Schema;
+    case proto::Fault::Kind: return Reject::Kind;
+    case proto::Fault::Payload: return Reject::Payload;
+    case proto::Fault::Count: return Reject::Count;
+    case proto::Fault::Index: return Reject::Index;
+    case proto::Fault::Range: return Reject::Box;  // the only ranged field of a frame
+  }
+  return Reject::Payload;
+}
+
+bool valid_gateway_id(std::string_view id) {
+  if (id.empty() || id.size() > kMaxGatewayIdBytes) return false;
+  for (char c : id)
+    if (c <= 0x20 || c >= 0x7f) return false;
+  return true;
+}
+}  // namespace
+
+std::variant<DecodedFrame, Rejection> decode_frame(const std::vector<std::string_view>& parts, std::size_t parts_seen,
                                                    const Index3& dims, std::size_t max_part_bytes) {
-  namespace v1 = wire::v1;
-  if (parts.size() != 3)
-    return Rejection{Reject::Frames, "expected 3 parts, got " + std::to_string(parts.size())};
+  if (parts_seen != 3 || parts.size() != 3)
+    return Rejection{Reject::Frames, "expected 3 parts, got " + std::to_string(parts_seen)};
   std::size_t bytes = 0;
   for (const auto& p : parts) {
     if (p.size() > max_part_bytes)
@@ -40,66 +72,25 @@ std::variant<DecodedFrame, Rejection> decode_frame(const std::vector<zmq::messag
                                              std::to_string(max_part_bytes)};
     bytes += p.size();
   }
-  v1::Header h;
-  if (!h.ParseFromArray(parts[1].data(), int(parts[1].size())))
-    return Rejection{Reject::Header, "header does not parse"};
-  if (h.schema() != wire::kSchema)
-    return Rejection{Reject::Schema, "schema " + std::to_string(h.schema()) + " is not supported (1 is)"};
-  if (h.kind() != v1::KIND_FRAME)
-    return Rejection{Reject::Kind, "kind " + std::to_string(int(h.kind())) + " is not KIND_FRAME"};
-  v1::SensorFrame f;
-  if (!f.ParseFromArray(parts[2].data(), int(parts[2].size())))
-    return Rejection{Reject::Payload, "SensorFrame does not parse"};
-
-  const auto& b = f.box();
-  const std::uint64_t lo[3] = {b.x0(), b.y0(), b.z0()}, n[3] = {b.nx(), b.ny(), b.nz()};
   DecodedFrame out;
-  for (int a = 0; a < 3; ++a) {
-    if (n[a] == 0 || lo[a] + n[a] > std::uint64_t(dims[a]))
-      return Rejection{Reject::Box, "box axis " + std::to_string(a) + " [" + std::to_string(lo[a]) + ", " +
-                                        std::to_string(lo[a] + n[a]) + ") is empty or outside 0.." +
-                                        std::to_string(dims[a])};
-    out.box.lo[a] = int(lo[a]);
-    out.box.size[a] = int(n[a]);
+  try {
+    const proto::Header h = proto::decode_header(parts[1], proto::Kind::Frame);
+    out.sent_unix_ns = h.sent_unix_ns;
+    out.frame = proto::decode_frame(parts[2]);
+  } catch (const proto::DecodeError& e) {
+    return Rejection{reject_for(e.fault), e.what()};
   }
-  const std::size_t count = std::size_t(n[0] * n[1] * n[2]);
-  out.samples.assign(count, std::numeric_limits<float>::quiet_NaN());
-  if (f.has_dense()) {
-    const auto& d = f.dense();
-    if (d.values_f32le().size() != count * 4)
-      return Rejection{Reject::Count, "dense values hold " + std::to_string(d.values_f32le().size() / 4) +
-                                          " samples, box has " + std::to_string(count)};
-    if (!d.valid_bits().empty() && d.valid_bits().size() != (count + 7) / 8)
-      return Rejection{Reject::Count, "valid_bits has " + std::to_string(d.valid_bits().size()) +
-                                          " bytes, expected " + std::to_string((count + 7) / 8)};
-    std::memcpy(out.samples.data(), d.values_f32le().data(), count * 4);
-    if (!d.valid_bits().empty()) {
-      const auto* bits = reinterpret_cast<const unsigned char*>(d.valid_bits().data());
-      for (std::size_t i = 0; i < count; ++i)
-        if (!((bits[i >> 3] >> (i & 7)) & 1)) out.samples[i] = std::numeric_limits<float>::quiet_NaN();
-    }
-  } else if (f.has_sparse()) {
-    const auto& s = f.sparse();
-    if (s.index_delta_size() != s.value_size())
-      return Rejection{Reject::Count, "sparse has " + std::to_string(s.index_delta_size()) + " indices and " +
-                                          std::to_string(s.value_size()) + " values"};
-    if (std::size_t(s.value_size()) > count)
-      return Rejection{Reject::Count, "sparse lists more samples than the box holds"};
-    std::uint64_t idx = 0;
-    for (int i = 0; i < s.index_delta_size(); ++i) {
-      const std::uint64_t d = s.index_delta(i);
-      if (i > 0 && d == 0) return Rejection{Reject::Index, "sparse indices are not strictly increasing"};
-      idx += d;
-      if (idx >= count) return Rejection{Reject::Index, "sparse index " + std::to_string(idx) + " outside the box"};
-      out.samples[idx] = s.value(i);
-    }
-  } else {
-    return Rejection{Reject::Count, "frame has neither dense nor sparse samples"};
-  }
-  out.gateway_id = f.gateway_id();
-  out.array_id = f.array_id();
-  out.frame_seq = f.frame_seq();
-  out.sent_unix_ns = h.sent_unix_ns();
+  const proto::SensorFrame& f = out.frame;
+  for (int a = 0; a < 3; ++a)
+    if (std::int64_t(f.box.lo[a]) + f.box.size[a] > dims[a])
+      return Rejection{Reject::Box, "box axis " + std::to_string(a) + " [" + std::to_string(f.box.lo[a]) + ", " +
+                                        std::to_string(std::int64_t(f.box.lo[a]) + f.box.size[a]) +
+                                        ") is outside 0.." + std::to_string(dims[a])};
+  if (!valid_gateway_id(f.gateway_id))
+    return Rejection{Reject::Identity, "gateway_id \"" + printable_prefix(f.gateway_id) +
+                                           "\" is empty, longer than 64 bytes or not printable ASCII"};
+  if (parts[0] != proto::frame_topic(f.gateway_id))
+    return Rejection{Reject::Topic, "topic \"" + printable_prefix(parts[0]) + "\" is not F/" + f.gateway_id};
   out.wire_bytes = bytes;
   return out;
 }

@@ -8,7 +8,6 @@
 #include <utility>
 
 #include "isostream/parallel.hpp"
-#include "isostream/wire.hpp"
 
 namespace iso::server {
 
@@ -81,116 +80,87 @@ void LiveSurface::reset_surface(float iso, const NormalOptions& options) {
 }
 
 namespace {
-// 64-bit mix of the encoded arrays; a match is confirmed byte for byte
-// against the stored message before a brick counts as unchanged.
-std::uint64_t hash_arrays(const wire::v1::BrickMesh& m) {
-  std::uint64_t h = 0x9E3779B97F4A7C15ull;
-  for (const std::string* f : {&m.positions_f32le(), &m.normals_f32le(), &m.indices_u32le(), &m.keys_u64le()}) {
+// Two independent 64-bit mixes over every array of a brick's mesh.
+std::array<std::uint64_t, 2> hash_mesh(const Mesh& m) {
+  std::uint64_t h1 = 0x9E3779B97F4A7C15ull, h2 = 0xD6E8FEB86659FD93ull;
+  auto mix = [&](const void* data, std::size_t bytes) {
+    const char* p = static_cast<const char*>(data);
     std::size_t i = 0;
-    for (; i + 8 <= f->size(); i += 8) {
+    for (; i + 8 <= bytes; i += 8) {
       std::uint64_t w;
-      std::memcpy(&w, f->data() + i, 8);
-      h = (h ^ w) * 0xBF58476D1CE4E5B9ull;
-      h ^= h >> 31;
+      std::memcpy(&w, p + i, 8);
+      h1 = (h1 ^ w) * 0xBF58476D1CE4E5B9ull;
+      h1 ^= h1 >> 31;
+      h2 = (h2 + w) * 0x94D049BB133111EBull;
+      h2 ^= h2 >> 29;
     }
-    for (; i < f->size(); ++i) h = (h ^ std::uint8_t((*f)[i])) * 0x94D049BB133111EBull;
-    h ^= f->size();
-  }
-  return h;
-}
-
-bool same_arrays(const std::string& payload, const wire::v1::BrickMesh& m) {
-  wire::v1::BrickMesh old;
-  if (!old.ParseFromString(payload)) return false;
-  return old.positions_f32le() == m.positions_f32le() && old.normals_f32le() == m.normals_f32le() &&
-         old.indices_u32le() == m.indices_u32le() && old.keys_u64le() == m.keys_u64le();
+    for (; i < bytes; ++i) {
+      h1 = (h1 ^ std::uint8_t(p[i])) * 0x94D049BB133111EBull;
+      h2 = (h2 + std::uint8_t(p[i])) * 0xBF58476D1CE4E5B9ull;
+    }
+    h1 ^= bytes;
+    h2 += bytes * 0x9E3779B97F4A7C15ull;
+  };
+  mix(m.positions.data(), m.positions.size() * sizeof(Vec3f));
+  mix(m.normals.data(), m.normals.size() * sizeof(Vec3f));
+  mix(m.triangles.data(), m.triangles.size() * sizeof(std::uint32_t));
+  mix(m.keys.data(), m.keys.size() * sizeof(std::uint64_t));
+  return {h1, h2};
 }
 }  // namespace
 
-std::vector<BrickUpdate> LiveSurface::remesh(int threads) {
+std::vector<BrickChange> LiveSurface::remesh(int threads) {
   std::sort(dirty_list_.begin(), dirty_list_.end());
   const std::size_t n = dirty_list_.size();
-  struct Result {
-    wire::v1::BrickMesh msg;
-    std::uint64_t hash = 0;
-    std::size_t vertices = 0, triangles = 0;
-  };
-  std::vector<Result> results(n);
+  std::vector<Mesh> meshes(n);
+  std::vector<std::array<std::uint64_t, 2>> hashes(n);
   const int workers = std::max(1, threads);
   std::vector<ExtractWorkspace> ws(static_cast<std::size_t>(workers));
-  std::vector<Mesh> meshes(static_cast<std::size_t>(workers));
   parallel_for(n, workers, [&](std::size_t d, int w) {
     const Index3 bc = brick_coords(dirty_list_[d]);
     CellBox cells{{bc[0] * brick_, bc[1] * brick_, bc[2] * brick_},
                   {(bc[0] + 1) * brick_, (bc[1] + 1) * brick_, (bc[2] + 1) * brick_}};
-    Mesh& m = meshes[std::size_t(w)];
-    m.clear();
+    Mesh& m = meshes[d];
     extract_box(grid_, classes_, iso_, cells, m, ws[std::size_t(w)]);
+    if (m.triangles.empty()) {
+      m.clear();
+      return;
+    }
     m.normals.resize(m.keys.size());
     estimate_normals(grid_, classes_, iso_, m.keys, m.normals, options_);
-    if (m.triangles.empty()) return;
-    Result& r = results[d];
-    wire::encode_brick(m, r.msg);
-    r.hash = hash_arrays(r.msg);
-    r.vertices = m.vertex_count();
-    r.triangles = m.triangle_count();
+    for (Vec3f& v : m.normals) v = to_f(normalized(to_d(v)));
+    hashes[d] = hash_mesh(m);
   });
 
-  std::vector<BrickUpdate> updates;
+  std::vector<BrickChange> changes;
   for (std::size_t d = 0; d < n; ++d) {
     const int b = dirty_list_[d];
     dirty_[std::size_t(b)] = 0;
     Brick& brick = bricks_[std::size_t(b)];
-    Result& r = results[d];
-    const bool was_empty = brick.payload == nullptr;
-    const bool now_empty = r.triangles == 0;
+    Mesh& m = meshes[d];
+    const bool was_empty = brick.empty;
+    const bool now_empty = m.triangles.empty();
     const bool forced = std::exchange(brick.force, false);
     if (now_empty && was_empty) continue;
-    if (!now_empty && !was_empty && !forced && r.hash == brick.hash && same_arrays(*brick.payload, r.msg)) continue;
-    const Index3 bc = brick_coords(b);
-    BrickUpdate u;
-    u.brick = b;
-    u.coords = bc;
-    u.version = ++brick.version;
-    u.removed = now_empty;
-    wire::v1::BrickMesh& msg = r.msg;  // the encoded arrays, if any
-    msg.set_bx(bc[0]);
-    msg.set_by(bc[1]);
-    msg.set_bz(bc[2]);
-    msg.set_version(u.version);
-    if (now_empty) msg.set_removed(true);
-    u.payload = std::make_shared<const std::string>(msg.SerializeAsString());
-    u.vertices = r.vertices;
-    u.triangles = r.triangles;
+    if (!now_empty && !was_empty && !forced && hashes[d] == brick.hash) continue;
+    BrickChange c;
+    c.brick = b;
+    c.coords = brick_coords(b);
+    c.version = ++brick.version;
+    c.removed = now_empty;
+    const std::size_t nv = m.vertex_count(), nt = m.triangle_count();
     nonempty_ += std::size_t(!now_empty) - std::size_t(!was_empty);
-    vertices_ += r.vertices - brick.vertices;
-    triangles_ += r.triangles - brick.triangles;
-    brick.vertices = r.vertices;
-    brick.triangles = r.triangles;
-    brick.hash = r.hash;
-    brick.payload = now_empty ? nullptr : u.payload;
-    updates.push_back(std::move(u));
+    vertices_ += nv - brick.vertices;
+    triangles_ += nt - brick.triangles;
+    brick.vertices = nv;
+    brick.triangles = nt;
+    brick.hash = hashes[d];
+    brick.empty = now_empty;
+    c.mesh = std::move(m);
+    changes.push_back(std::move(c));
   }
   dirty_list_.clear();
-  return updates;
-}
-
-std::vector<BrickUpdate> LiveSurface::snapshot() const {
-  std::vector<BrickUpdate> out;
-  out.reserve(nonempty_);
-  for (std::size_t b = 0; b < bricks_.size(); ++b) {
-    const Brick& brick = bricks_[b];
-    if (!brick.payload) continue;
-    BrickUpdate u;
-    u.brick = int(b);
-    u.coords = brick_coords(int(b));
-    u.version = brick.version;
-    u.payload = brick.payload;
-    u.vertices = brick.vertices;
-    u.triangles = brick.triangles;
-    out.push_back(std::move(u));
-  }
-  return out;
+  return changes;
 }
 
 }  // namespace iso::server

@@ -3,6 +3,7 @@
 #include "isostream/server/logging.hpp"
 
 #include <spdlog/pattern_formatter.h>
+#include <algorithm>
 #include <spdlog/sinks/stdout_sinks.h>
 
 namespace iso::server {
@@ -45,15 +46,19 @@ std::shared_ptr<spdlog::logger> make_json_logger(const std::string& name, const 
   return log;
 }
 
-void RateLimitedLog::warn(spdlog::logger& log, const std::string& cause, const std::string& message) {
+void RateLimitedLog::write(spdlog::logger& log, spdlog::level::level_enum level, const std::string& cause,
+                           const std::string& message) {
   Slot& s = slots_[cause];
   const auto now = std::chrono::steady_clock::now();
   if (s.last != std::chrono::steady_clock::time_point{} && now - s.last < interval_) {
     ++s.suppressed;
     return;
   }
-  if (s.suppressed) log.warn("{} ({} similar suppressed)", message, s.suppressed);
-  else log.warn("{}", message);
+  // A message can quote peer data: never more than kMaxMessage bytes of it.
+  const std::string_view text(message.data(), std::min(message.size(), kMaxMessage));
+  const char* cut = message.size() > kMaxMessage ? "...(cut)" : "";
+  if (s.suppressed) log.log(level, "{}{} ({} similar suppressed)", text, cut, s.suppressed);
+  else log.log(level, "{}{}", text, cut);
   s.last = now;
   s.suppressed = 0;
 }

@@ -30,6 +30,7 @@ struct ServeArgs {
   std::string metrics = "0.0.0.0:9100";
   int brick = 16;
   std::string log_level = "info";
+  long long gateway_idle_s = 600;
 };
 
 iso::Grid initial_grid(const ServeArgs& a) {
@@ -78,7 +79,9 @@ int serve(const ServeArgs& a) {
   int rc;
   {
     zmq::context_t ctx(1);
-    iso::server::Daemon daemon(ctx, a.cfg, std::move(surface), log, metrics);
+    iso::server::DaemonConfig cfg = a.cfg;
+    cfg.sequencer.idle_expiry = std::chrono::seconds(a.gateway_idle_s);
+    iso::server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics);
     rc = daemon.run(sfd);
   }
   close(sfd);
@@ -116,6 +119,9 @@ int main(int argc, char** argv) {
   app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256));
   app.add_option("--pub-hwm", a.cfg.pub_hwm, "PUB send queue per subscriber, messages (a full queue drops: the subscriber resyncs)")->capture_default_str()->check(CLI::Range(1, 100000000));
   app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str();
+  app.add_option("--max-gateways", a.cfg.sequencer.max_streams, "most (gateway, array) streams tracked at once")->capture_default_str()->check(CLI::Range(1, 1000000));
+  app.add_option("--max-seq-jump", a.cfg.sequencer.max_seq_jump, "largest accepted frame_seq step (a larger one is rejected, reason seq_jump)")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--gateway-idle-s", a.gateway_idle_s, "forget a stream idle this long (its next frame starts it anew)")->capture_default_str();
   app.add_option("--log-level", a.log_level, "trace, debug, info, warn, error")->capture_default_str()
           ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
 

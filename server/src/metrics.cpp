@@ -51,8 +51,10 @@ std::string Metrics::render() const {
   counter("bricks_published_total", "Brick meshes published (changed or removed).", bricks_published);
   counter("snapshots_served_total", "Snapshots streamed to clients.", snapshots_served);
   counter("requests_rejected_total", "Malformed snapshot/control requests.", requests_rejected);
+  counter("replies_dropped_total", "Replies to requests dropped: the peer was gone or not reading.", replies_dropped);
   counter("controls_applied_total", "Isovalue/estimator changes applied.", controls_applied);
   counter("heartbeats_total", "Heartbeats published.", heartbeats);
+  gauge("gateway_streams", "(gateway, array) streams the sequencer tracks.", gateway_streams);
   gauge("publish_seq", "Last seq published in the current epoch.", publish_seq);
   gauge("bricks", "Non-empty bricks held.", bricks);
   gauge("vertices", "Vertices over all bricks (shared ones counted per brick).", vertices);

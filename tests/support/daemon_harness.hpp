@@ -12,7 +12,8 @@
 #include <thread>
 
 #include "isostream/server/daemon.hpp"
-#include "isostream/wire.hpp"
+#include "isostream/proto/codec.hpp"
+#include "isostream/proto/transport.hpp"
 
 namespace iso::test {
 
@@ -73,25 +74,18 @@ class DaemonHarness {
 };
 
 // A dense SensorFrame for `box` with values from `values` (NaN = dropout).
-inline std::string dense_frame(const std::string& gateway, std::uint64_t seq, const server::PointBox& box,
+inline std::string dense_frame(const std::string& gateway, std::uint64_t seq, const PointBox& box,
                                const std::vector<float>& values) {
-  wire::v1::SensorFrame f;
-  f.set_gateway_id(gateway);
-  f.set_array_id(0);
-  f.set_frame_seq(seq);
-  auto* b = f.mutable_box();
-  b->set_x0(std::uint32_t(box.lo[0])); b->set_y0(std::uint32_t(box.lo[1])); b->set_z0(std::uint32_t(box.lo[2]));
-  b->set_nx(std::uint32_t(box.size[0])); b->set_ny(std::uint32_t(box.size[1])); b->set_nz(std::uint32_t(box.size[2]));
-  std::string bits((values.size() + 7) / 8, '\0');
-  for (std::size_t i = 0; i < values.size(); ++i)
-    if (values[i] == values[i]) bits[i >> 3] = char(bits[i >> 3] | (1 << (i & 7)));
-  f.mutable_dense()->set_values_f32le(std::string(reinterpret_cast<const char*>(values.data()), values.size() * 4));
-  f.mutable_dense()->set_valid_bits(bits);
-  return f.SerializeAsString();
+  proto::SensorFrame f;
+  f.gateway_id = gateway;
+  f.frame_seq = seq;
+  f.box = box;
+  f.samples = values;
+  return proto::encode_frame(f, proto::SampleEncoding::Dense);
 }
 
 inline void send_frame(zmq::socket_t& push, const std::string& gateway, const std::string& payload) {
-  wire::send3(push, wire::frame_topic(gateway), wire::make_header(wire::v1::KIND_FRAME, 0, 0), payload);
+  proto::send(push, proto::frame_topic(gateway), proto::make_header(proto::Kind::Frame, 0, 0), payload);
 }
 
 }  // namespace iso::test

@@ -17,7 +17,7 @@
 namespace iso::test {
 
 struct RandomBox {
-  server::PointBox box;
+  PointBox box;
   std::vector<float> values;  // NaN / Inf = dropouts
 };
 

@@ -18,6 +18,13 @@ namespace iso {
 
 using Index3 = std::array<int, 3>;
 
+// A box of grid points [lo, lo + size) per axis (frames, writes).
+struct PointBox {
+  Index3 lo{0, 0, 0};
+  Index3 size{0, 0, 0};
+  std::size_t count() const { return std::size_t(size[0]) * std::size_t(size[1]) * std::size_t(size[2]); }
+};
+
 struct Grid {
   Index3 dims{0, 0, 0};               // samples along x, y, z
   std::array<double, 3> spacing{1, 1, 1};

@@ -9,12 +9,14 @@
 //                      two candidate tetrahedra, with the spline fallback;
 //                      isostream's own estimator
 #pragma once
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <optional>
 #include <span>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "isostream/grid.hpp"
 #include "isostream/vec.hpp"
@@ -22,6 +24,9 @@
 namespace iso {
 
 enum class Estimator { Central, Lsn, Spline, EdgeTrilinear };
+// Every estimator, in the order the docs and --help list them.
+inline constexpr std::array<Estimator, 4> kEstimators = {Estimator::Central, Estimator::Lsn, Estimator::Spline,
+                                                         Estimator::EdgeTrilinear};
 enum class LsnFaceRule { IsolateAbove, IsolateBelow, Asymptotic };
 enum class LsnAverage { Unit, Raw };
 enum class TetDerivative { Exact, Eq8 };
@@ -64,5 +69,6 @@ void estimate_mesh_normals(const Grid& grid, const Classes& cls, float iso, Mesh
 
 std::string_view estimator_name(Estimator e);
 std::optional<Estimator> parse_estimator(std::string_view name);
+std::vector<std::string> estimator_names();  // of kEstimators, for option checks
 
 }  // namespace iso

@@ -13,8 +13,9 @@
 #include <optional>
 #include <string>
 
-#include "isostream.pb.h"
 #include "isostream/client/mesh_store.hpp"
+#include "isostream/proto/messages.hpp"
+#include "isostream/proto/transport.hpp"
 
 namespace iso::client {
 
@@ -23,6 +24,8 @@ struct CloneOptions {
   std::string snapshot_endpoint = "tcp://127.0.0.1:5556";
   std::chrono::milliseconds snapshot_timeout{5000};
   int rcvhwm = 100000;
+  // One poll() resyncs at most this often; the rest waits for the next poll.
+  int max_resyncs_per_poll = 1;
 };
 
 struct CloneStats {
@@ -42,6 +45,12 @@ class SnapshotTimeout : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// The daemon answered a request with a RequestError.
+class RequestRefused : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 class CloneClient {
  public:
   CloneClient(zmq::context_t& ctx, CloneOptions options);
@@ -49,34 +58,36 @@ class CloneClient {
   // Loads a snapshot (throws SnapshotTimeout if the daemon does not answer).
   void sync();
   // Processes SUB messages until at least one brick update was applied or
-  // `timeout` passed; resyncs as needed. Returns the number applied.
+  // `timeout` passed; resyncs as needed (at most max_resyncs_per_poll times).
+  // Returns the number applied.
   std::size_t poll(std::chrono::milliseconds timeout);
 
   const MeshStore& store() const { return store_; }
   const CloneStats& stats() const { return stats_; }
   std::uint64_t epoch() const { return epoch_; }
   std::uint64_t seq() const { return seq_; }
-  const ::isostream::v1::GridInfo& grid_info() const { return info_; }
+  const proto::GridInfo& grid_info() const { return info_; }
   // Times of the resyncs (not the first snapshot), for "falling behind" checks.
   const std::deque<std::chrono::steady_clock::time_point>& resync_times() const { return resync_times_; }
 
  private:
-  bool handle(std::vector<zmq::message_t>& parts);  // false = resync needed
+  bool handle(const proto::Received& msg);  // false = resync needed
   zmq::context_t& ctx_;
   CloneOptions opt_;
   zmq::socket_t sub_;
   MeshStore store_;
   CloneStats stats_;
-  ::isostream::v1::GridInfo info_;
+  proto::GridInfo info_;
   std::uint64_t epoch_ = 0, seq_ = 0;
+  bool need_sync_ = false;                 // a resync was due when the last poll hit its limit
   std::deque<std::uint64_t> old_epochs_;  // messages still queued from these are ignored
   std::deque<std::chrono::steady_clock::time_point> resync_times_;
 };
 
 // Sends a Control request (new isovalue and/or estimator) and waits for the
-// reply. Returns the reply; throws SnapshotTimeout on no answer.
-::isostream::v1::ControlReply send_control(zmq::context_t& ctx, const std::string& snapshot_endpoint,
-                                           const ::isostream::v1::Control& control,
-                                           std::chrono::milliseconds timeout);
+// reply. Returns the reply; throws SnapshotTimeout on no answer and
+// RequestRefused when the daemon could not read the request.
+proto::ControlReply send_control(zmq::context_t& ctx, const std::string& snapshot_endpoint,
+                                 const proto::Control& control, std::chrono::milliseconds timeout);
 
 }  // namespace iso::client

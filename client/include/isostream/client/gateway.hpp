@@ -1,8 +1,8 @@
 // gateway.hpp: what a sensor gateway does. A source gives the array's true
 // readings over time; a fault model turns them into what the sensors
-// report; the frame builder tiles the grid into boxes and encodes each box
-// densely (values + validity bits) or sparsely (valid samples only),
-// whichever is smaller. Everything random is counter-based and seeded.
+// report; the frame builder tiles the grid into boxes and makes one
+// SensorFrame per box (proto's codec encodes it, densely or sparsely,
+// whichever is smaller). Everything random is counter-based and seeded.
 #pragma once
 #include <cstdint>
 #include <functional>
@@ -10,9 +10,9 @@
 #include <string>
 #include <vector>
 
-#include "isostream.pb.h"
 #include "isostream/fields.hpp"
 #include "isostream/grid.hpp"
+#include "isostream/proto/messages.hpp"
 
 namespace iso::client {
 
@@ -49,18 +49,16 @@ struct FrameBuilder {
   int box = 16;                // box edge in samples
 };
 
-struct BoxFrame {
-  ::isostream::v1::SensorFrame frame;
-  std::vector<float> reported;  // what the sensors said (NaN = dropout), x fastest
-  Index3 lo{0, 0, 0}, size{0, 0, 0};
-};
-
 // Boxes of `box` samples tiling the grid, in x-fastest order.
 std::vector<std::pair<Index3, Index3>> tile_boxes(const Index3& dims, int box);
 
 // Builds frame number `frame_index` (0-based): box frame_index % tiles at
-// time t. `sweep` counts completed passes over the grid (for failure windows).
-BoxFrame build_frame(const SampleSource& src, const FaultModel& faults, const FrameBuilder& fb,
+// time t; its samples are what the sensors said (NaN = dropout), x fastest.
+proto::SensorFrame build_frame(const SampleSource& src, const FaultModel& faults, const FrameBuilder& fb,
                      std::uint64_t frame_index, double t, std::uint64_t frame_seq);
+
+// Writes a frame's samples into `grid` (NaN = dropout), e.g. to mirror what
+// a gateway has sent.
+void apply_frame(Grid& grid, const proto::SensorFrame& frame);
 
 }  // namespace iso::client

@@ -4,8 +4,8 @@
 #include <cstdint>
 #include <map>
 
-#include "isostream.pb.h"
 #include "isostream/mesh.hpp"
+#include "isostream/proto/messages.hpp"
 
 namespace iso::client {
 
@@ -16,9 +16,9 @@ struct BrickKey {
 
 class MeshStore {
  public:
-  // Applies one BrickMesh; a version not newer than the held one is ignored.
-  // Returns false if ignored. Throws std::invalid_argument if malformed.
-  bool apply(const ::isostream::v1::BrickMesh& brick);
+  // Applies one decoded brick; a version not newer than the held one is
+  // ignored (returns false).
+  bool apply(proto::BrickMessage brick);
   void clear() { bricks_.clear(); }
   std::size_t bricks() const { return bricks_.size(); }
   std::size_t vertices() const;   // summed over bricks (shared vertices counted per brick)

@@ -1,18 +1,22 @@
-// daemon.hpp: the isostreamd event loop. One thread owns every socket and
-// the LiveSurface: it takes frames from PULL, answers snapshot and control
-// requests on ROUTER, re-extracts dirty bricks (on a worker pool for the
-// duration of the call), assigns seq and publishes on PUB. See
-// docs/PROTOCOL.md for the wire rules and docs/ARCHITECTURE.md for the path.
+// daemon.hpp: the isostreamd event loop. One thread owns every socket, the
+// LiveSurface and the BrickCache: it takes frames from PULL (decode_frame,
+// then FrameSequencer), answers snapshot and control requests on ROUTER,
+// re-extracts dirty bricks when the PublishPacer allows (on a worker pool for
+// the duration of the call), encodes them into the BrickCache, assigns seq
+// and publishes on PUB. See docs/PROTOCOL.md for the wire rules and
+// docs/ARCHITECTURE.md for the path.
 #pragma once
 #include <zmq.hpp>
 
 #include <cstdint>
 #include <deque>
-#include <map>
 #include <memory>
 #include <string>
 #include <vector>
 
+#include "isostream/proto/transport.hpp"
+#include "isostream/server/brick_cache.hpp"
+#include "isostream/server/frame_sequencer.hpp"
 #include "isostream/server/live_surface.hpp"
 #include "isostream/server/logging.hpp"
 #include "isostream/server/metrics.hpp"
@@ -27,7 +31,7 @@ struct DaemonConfig {
   int threads = 2;              // remesh workers
   int heartbeat_ms = 1000;
   std::size_t max_frame_bytes = 64u << 20;
-  std::size_t max_gateways = 4096;
+  SequencerLimits sequencer;
   int pub_hwm = 100000;
 };
 
@@ -42,15 +46,17 @@ class Daemon {
  private:
   struct SnapshotJob {
     std::string identity;
-    std::vector<BrickUpdate> bricks;
+    std::vector<BrickCache::Entry> bricks;
     std::size_t next = 0;
     std::uint64_t seq = 0, epoch = 0;
     bool info_sent = false;
   };
   void bind();
-  void handle_frame(const std::vector<zmq::message_t>& parts);
-  void handle_request(std::vector<zmq::message_t>& parts);
-  void apply_control(const std::string& identity, const std::string& payload);
+  void handle_frame(const proto::Received& msg);
+  void handle_request(const proto::Received& msg);
+  void reply(const std::string& identity, std::string_view topic, proto::Kind kind, const std::string& payload);
+  void reply_error(const std::string& identity, const std::string& why);
+  void apply_control(const std::string& identity, std::string_view payload);
   bool pump_snapshots();  // false while a job is blocked on HWM
   void publish_dirty();
   void publish_info();
@@ -61,14 +67,19 @@ class Daemon {
   zmq::context_t& ctx_;
   DaemonConfig cfg_;
   LiveSurface surface_;
+  BrickCache cache_;
+  FrameSequencer sequencer_;
   std::shared_ptr<spdlog::logger> log_;
   Metrics& metrics_;
   RateLimitedLog rate_log_;
   zmq::socket_t pull_, pub_, router_;
   std::uint64_t epoch_ = 0, seq_ = 0;
-  std::map<std::pair<std::string, std::uint32_t>, std::uint64_t> last_frame_seq_;
   std::deque<SnapshotJob> jobs_;
   std::vector<std::uint64_t> pending_sent_ns_;  // send times of frames awaiting publish
 };
+
+// The epoch after `previous`: the current time in ns since 1970, or
+// previous + 1 if the clock has not moved past it, so epochs only increase.
+std::uint64_t next_epoch(std::uint64_t previous);
 
 }  // namespace iso::server

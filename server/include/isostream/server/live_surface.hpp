@@ -2,7 +2,8 @@
 // grid (values + validity), its classification, and the current mesh of
 // every brick. Frames write samples; a changed sample dirties exactly the
 // bricks whose cells or vertex normals read it; remesh() re-extracts the dirty
-// bricks and reports the ones whose mesh changed.
+// bricks and returns the meshes of the ones that changed. It knows nothing
+// of the wire: the daemon's BrickCache encodes what remesh() returns.
 //
 // Halo: a brick's mesh is the triangles of the cells whose minimum corner m
 // lies in it. MC reads the cell corners m..m+1; every estimator reads, for a
@@ -12,8 +13,8 @@
 // the cells with minimum corner in [p-2, p+1] on each axis, and the bricks
 // that contain them.
 #pragma once
+#include <array>
 #include <cstdint>
-#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -24,18 +25,14 @@
 
 namespace iso::server {
 
-struct PointBox {
-  Index3 lo{0, 0, 0};
-  Index3 size{0, 0, 0};
-};
-
-struct BrickUpdate {
+// One brick whose mesh changed: its new mesh (unit normals, zero where
+// undefined), or removed = it has no triangles now.
+struct BrickChange {
   int brick = 0;                 // linear brick index
   Index3 coords{0, 0, 0};
-  std::uint64_t version = 0;
+  std::uint64_t version = 0;     // per brick, +1 per change
   bool removed = false;
-  std::shared_ptr<const std::string> payload;  // serialized BrickMesh (also for removed)
-  std::size_t vertices = 0, triangles = 0;
+  Mesh mesh;
 };
 
 class LiveSurface {
@@ -60,21 +57,21 @@ class LiveSurface {
 
   // Re-extracts the dirty bricks on `threads` threads. Returns the bricks
   // whose mesh changed, in brick order, with versions already advanced.
-  std::vector<BrickUpdate> remesh(int threads);
-
-  // Current serialized BrickMesh of every non-empty brick, in brick order.
-  std::vector<BrickUpdate> snapshot() const;
+  std::vector<BrickChange> remesh(int threads);
 
   std::size_t nonempty_bricks() const { return nonempty_; }
   std::size_t total_vertices() const { return vertices_; }
   std::size_t total_triangles() const { return triangles_; }
 
  private:
+  // Change detection keeps no copy of a mesh: a 128-bit hash of its arrays
+  // (two independent 64-bit mixes; a false "unchanged" needs a collision of
+  // both, about 2^-128 per remesh).
   struct Brick {
     std::uint64_t version = 0;
-    std::uint64_t hash = 0;  // of the encoded arrays; a match is confirmed against payload
+    std::array<std::uint64_t, 2> hash{0, 0};
+    bool empty = true;
     bool force = false;      // report on the next remesh even if unchanged (new surface definition)
-    std::shared_ptr<const std::string> payload;  // serialized BrickMesh, null when empty
     std::size_t vertices = 0, triangles = 0;
   };
   void mark_point(int x, int y, int z);

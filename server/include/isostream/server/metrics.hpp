@@ -7,7 +7,7 @@
 #include <cstdint>
 #include <string>
 
-#include "isostream/server/frame_decoder.hpp"
+#include "isostream/server/reject.hpp"
 
 namespace iso::server {
 
@@ -34,6 +34,8 @@ struct Metrics {
   std::atomic<std::uint64_t> bricks_published{0};
   std::atomic<std::uint64_t> snapshots_served{0};
   std::atomic<std::uint64_t> requests_rejected{0};
+  std::atomic<std::uint64_t> replies_dropped{0};
+  std::atomic<std::uint64_t> gateway_streams{0};
   std::atomic<std::uint64_t> controls_applied{0};
   std::atomic<std::uint64_t> heartbeats{0};
   std::atomic<std::uint64_t> publish_seq{0};

@@ -1,6 +1,6 @@
 // mesh_io.cpp: PLY by hand (the format is a header and two arrays), glTF by
 // tinygltf so the container, buffer views and accessors are done right.
-#include "isostream/mesh_io.hpp"
+#include "isostream/io/mesh_io.hpp"
 
 #include <tiny_gltf.h>
 

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "isostream/fields.hpp"
-#include "isostream/volume_io.hpp"
+#include "isostream/io/volume_io.hpp"
 
 namespace iso::cli {
 

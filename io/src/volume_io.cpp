@@ -2,7 +2,7 @@
 // detached (.nhdr) headers, raw and gzip encodings, spacings or space
 // directions. NIfTI-1: .nii and .nii.gz, spacing from pixdim, no orientation
 // matrix applied, origin 0 (as our issue specifies).
-#include "isostream/volume_io.hpp"
+#include "isostream/io/volume_io.hpp"
 
 #include <zlib.h>
 

@@ -1,6 +1,6 @@
 // render.cpp: perspective camera fitted to the mesh bounds, scanline-free
 // triangle rasterization over each triangle's pixel bounding box.
-#include "isostream/render.hpp"
+#include "isostream/io/render.hpp"
 
 #include <png.h>
 

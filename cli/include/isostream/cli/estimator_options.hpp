@@ -12,7 +12,7 @@ namespace iso::cli {
 
 inline void add_estimator_options(CLI::App& app, NormalOptions& o, std::string& normals) {
   app.add_option("--normals", normals, "orientation estimator")
-      ->check(CLI::IsMember({"central", "lsn", "spline", "edge-trilinear"}))
+      ->check(CLI::IsMember(estimator_names()))
       ->capture_default_str();
   app.add_option("--lsn-face-rule", o.lsn_face_rule, "LSN rule on ambiguous faces (ablation)")
       ->transform(CLI::CheckedTransformer(std::map<std::string, LsnFaceRule>{

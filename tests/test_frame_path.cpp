@@ -1,0 +1,138 @@
+// The daemon's frame path without sockets: decode_frame on message parts,
+// the FrameSequencer's order policy, and the PublishPacer's token bucket.
+#include <gtest/gtest.h>
+
+#include <limits>
+
+#include "isostream/proto/codec.hpp"
+#include "isostream/proto/transport.hpp"
+#include "isostream/server/frame_decoder.hpp"
+#include "isostream/server/frame_sequencer.hpp"
+#include "isostream/server/publish_pacer.hpp"
+
+namespace iso {
+namespace {
+
+using server::Reject;
+using namespace std::chrono_literals;
+
+struct Msg {
+  std::vector<std::string> parts;
+  std::vector<std::string_view> views() const { return {parts.begin(), parts.end()}; }
+};
+
+Msg frame_msg(const std::string& gateway, PointBox box, float value = 1) {
+  proto::SensorFrame f;
+  f.gateway_id = gateway;
+  f.frame_seq = 1;
+  f.box = box;
+  f.samples.assign(box.count(), value);
+  return {{proto::frame_topic(gateway), proto::encode_header(proto::make_header(proto::Kind::Frame, 0, 0)),
+           proto::encode_frame(f)}};
+}
+
+Reject reason(const Msg& m, std::size_t seen = 0) {
+  auto r = server::decode_frame(m.views(), seen ? seen : m.parts.size(), {10, 10, 10}, 1 << 16);
+  if (auto* rej = std::get_if<server::Rejection>(&r)) return rej->reason;
+  ADD_FAILURE() << "accepted";
+  return Reject::Frames;
+}
+
+TEST(FrameDecoder, AcceptsAValidFrameAndReportsItsSamples) {
+  const Msg m = frame_msg("gw", {{1, 2, 3}, {2, 2, 2}}, 4.5f);
+  auto r = server::decode_frame(m.views(), 3, {10, 10, 10}, 1 << 16);
+  ASSERT_TRUE(std::holds_alternative<server::DecodedFrame>(r));
+  const auto& d = std::get<server::DecodedFrame>(r);
+  EXPECT_EQ(d.frame.box.lo, (Index3{1, 2, 3}));
+  EXPECT_EQ(d.frame.samples.size(), 8u);
+  EXPECT_EQ(d.frame.samples[7], 4.5f);
+  EXPECT_GT(d.sent_unix_ns, 0u);
+}
+
+TEST(FrameDecoder, EveryMessageFaultHasItsReason) {
+  Msg m = frame_msg("gw", {{0, 0, 0}, {2, 2, 2}});
+  EXPECT_EQ(reason(m, 9), Reject::Frames);  // more parts than kept
+  Msg two{{m.parts[0], m.parts[1]}};
+  EXPECT_EQ(reason(two), Reject::Frames);
+  Msg big = m;
+  big.parts[2] = std::string(1 << 17, 'x');
+  EXPECT_EQ(reason(big), Reject::Oversize);
+  Msg hdr = m;
+  hdr.parts[1] = "\xff\xff";
+  EXPECT_EQ(reason(hdr), Reject::Header);
+  Msg kind = m;
+  kind.parts[1] = proto::encode_header(proto::make_header(proto::Kind::Control, 0, 0));
+  EXPECT_EQ(reason(kind), Reject::Kind);
+  Msg pay = m;
+  pay.parts[2] = "\x0a\xff\x01";
+  EXPECT_EQ(reason(pay), Reject::Payload);
+  EXPECT_EQ(reason(frame_msg("gw", {{9, 0, 0}, {2, 1, 1}})), Reject::Box);  // 9 + 2 > 10
+  Msg topic = m;
+  topic.parts[0] = "F/other";
+  EXPECT_EQ(reason(topic), Reject::Topic);
+  EXPECT_EQ(reason(frame_msg(std::string(65, 'a'), {{0, 0, 0}, {1, 1, 1}})), Reject::Identity);
+  EXPECT_EQ(reason(frame_msg("tab\there", {{0, 0, 0}, {1, 1, 1}})), Reject::Identity);
+  const Msg longest = frame_msg(std::string(64, 'a'), {{0, 0, 0}, {1, 1, 1}});
+  EXPECT_TRUE(std::holds_alternative<server::DecodedFrame>(server::decode_frame(longest.views(), 3, {10, 10, 10}, 1 << 16)));
+}
+
+TEST(FrameDecoder, PrintablePrefixBoundsPeerBytes) {
+  const std::string s = server::printable_prefix(std::string(4 << 20, '\x01'));
+  EXPECT_LT(s.size(), 100u);
+  EXPECT_EQ(s.find('\x01'), std::string::npos);
+}
+
+TEST(FrameSequencer, AcceptsForwardRejectsRepeatsOldZeroAndHugeJumps) {
+  server::FrameSequencer s({16, 100, 600s});
+  const auto t = server::FrameSequencer::Clock::now();
+  EXPECT_EQ(s.admit("a", 0, 0, t).reject, Reject::Seq);
+  auto v = s.admit("a", 0, 5, t);  // a stream may start anywhere
+  EXPECT_FALSE(v.reject);
+  EXPECT_TRUE(v.new_stream);
+  EXPECT_EQ(s.admit("a", 0, 5, t).reject, Reject::Duplicate);
+  EXPECT_EQ(s.admit("a", 0, 4, t).reject, Reject::Stale);
+  v = s.admit("a", 0, 9, t);
+  EXPECT_FALSE(v.reject);
+  EXPECT_EQ(v.lost, 3u);
+  EXPECT_EQ(s.admit("a", 0, 9 + 101, t).reject, Reject::SeqJump);
+  EXPECT_FALSE(s.admit("a", 0, 9 + 100, t).reject);  // the jump did not lock the stream out
+  EXPECT_FALSE(s.admit("a", 1, 1, t).reject);        // another array is another stream
+  EXPECT_EQ(s.streams(), 2u);
+  EXPECT_EQ(s.admit("a", 0, std::numeric_limits<std::uint64_t>::max(), t).reject, Reject::SeqJump);
+}
+
+TEST(FrameSequencer, TableIsBoundedAndIdleStreamsExpire) {
+  server::FrameSequencer s({4, 1000, 60s});
+  const auto t = server::FrameSequencer::Clock::now();
+  for (int i = 0; i < 4; ++i) EXPECT_FALSE(s.admit("g" + std::to_string(i), 0, 1, t).reject);
+  EXPECT_EQ(s.admit("late", 0, 1, t + 1s).reject, Reject::Gateways);
+  EXPECT_FALSE(s.admit("g0", 0, 2, t + 30s).reject);  // g0 stays active
+  // A minute later the three idle ones are gone and new streams fit.
+  EXPECT_FALSE(s.admit("late", 0, 1, t + 61s).reject);
+  EXPECT_EQ(s.expired(), 3u);
+  EXPECT_EQ(s.streams(), 2u);
+  EXPECT_FALSE(s.admit("g0", 0, 3, t + 62s).reject);  // g0 kept its seq
+  EXPECT_EQ(s.admit("g0", 0, 3, t + 62s).reject, Reject::Duplicate);
+}
+
+TEST(PublishPacer, BurstsOfTwoThenOnePerTick) {
+  using C = server::PublishPacer::Clock;
+  const auto t = C::now();
+  server::PublishPacer p(10ms, 2, t);
+  EXPECT_TRUE(p.try_take(t));
+  EXPECT_TRUE(p.try_take(t));
+  EXPECT_FALSE(p.try_take(t));
+  EXPECT_EQ(p.wait(t), std::chrono::duration_cast<C::duration>(10ms));
+  EXPECT_FALSE(p.try_take(t + 5ms));
+  EXPECT_TRUE(p.try_take(t + 10ms));
+  EXPECT_FALSE(p.try_take(t + 10ms));
+  // A long pause refills to the burst, not beyond.
+  EXPECT_TRUE(p.try_take(t + 1s));
+  EXPECT_TRUE(p.try_take(t + 1s));
+  EXPECT_FALSE(p.try_take(t + 1s));
+  server::PublishPacer unpaced(0ms, 2, t);
+  for (int i = 0; i < 10; ++i) EXPECT_TRUE(unpaced.try_take(t));
+}
+
+}  // namespace
+}  // namespace iso
