@@ -8,6 +8,8 @@ add_library(isostream_core
   src/marching_cubes.cpp
   src/normals.cpp
   src/sparse.cpp
+  src/missing.cpp
+  src/surface.cpp
   src/fields.cpp
 )
 target_include_directories(isostream_core PUBLIC include)

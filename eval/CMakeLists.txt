@@ -5,6 +5,7 @@ add_library(isostream_eval
   src/experiments.cpp
   src/report.cpp
   src/run_all.cpp
+  src/streaming.cpp
 )
 target_include_directories(isostream_eval PUBLIC include)
 target_link_libraries(isostream_eval PUBLIC isostream_core isostream_io)

@@ -14,6 +14,7 @@ endfunction()
 set(ISOSTREAM_TEST_LIBS isostream_core)
 isostream_test(test_mc_table test_mc_table.cpp)
 isostream_test(test_normals test_normals.cpp)
+isostream_test(test_missing test_missing.cpp)
 
 set(ISOSTREAM_TEST_LIBS isostream_io)
 isostream_test(test_extract test_extract.cpp)

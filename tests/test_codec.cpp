@@ -152,6 +152,7 @@ proto::BrickMessage sample_brick() {
   b.mesh.positions = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {0, 0, 1.5f}};
   b.mesh.normals = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {0, 0, 0}};
   b.mesh.triangles = {0, 1, 2, 1, 2, 3};
+  b.mesh.flags = {0, kVertexInferred, 0, kVertexInferred};
   return b;
 }
 
@@ -164,6 +165,7 @@ TEST(Codec, BricksRoundTripAndMatchAnIndependentDecode) {
   EXPECT_FALSE(d.removed);
   EXPECT_EQ(d.mesh.keys, b.mesh.keys);
   EXPECT_EQ(d.mesh.triangles, b.mesh.triangles);
+  EXPECT_EQ(d.mesh.flags, b.mesh.flags);
   ASSERT_EQ(d.mesh.positions.size(), 4u);
   for (std::size_t i = 0; i < 4; ++i) {
     EXPECT_EQ(d.mesh.positions[i].z, b.mesh.positions[i].z);
@@ -179,6 +181,13 @@ TEST(Codec, BricksRoundTripAndMatchAnIndependentDecode) {
   std::uint64_t k3;
   std::memcpy(&k3, m.keys_u64le().data() + 24, 8);
   EXPECT_EQ(k3, 13u);
+  EXPECT_EQ(m.vertex_flags(), std::string("\0\1\0\1", 4));
+  // No vertex flagged: the field is left empty (and decodes as no flags).
+  proto::BrickMessage plain = b;
+  plain.mesh.flags.assign(4, 0);
+  ASSERT_TRUE(m.ParseFromString(proto::encode_brick(plain)));
+  EXPECT_TRUE(m.vertex_flags().empty());
+  EXPECT_TRUE(proto::decode_brick(proto::encode_brick(plain)).mesh.flags.empty());
   proto::BrickMessage r;
   r.coords = {1, 2, 3};
   r.version = 4;
@@ -207,6 +216,7 @@ TEST(Codec, MalformedBricksGiveTheirFault) {
   check(Fault::Count, [](v1::BrickMesh& m) { m.mutable_positions_f32le()->pop_back(); });
   check(Fault::Count, [](v1::BrickMesh& m) { m.mutable_keys_u64le()->resize(24); });
   check(Fault::Count, [](v1::BrickMesh& m) { m.mutable_indices_u32le()->resize(20); });
+  check(Fault::Count, [](v1::BrickMesh& m) { m.mutable_vertex_flags()->resize(3); });
   check(Fault::Index, [](v1::BrickMesh& m) { (*m.mutable_indices_u32le())[0] = 9; });
   check(Fault::Range, [](v1::BrickMesh& m) {
     const float inf = std::numeric_limits<float>::infinity();
@@ -228,6 +238,9 @@ TEST(Codec, SmallMessagesRoundTrip) {
   g.estimator = Estimator::Lsn;
   g.brick_size = 16;
   g.epoch = 77;
+  g.missing = MissingPolicy::Hold;
+  g.estimate_radius = 3;
+  g.hold_ms = 2500;
   const auto dg = proto::decode_grid_info(proto::encode_grid_info(g));
   EXPECT_EQ(dg.dims, g.dims);
   EXPECT_EQ(dg.spacing, g.spacing);
@@ -236,6 +249,9 @@ TEST(Codec, SmallMessagesRoundTrip) {
   EXPECT_EQ(dg.estimator, g.estimator);
   EXPECT_EQ(dg.brick_size, 16);
   EXPECT_EQ(dg.epoch, 77u);
+  EXPECT_EQ(dg.missing, MissingPolicy::Hold);
+  EXPECT_EQ(dg.estimate_radius, 3);
+  EXPECT_EQ(dg.hold_ms, 2500);
   v1::GridInfo bad;
   bad.add_dims(3);
   EXPECT_EQ(fault_of([&] { proto::decode_grid_info(bad.SerializeAsString()); }), Fault::Count);

@@ -75,6 +75,46 @@ TEST(Daemon, IncrementalEqualsFullAndLateJoinerConverges) {
   EXPECT_EQ(late.stats().deltas_applied, 0u);  // everything came in the snapshot
 }
 
+TEST(Daemon, EstimatedSurfaceStreamsWithVertexFlagsThatAnIndependentDecoderSees) {
+  Grid g = sample_field(Field::SixPeaks, 32);
+  Grid mirror = g;
+  server::MissingOptions mo;
+  mo.policy = MissingPolicy::Estimate;
+  NormalOptions opt;
+  opt.method = Estimator::Auto;
+  test::DaemonHarness d(g, 0, opt, 8, 5, 100000, mo);
+  zmq::socket_t sub(d.ctx, zmq::socket_type::sub);
+  sub.set(zmq::sockopt::subscribe, "M/");
+  sub.set(zmq::sockopt::rcvhwm, 0);
+  sub.connect(d.cfg.publish_endpoint);
+  client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
+  c.sync();
+  std::this_thread::sleep_for(100ms);  // the raw SUB's subscription reaches the daemon
+  EXPECT_EQ(c.grid_info().missing, MissingPolicy::Estimate);
+  EXPECT_EQ(c.grid_info().estimate_radius, mo.estimate_radius);
+  Gateway gw(d.ctx, d.cfg.frames_endpoint);
+  for (std::uint64_t s = 1; s <= 40; ++s) test::send_frame(gw.push, "gw-9", random_frame(mirror, 9, s));
+  ASSERT_TRUE(d.wait_handled(40));
+  catch_up(c, d);
+  const Mesh full = test::full_mesh(mirror, 0, opt, MissingPolicy::Estimate, mo.estimate_radius);
+  EXPECT_TRUE(test::same_surface(c.store().merged(), full));
+  EXPECT_TRUE(test::same_flags(c.store().merged(), full));
+  EXPECT_GT(d.metrics.estimated_samples, 0u);
+  // Straight off the wire with the generated protobuf code, not our codec.
+  std::size_t bricks = 0, flagged = 0;
+  while (auto msg = proto::receive(sub, true)) {
+    v1::BrickMesh b;
+    ASSERT_TRUE(b.ParseFromArray(msg->parts[2].data(), int(msg->parts[2].size())));
+    if (b.removed()) continue;
+    ++bricks;
+    const std::string& f = b.vertex_flags();
+    ASSERT_TRUE(f.empty() || f.size() * 12 == b.positions_f32le().size());
+    for (char x : f) flagged += (std::uint8_t(x) & 1u);
+  }
+  EXPECT_GT(bricks, 0u);
+  EXPECT_GT(flagged, 0u);
+}
+
 TEST(Daemon, EachBadInputKindIsRejectedAndCountedWhileValidTrafficContinues) {
   Grid g = sample_field(Field::Sphere, 24);
   test::DaemonHarness d(g, 0, NormalOptions{}, 8);

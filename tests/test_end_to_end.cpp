@@ -78,8 +78,9 @@ class EndToEnd : public ::testing::Test {
                           path(name));
   }
   void offline(const std::string& grid, const std::string& out) {
-    Process x = Process::start({test::bin("client/isostream"), "extract", grid, "--iso", "0", "--normals", "spline",
-                                "-o", out},
+    // The defaults on both sides (--missing estimate --normals auto): the
+    // daemon's surface must equal an offline extraction of the same grid.
+    Process x = Process::start({test::bin("client/isostream"), "extract", grid, "--iso", "0", "-o", out},
                                path("extract"));
     ASSERT_EQ(x.wait(60s), 0) << x.read_err();
   }

@@ -7,6 +7,7 @@
 
 #include "isostream/fields.hpp"
 #include "isostream/random.hpp"
+#include "isostream/sparse.hpp"
 #include "isostream/server/live_surface.hpp"
 #include "support/mesh_compare.hpp"
 #include "support/random_frames.hpp"
@@ -17,6 +18,7 @@ namespace {
 struct Mirror {
   std::map<int, Mesh> bricks;
   void apply(const server::BrickChange& u) {
+    ASSERT_TRUE(u.mesh.flags.empty() || u.mesh.flags.size() == u.mesh.vertex_count());
     if (u.removed) bricks.erase(u.brick);
     else bricks[u.brick] = u.mesh;
   }
@@ -106,6 +108,119 @@ TEST(LiveSurface, EmptiedBricksAreReportedRemoved) {
   EXPECT_EQ(u.size(), n);
   for (auto& b : u) EXPECT_TRUE(b.removed);
   EXPECT_EQ(s.nonempty_bricks(), 0u);
+}
+
+// Random frames into a LiveSurface and a mirror grid; the mirror follows
+// the Hold rule itself (a measured sample that drops out keeps its value).
+struct PolicyRun {
+  server::MissingOptions mo;
+  NormalOptions opt;
+  Grid mirror;
+  BitMask held;
+  server::LiveSurface s;
+  Mirror m;
+  PolicyRun(const Grid& g, server::MissingOptions o, Estimator e)
+      : mo(o), opt([e] { NormalOptions n; n.method = e; return n; }()), mirror(g), held(g.size(), false),
+        s(g, 0, opt, 7, o) {
+    for (auto& u : s.remesh(2)) m.apply(u);
+  }
+  void frames(std::uint64_t seed, int first, int count, std::int64_t now_ms) {
+    for (int f = first; f < first + count; ++f) {
+      const Grid before = mirror;
+      const test::RandomBox r = test::random_box(mirror, seed, std::uint64_t(f));
+      s.write(r.box, r.values, now_ms);
+      if (mo.policy != MissingPolicy::Hold) continue;
+      for (int k = 0; k < r.box.size[2]; ++k)
+        for (int j = 0; j < r.box.size[1]; ++j)
+          for (int i = 0; i < r.box.size[0]; ++i) {
+            const std::size_t p = mirror.index(r.box.lo[0] + i, r.box.lo[1] + j, r.box.lo[2] + k);
+            if (mirror.valid.get(p)) { held.set(p, false); continue; }
+            if (!before.valid.get(p)) continue;
+            mirror.values[p] = before.values[p];  // held (or still held)
+            mirror.valid.set(p, true);
+            held.set(p, true);
+          }
+    }
+  }
+  void expire_all(std::int64_t now_ms) {
+    s.expire_holds(now_ms);
+    for (std::size_t p = 0; p < mirror.size(); ++p)
+      if (held.get(p)) {
+        mirror.valid.set(p, false);
+        mirror.values[p] = std::numeric_limits<float>::quiet_NaN();
+        held.set(p, false);
+      }
+  }
+  ::testing::AssertionResult matches(int threads) {
+    for (auto& u : s.remesh(threads)) m.apply(u);
+    const Mesh full = test::full_mesh(mirror, 0, opt, mo.policy, mo.estimate_radius,
+                                      mo.policy == MissingPolicy::Hold ? &held : nullptr);
+    const Mesh got = m.merged();
+    auto r = test::same_surface(got, full);
+    if (!r) return r;
+    return test::same_flags(got, full);
+  }
+};
+
+TEST(LiveSurface, IncrementalEqualsFullUnderEveryMissingPolicy) {
+  const Grid g = sample_field(Field::SixPeaks, 30);
+  for (MissingPolicy policy : {MissingPolicy::Hole, MissingPolicy::Estimate, MissingPolicy::Hold}) {
+    for (Estimator e : {Estimator::Auto, Estimator::Spline}) {
+      SCOPED_TRACE(std::string(missing_policy_name(policy)) + "/" + std::string(estimator_name(e)));
+      server::MissingOptions mo;
+      mo.policy = policy;
+      mo.hold_ms = 1000;
+      PolicyRun run(g, mo, e);
+      ASSERT_TRUE(run.matches(1));
+      for (int round = 0; round < 5; ++round) {
+        run.frames(300 + std::uint64_t(e), round * 6, 6, 10 * round);
+        ASSERT_TRUE(run.matches(round % 2 + 1)) << "round " << round;
+      }
+      if (policy == MissingPolicy::Hold) {
+        EXPECT_GT(run.s.held_samples(), 0u);
+        run.expire_all(5000);  // every hold runs out: held samples become estimated
+        EXPECT_EQ(run.s.held_samples(), 0u);
+        ASSERT_TRUE(run.matches(2)) << "after the holds expired";
+      }
+      if (policy != MissingPolicy::Hole) EXPECT_GT(run.s.estimated_samples(), 0u);
+    }
+  }
+}
+
+TEST(LiveSurface, ANarrowerReestimationRegionThanTheDerivedOneBreaksIncrementalEqualsFull) {
+  // The re-estimation region is estimate_reach(radius) around each change.
+  // With dense dropouts (60 %), estimates chain over both rounds; one
+  // sample less than the derived region and some estimate goes stale, so
+  // the surface drifts from a full extraction, while the derived region
+  // keeps them equal under the same frames.
+  const Grid g = dropout_d2(sample_field(Field::SixPeaks, 30), 0.6, 3);
+  for (int shrink : {0, 1}) {
+    server::MissingOptions mo;
+    mo.policy = MissingPolicy::Estimate;
+    mo.halo = estimate_reach(mo.estimate_radius) - shrink;
+    PolicyRun run(g, mo, Estimator::Auto);
+    ASSERT_TRUE(run.matches(1));
+    bool diverged = false;
+    for (int round = 0; round < 8 && !diverged; ++round) {
+      run.frames(77, round * 6, 6, 0);
+      diverged = !run.matches(2);
+    }
+    EXPECT_EQ(diverged, shrink == 1) << "region " << mo.halo;
+  }
+}
+
+TEST(LiveSurface, AChangeFarFromAnyDropoutDirtiesNoMoreBricksWithEstimation) {
+  Grid g = sample_field(Field::Sphere, 33);
+  server::MissingOptions est;
+  est.policy = MissingPolicy::Estimate;
+  server::LiveSurface hole(g, 0, NormalOptions{}, 8), estimate(g, 0, NormalOptions{}, 8, est);
+  hole.remesh(1);
+  estimate.remesh(1);
+  const std::vector<float> v{5.0f};
+  hole.write({{12, 12, 12}, {1, 1, 1}}, v);
+  estimate.write({{12, 12, 12}, {1, 1, 1}}, v);
+  EXPECT_EQ(hole.dirty_count(), 1u);
+  EXPECT_EQ(estimate.dirty_count(), 1u);
 }
 
 }  // namespace

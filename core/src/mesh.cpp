@@ -11,12 +11,15 @@ void append_merged(Mesh& into, const Mesh& part) {
   for (std::size_t i = 0; i < into.keys.size(); ++i) index.emplace(into.keys[i], std::uint32_t(i));
   std::vector<std::uint32_t> remap(part.keys.size());
   const bool with_normals = part.normals.size() == part.keys.size();
+  const bool with_flags = !part.flags.empty() || !into.flags.empty();
+  if (with_flags) into.flags.resize(into.keys.size(), 0);
   for (std::size_t i = 0; i < part.keys.size(); ++i) {
     auto [it, fresh] = index.emplace(part.keys[i], std::uint32_t(into.keys.size()));
     if (fresh) {
       into.keys.push_back(part.keys[i]);
       into.positions.push_back(part.positions[i]);
       if (with_normals) into.normals.push_back(part.normals[i]);
+      if (with_flags) into.flags.push_back(i < part.flags.size() ? part.flags[i] : 0);
     }
     remap[i] = it->second;
   }

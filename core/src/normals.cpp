@@ -21,6 +21,13 @@
 //           (spec §6.2-6.4); cells are averaged (§6.5); a missing transverse
 //           sample is taken from the other apex (§6.6).
 //  edge-trilinear  the gradients at both apexes blended by t (§6.5 variant).
+//  auto     central where both neighbours have a value, else one-sided,
+//           else the spline's term, per endpoint and per axis, blended
+//           (1-t, t). Always defined where the surface is: should the blend
+//           vanish (central differences can cancel), the spline normal is
+//           used, whose edge-axis component (fQ - fP)/h is never zero; failing
+//           that (no cell around the edge has all eight corners known, which
+//           Marching Cubes never produces) the edge direction.
 #include "isostream/normals.hpp"
 
 #include <array>
@@ -42,6 +49,7 @@ void NormalStats::add(const NormalStats& o) {
   apex_fallbacks += o.apex_fallbacks;
   axis_fallbacks += o.axis_fallbacks;
   zero_perps += o.zero_perps;
+  spline_terms += o.spline_terms;
 }
 
 namespace {
@@ -325,6 +333,63 @@ Vec3 spline(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats*
   return cells ? (1.0 / cells) * sum : Vec3{};
 }
 
+// ---- auto: central / one-sided / spline per endpoint and axis ----
+Vec3 auto_normal(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st) {
+  bool have_spline = false;
+  Vec3 sp{};
+  auto spline_vec = [&]() -> const Vec3& {
+    if (!have_spline) {
+      NormalOptions so = opt;
+      so.method = Estimator::Spline;
+      sp = spline(g, e, so, nullptr);
+      have_spline = true;
+    }
+    return sp;
+  };
+  Vec3 n{};
+  for (int ia = 0; ia < 2; ++ia) {
+    const double w = ia ? e.t : 1 - e.t;
+    if (w <= 0) continue;
+    Vec3 gr{};
+    {  // along the edge: P and Q always have values
+      const double h = g.spacing[e.a];
+      const int far = e.P[e.a] + (ia ? 2 : -1);
+      bool vfar = false;
+      double ffar = 0;
+      if (far >= 0 && far < g.dims[e.a]) {
+        const std::size_t q = std::size_t(std::ptrdiff_t(e.p) + (ia ? 2 : -1) * e.sa);
+        vfar = g.valid.get(q) && std::isfinite(g.values[q]);
+        ffar = g.values[q];
+      }
+      if (vfar) gr[e.a] = ia ? (ffar - e.fP) / (2 * h) : (e.fQ - ffar) / (2 * h);
+      else gr[e.a] = (e.fQ - e.fP) / h;
+    }
+    const double self = ia ? e.fQ : e.fP;
+    for (int k = 0; k < 2; ++k) {
+      const int d = k == 0 ? e.b : e.c;
+      const double h = g.spacing[d];
+      const std::uint8_t fl = k == 0 ? e.flag[ia][0][1] : e.flag[ia][1][0];
+      const std::uint8_t fh = k == 0 ? e.flag[ia][2][1] : e.flag[ia][1][2];
+      const double vl = k == 0 ? e.value[ia][0][1] : e.value[ia][1][0];
+      const double vh = k == 0 ? e.value[ia][2][1] : e.value[ia][1][2];
+      if ((fl & kValid) && (fh & kValid)) gr[d] = (vh - vl) / (2 * h);
+      else if (fh & kValid) gr[d] = (vh - self) / h;
+      else if (fl & kValid) gr[d] = (self - vl) / h;
+      else {
+        gr[d] = spline_vec()[d];
+        if (st) ++st->spline_terms;
+      }
+    }
+    n += w * gr;
+  }
+  if (norm(n) > 0 && std::isfinite(n.x + n.y + n.z)) return n;
+  const Vec3& s = spline_vec();
+  if (norm(s) > 0 && std::isfinite(s.x + s.y + s.z)) return s;
+  Vec3 dir{};
+  dir[e.a] = e.fQ > e.fP ? 1 : -1;
+  return dir;
+}
+
 // ---- Locally Supported Normals (§5.2) ----
 Vec3 lsn(const Grid& g, const Edge& e, float iso, const NormalOptions& opt, NormalStats* st) {
   const int P[3] = {0, 1, 1}, Q[3] = {1, 1, 1};
@@ -396,13 +461,15 @@ Vec3 estimate_one(const Grid& grid, const Classes& cls, const CoordDecoder& dec,
                   const NormalOptions& opt, NormalStats* st) {
   Edge e;
   Vec3 n{};
-  const bool spline_like = opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear;
+  const bool spline_like =
+      opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear || opt.method == Estimator::Auto;
   if (load_edge(grid, cls, dec, key, iso, opt.method != Estimator::Central, spline_like, e)) {
     switch (opt.method) {
       case Estimator::Central: n = central(grid, e, opt); break;
       case Estimator::Lsn: n = lsn(grid, e, iso, opt, st); break;
       case Estimator::Spline:
       case Estimator::EdgeTrilinear: n = spline(grid, e, opt, st); break;
+      case Estimator::Auto: n = auto_normal(grid, e, opt, st); break;
     }
   }
   if (st) {
@@ -448,6 +515,7 @@ std::string_view estimator_name(Estimator e) {
     case Estimator::Lsn: return "lsn";
     case Estimator::Spline: return "spline";
     case Estimator::EdgeTrilinear: return "edge-trilinear";
+    case Estimator::Auto: return "auto";
   }
   return "?";
 }

@@ -97,8 +97,12 @@ Image render_mesh(const Mesh& m, const RenderOptions& o) {
         zbuf[pix] = z;
         Vec3 n = w0 * na + w1 * nb + w2 * nc;
         Vec3 color = o.base_color;
-        if (o.vertex_colors && o.vertex_colors->size() == nv)
+        if (o.vertex_colors && o.vertex_colors->size() == nv) {
           color = w0 * (*o.vertex_colors)[a] + w1 * (*o.vertex_colors)[b] + w2 * (*o.vertex_colors)[c];
+        } else if (o.show_inferred && m.flags.size() == nv) {
+          auto tint = [&](std::uint32_t v) { return (m.flags[v] & kVertexInferred) ? o.inferred_color : o.base_color; };
+          color = w0 * tint(a) + w1 * tint(b) + w2 * tint(c);
+        }
         // The nearest vertex decides "undefined": shading cannot hide it.
         const std::uint32_t nearest = w0 >= w1 && w0 >= w2 ? a : (w1 >= w2 ? b : c);
         const bool undefined = have_normals && norm(to_d(m.normals[nearest])) == 0;

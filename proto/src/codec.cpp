@@ -2,6 +2,7 @@
 // project, with transport.cpp, that includes the generated isostream.pb.h.
 #include "isostream/proto/codec.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -50,6 +51,7 @@ v1::Estimator to_wire(Estimator e) {
     case Estimator::Lsn: return v1::ESTIMATOR_LSN;
     case Estimator::Spline: return v1::ESTIMATOR_SPLINE;
     case Estimator::EdgeTrilinear: return v1::ESTIMATOR_EDGE_TRILINEAR;
+    case Estimator::Auto: return v1::ESTIMATOR_AUTO;
   }
   return v1::ESTIMATOR_UNSPECIFIED;
 }
@@ -60,8 +62,18 @@ std::optional<Estimator> from_wire(int e) {
     case v1::ESTIMATOR_LSN: return Estimator::Lsn;
     case v1::ESTIMATOR_SPLINE: return Estimator::Spline;
     case v1::ESTIMATOR_EDGE_TRILINEAR: return Estimator::EdgeTrilinear;
+    case v1::ESTIMATOR_AUTO: return Estimator::Auto;
     default: return std::nullopt;
   }
+}
+
+v1::MissingPolicy to_wire(MissingPolicy p) {
+  switch (p) {
+    case MissingPolicy::Hole: return v1::MISSING_HOLE;
+    case MissingPolicy::Hold: return v1::MISSING_HOLD;
+    case MissingPolicy::Estimate: return v1::MISSING_ESTIMATE;
+  }
+  return v1::MISSING_UNSPECIFIED;
 }
 
 bool valid_bit(const std::string& bits, std::size_t i) { return (std::uint8_t(bits[i >> 3]) >> (i & 7)) & 1u; }
@@ -231,6 +243,8 @@ std::string encode_brick(const BrickMessage& b) {
     m.set_normals_f32le(pack(b.mesh.normals));
     m.set_indices_u32le(pack(b.mesh.triangles));
     m.set_keys_u64le(pack(b.mesh.keys));
+    if (std::any_of(b.mesh.flags.begin(), b.mesh.flags.end(), [](std::uint8_t f) { return f != 0; }))
+      m.set_vertex_flags(pack(b.mesh.flags));
   }
   return m.SerializeAsString();
 }
@@ -247,8 +261,9 @@ BrickMessage decode_brick(std::string_view bytes) {
   mesh.normals = unpack<Vec3f>(m.normals_f32le(), "normals");
   mesh.triangles = unpack<std::uint32_t>(m.indices_u32le(), "indices");
   mesh.keys = unpack<std::uint64_t>(m.keys_u64le(), "keys");
+  mesh.flags = unpack<std::uint8_t>(m.vertex_flags(), "vertex_flags");
   const std::size_t n = mesh.positions.size();
-  if (mesh.normals.size() != n || mesh.keys.size() != n)
+  if (mesh.normals.size() != n || mesh.keys.size() != n || (!mesh.flags.empty() && mesh.flags.size() != n))
     throw DecodeError(Fault::Count, "brick: per-vertex arrays differ in length");
   if (mesh.triangles.size() % 3) throw DecodeError(Fault::Count, "brick: index count is not a multiple of 3");
   for (std::uint32_t i : mesh.triangles)
@@ -274,6 +289,9 @@ std::string encode_grid_info(const GridInfo& g) {
   m.set_estimator(to_wire(g.estimator));
   m.set_brick_size(std::uint32_t(g.brick_size));
   m.set_epoch(g.epoch);
+  m.set_missing(to_wire(g.missing));
+  m.set_estimate_radius(std::uint32_t(g.estimate_radius));
+  m.set_hold_ms(std::uint32_t(g.hold_ms));
   return m.SerializeAsString();
 }
 
@@ -295,6 +313,13 @@ GridInfo decode_grid_info(std::string_view bytes) {
   g.estimator = *e;
   g.brick_size = int(m.brick_size());
   g.epoch = m.epoch();
+  switch (m.missing()) {
+    case v1::MISSING_HOLD: g.missing = MissingPolicy::Hold; break;
+    case v1::MISSING_ESTIMATE: g.missing = MissingPolicy::Estimate; break;
+    default: g.missing = MissingPolicy::Hole; break;  // unspecified: an older daemon, which made holes
+  }
+  g.estimate_radius = int(std::min<std::uint32_t>(m.estimate_radius(), 1u << 16));
+  g.hold_ms = int(std::min<std::uint32_t>(m.hold_ms(), 1u << 30));
   return g;
 }
 

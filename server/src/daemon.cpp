@@ -66,6 +66,9 @@ std::string Daemon::grid_info() const {
   gi.estimator = surface_.options().method;
   gi.brick_size = surface_.brick_size();
   gi.epoch = epoch_;
+  gi.missing = surface_.missing().policy;
+  gi.estimate_radius = surface_.missing().estimate_radius;
+  gi.hold_ms = int(surface_.missing().hold_ms);
   return proto::encode_grid_info(gi);
 }
 
@@ -119,7 +122,7 @@ void Daemon::handle_frame(const proto::Received& msg) {
                                              " first_seq=" + std::to_string(f.frame_seq));
   metrics_.lost_frames += v.lost;
   metrics_.gateway_streams = sequencer_.streams();
-  const std::size_t changed = surface_.write(f.box, f.samples);
+  const std::size_t changed = surface_.write(f.box, f.samples, steady_ns() / 1'000'000);
   ++metrics_.frames_accepted;
   metrics_.frame_bytes += d.wire_bytes;
   metrics_.samples_received += f.samples.size();
@@ -260,6 +263,8 @@ void Daemon::publish_dirty() {
   metrics_.bricks = surface_.nonempty_bricks();
   metrics_.vertices = surface_.total_vertices();
   metrics_.triangles = surface_.total_triangles();
+  metrics_.held_samples = surface_.held_samples();
+  metrics_.estimated_samples = surface_.estimated_samples();
   metrics_.dirty_bricks = 0;
   const std::uint64_t now = proto::now_unix_ns();
   for (std::uint64_t sent : pending_sent_ns_)
@@ -284,6 +289,8 @@ int Daemon::run(int stop_fd) {
     const auto now = Clock::now();
     auto wake = next_beat;
     if (surface_.dirty_count()) wake = std::min(wake, now + pacer.wait(now));
+    if (const std::int64_t hold = surface_.next_hold_expiry(); hold >= 0)
+      wake = std::min(wake, Clock::time_point(std::chrono::milliseconds(hold)));
     const long timeout = std::max<long>(0, std::chrono::duration_cast<std::chrono::milliseconds>(wake - now).count());
     std::vector<zmq::pollitem_t> items = {
         {router_.handle(), 0, short(ZMQ_POLLIN | (jobs_.empty() ? 0 : ZMQ_POLLOUT)), 0},
@@ -315,6 +322,7 @@ int Daemon::run(int stop_fd) {
       handle_request(*msg);
     }
     pump_snapshots();
+    if (const std::size_t n = surface_.expire_holds(steady_ns() / 1'000'000)) metrics_.holds_expired += n;
     if (surface_.dirty_count() && pacer.try_take(Clock::now())) publish_dirty();
     if (Clock::now() >= next_beat) {
       heartbeat();

@@ -8,16 +8,23 @@
 #include <utility>
 
 #include "isostream/parallel.hpp"
+#include "isostream/surface.hpp"
 
 namespace iso::server {
 
-LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size)
-    : grid_(std::move(grid)), iso_(iso), options_(options), brick_(brick_size) {
+LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size, MissingOptions missing)
+    : grid_(std::move(grid)), iso_(iso), options_(options), missing_(missing), brick_(brick_size) {
   if (brick_ < 1) throw std::invalid_argument("brick size must be at least 1");
   for (int a = 0; a < 3; ++a) {
     if (grid_.dims[a] < 2) throw std::invalid_argument("grid needs at least 2 samples per axis");
     nb_[a] = (grid_.dims[a] - 1 + brick_ - 1) / brick_;
   }
+  missing_.estimate_radius = std::clamp(missing_.estimate_radius, 0, kMaxEstimateRadius);
+  if (fills()) {
+    filled_ = fill_missing(grid_, missing_.estimate_radius, &estimated_);
+    estimated_count_ = estimated_.count();
+  }
+  if (missing_.policy == MissingPolicy::Hold) held_.assign(grid_.size(), false);
   bricks_.resize(std::size_t(nb_[0]) * nb_[1] * nb_[2]);
   dirty_.assign(bricks_.size(), 0);
   reset_surface(iso_, options_);
@@ -47,7 +54,40 @@ void LiveSurface::mark_point(int x, int y, int z) {
       for (int i = lo[0]; i <= hi[0]; ++i) mark_brick((k * nb_[1] + j) * nb_[0] + i);
 }
 
-std::size_t LiveSurface::write(const PointBox& box, std::span<const float> samples) {
+void LiveSurface::note_changed(int x, int y, int z) {
+  mark_point(x, y, z);
+  if (!fills()) return;
+  // Grow the last pending box when the point is next to it (a frame's box
+  // arrives row by row), else start one; a long list collapses to its hull.
+  if (!pending_fill_.empty()) {
+    PointBox& b = pending_fill_.back();
+    const int c[3] = {x, y, z};
+    bool near = true;
+    for (int a = 0; a < 3 && near; ++a) near = c[a] >= b.lo[a] - 1 && c[a] <= b.lo[a] + b.size[a];
+    if (near) {
+      for (int a = 0; a < 3; ++a) {
+        const int hi = std::max(b.lo[a] + b.size[a], c[a] + 1);
+        b.lo[a] = std::min(b.lo[a], c[a]);
+        b.size[a] = hi - b.lo[a];
+      }
+      return;
+    }
+  }
+  pending_fill_.push_back({{x, y, z}, {1, 1, 1}});
+  if (pending_fill_.size() > 256) {
+    PointBox hull = pending_fill_[0];
+    for (const PointBox& b : pending_fill_)
+      for (int a = 0; a < 3; ++a) {
+        const int hi = std::max(hull.lo[a] + hull.size[a], b.lo[a] + b.size[a]);
+        hull.lo[a] = std::min(hull.lo[a], b.lo[a]);
+        hull.size[a] = hi - hull.lo[a];
+      }
+    pending_fill_.assign(1, hull);
+  }
+}
+
+std::size_t LiveSurface::write(const PointBox& box, std::span<const float> samples, std::int64_t now_ms) {
+  const bool hold = missing_.policy == MissingPolicy::Hold;
   std::size_t changed = 0, s = 0;
   for (int k = 0; k < box.size[2]; ++k)
     for (int j = 0; j < box.size[1]; ++j) {
@@ -57,22 +97,102 @@ std::size_t LiveSurface::write(const PointBox& box, std::span<const float> sampl
         const float v = samples[s];
         const bool valid = std::isfinite(v);
         const bool was = grid_.valid.get(p);
-        if (valid == was && (!valid || std::memcmp(&v, &grid_.values[p], sizeof v) == 0)) continue;
+        if (hold && !valid && was) {
+          // A measured sample that drops out keeps its value, held; a held one
+          // stays held until its time is up.
+          if (held_.get(p)) continue;
+          held_.set(p, true);
+          held_until_[p] = now_ms + missing_.hold_ms;
+          hold_queue_.emplace_back(now_ms + missing_.hold_ms, p);
+          note_changed(box.lo[0] + i, y, z);  // its vertices are flagged now
+          ++changed;
+          continue;
+        }
+        const bool was_held = hold && held_.get(p);
+        if (was_held && valid) {
+          held_.set(p, false);
+          held_until_.erase(p);
+        }
+        if (!was_held && valid == was && (!valid || std::memcmp(&v, &grid_.values[p], sizeof v) == 0)) continue;
         grid_.values[p] = valid ? v : std::numeric_limits<float>::quiet_NaN();
         grid_.valid.set(p, valid);
-        classes_.known.set(p, valid);
-        classes_.below.set(p, valid && v < iso_);
-        mark_point(box.lo[0] + i, y, z);
+        if (!fills()) {
+          classes_.known.set(p, valid);
+          classes_.below.set(p, valid && v < iso_);
+        }
+        note_changed(box.lo[0] + i, y, z);
         ++changed;
       }
     }
   return changed;
 }
 
+std::size_t LiveSurface::expire_holds(std::int64_t now_ms) {
+  std::size_t n = 0;
+  while (!hold_queue_.empty() && hold_queue_.front().first <= now_ms) {
+    const auto [when, p] = hold_queue_.front();
+    hold_queue_.pop_front();
+    auto it = held_until_.find(p);
+    if (it == held_until_.end() || it->second != when) continue;  // measured again since
+    held_until_.erase(it);
+    held_.set(p, false);
+    grid_.values[p] = std::numeric_limits<float>::quiet_NaN();
+    grid_.valid.set(p, false);
+    const Index3 c = grid_.coords(p);
+    note_changed(c[0], c[1], c[2]);
+    ++n;
+  }
+  return n;
+}
+
+std::int64_t LiveSurface::next_hold_expiry() const {
+  // Entries measured again stay in the queue until they reach its front;
+  // an early wake-up for one of them is harmless.
+  return hold_queue_.empty() ? -1 : hold_queue_.front().first;
+}
+
+void LiveSurface::refill() {
+  if (!fills() || pending_fill_.empty()) return;
+  const int reach = halo();
+  std::vector<std::size_t> changed;
+  for (PointBox b : pending_fill_) {
+    for (int a = 0; a < 3; ++a) {
+      const int lo = std::max(0, b.lo[a] - reach), hi = std::min(grid_.dims[a], b.lo[a] + b.size[a] + reach);
+      b.lo[a] = lo;
+      b.size[a] = hi - lo;
+    }
+    std::size_t before = 0, after = 0;
+    for (int z = b.lo[2]; z < b.lo[2] + b.size[2]; ++z)
+      for (int y = b.lo[1]; y < b.lo[1] + b.size[1]; ++y) {
+        std::size_t p = grid_.index(b.lo[0], y, z);
+        for (int x = 0; x < b.size[0]; ++x, ++p) before += estimated_.get(p);
+      }
+    changed.clear();
+    fill_missing(grid_, b, missing_.estimate_radius, filled_, estimated_, &changed);
+    for (int z = b.lo[2]; z < b.lo[2] + b.size[2]; ++z)
+      for (int y = b.lo[1]; y < b.lo[1] + b.size[1]; ++y) {
+        std::size_t p = grid_.index(b.lo[0], y, z);
+        for (int x = 0; x < b.size[0]; ++x, ++p) after += estimated_.get(p);
+      }
+    estimated_count_ += after - before;
+    // Exactly the samples whose surface value or validity changed dirty
+    // their bricks (with the estimator halo), nothing more.
+    for (std::size_t p : changed) {
+      const bool valid = filled_.valid.get(p);
+      classes_.known.set(p, valid);
+      classes_.below.set(p, valid && filled_.values[p] < iso_);
+      const Index3 c = grid_.coords(p);
+      mark_point(c[0], c[1], c[2]);
+    }
+  }
+  pending_fill_.clear();
+}
+
 void LiveSurface::reset_surface(float iso, const NormalOptions& options) {
+  refill();
   iso_ = iso;
   options_ = options;
-  classes_ = classify(grid_, iso_);
+  classes_ = classify(surface_grid(), iso_);
   for (std::size_t b = 0; b < bricks_.size(); ++b) {
     bricks_[b].force = true;  // every non-empty brick is reported once more
     mark_brick(int(b));
@@ -105,12 +225,18 @@ std::array<std::uint64_t, 2> hash_mesh(const Mesh& m) {
   mix(m.normals.data(), m.normals.size() * sizeof(Vec3f));
   mix(m.triangles.data(), m.triangles.size() * sizeof(std::uint32_t));
   mix(m.keys.data(), m.keys.size() * sizeof(std::uint64_t));
+  mix(m.flags.data(), m.flags.size());
   return {h1, h2};
 }
 }  // namespace
 
 std::vector<BrickChange> LiveSurface::remesh(int threads) {
+  refill();
   std::sort(dirty_list_.begin(), dirty_list_.end());
+  const Grid& g = surface_grid();
+  // Vertices resting on a held or estimated sample are flagged.
+  const bool flags = fills();
+  const BitMask* held = missing_.policy == MissingPolicy::Hold ? &held_ : nullptr;
   const std::size_t n = dirty_list_.size();
   std::vector<Mesh> meshes(n);
   std::vector<std::array<std::uint64_t, 2>> hashes(n);
@@ -121,13 +247,14 @@ std::vector<BrickChange> LiveSurface::remesh(int threads) {
     CellBox cells{{bc[0] * brick_, bc[1] * brick_, bc[2] * brick_},
                   {(bc[0] + 1) * brick_, (bc[1] + 1) * brick_, (bc[2] + 1) * brick_}};
     Mesh& m = meshes[d];
-    extract_box(grid_, classes_, iso_, cells, m, ws[std::size_t(w)]);
+    extract_box(g, classes_, iso_, cells, m, ws[std::size_t(w)]);
     if (m.triangles.empty()) {
       m.clear();
       return;
     }
     m.normals.resize(m.keys.size());
-    estimate_normals(grid_, classes_, iso_, m.keys, m.normals, options_);
+    estimate_normals(g, classes_, iso_, m.keys, m.normals, options_);
+    if (flags) flag_inferred_vertices(m, g, estimated_, held);
     for (Vec3f& v : m.normals) v = to_f(normalized(to_d(v)));
     hashes[d] = hash_mesh(m);
   });

@@ -7,11 +7,13 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <cmath>
 #include <iostream>
 #include <limits>
 
 #include "isostream/cli/env.hpp"
 #include "isostream/cli/estimator_options.hpp"
+#include "isostream/cli/missing_options.hpp"
 #include "isostream/cli/source_options.hpp"
 #include "isostream/server/daemon.hpp"
 #include "isostream/server/http.hpp"
@@ -24,7 +26,9 @@ struct ServeArgs {
   std::string init;
   std::vector<double> origin;
   float iso = 0;
-  std::string normals = "spline";
+  std::string normals = "auto";
+  iso::cli::MissingArgs missing;
+  long long hold_ms = 5000;
   iso::NormalOptions opt;
   iso::server::DaemonConfig cfg;
   std::string metrics = "0.0.0.0:9100";
@@ -67,9 +71,14 @@ int serve(const ServeArgs& a) {
   iso::NormalOptions opt = a.opt;
   iso::cli::finish_estimator_options(opt, a.normals);
   iso::Grid grid = initial_grid(a);
-  log->info("grid dims={}x{}x{} iso={} normals={} brick={}", grid.dims[0], grid.dims[1], grid.dims[2], a.iso,
-            a.normals, a.brick);
-  iso::server::LiveSurface surface(std::move(grid), a.iso, opt, a.brick);
+  log->info("grid dims={}x{}x{} iso={} normals={} missing={} brick={}", grid.dims[0], grid.dims[1], grid.dims[2],
+            a.iso, a.normals, a.missing.policy, a.brick);
+  if (!std::isfinite(a.iso)) throw std::runtime_error("--iso must be finite");
+  iso::server::MissingOptions missing;
+  missing.policy = a.missing.parsed();
+  missing.estimate_radius = a.missing.radius;
+  missing.hold_ms = a.hold_ms;
+  iso::server::LiveSurface surface(std::move(grid), a.iso, opt, a.brick, missing);
   iso::server::Metrics metrics;
   std::unique_ptr<iso::server::HttpEndpoint> http;
   if (!a.metrics.empty()) {
@@ -109,6 +118,9 @@ int main(int argc, char** argv) {
   app.add_option("--origin", a.origin, "grid origin x y z")->expected(3);
   app.add_option("--iso", a.iso, "isovalue")->capture_default_str();
   iso::cli::add_estimator_options(app, a.opt, a.normals);
+  iso::cli::add_missing_options(app, a.missing, true);
+  app.add_option("--hold-ms", a.hold_ms, "--missing hold: how long a dropped-out sample keeps its last value")
+      ->capture_default_str()->check(CLI::Range(0LL, 86400000LL));
   iso::cli::env_from_option_names(app, "ISOSTREAM_");
   app.add_option("--frames", a.cfg.frames_endpoint, "PULL endpoint for gateways' frames")->capture_default_str();
   app.add_option("--publish", a.cfg.publish_endpoint, "PUB endpoint for brick deltas")->capture_default_str();

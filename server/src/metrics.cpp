@@ -60,6 +60,9 @@ std::string Metrics::render() const {
   gauge("vertices", "Vertices over all bricks (shared ones counted per brick).", vertices);
   gauge("triangles", "Triangles over all bricks.", triangles);
   gauge("dirty_bricks", "Bricks waiting to be re-extracted.", dirty_bricks);
+  gauge("held_samples", "Samples that dropped out and keep their last measured value (--missing hold).", held_samples);
+  gauge("estimated_samples", "Missing samples given a value from their neighbours.", estimated_samples);
+  counter("holds_expired_total", "Held samples whose --hold-ms ran out.", holds_expired);
   o << remesh_seconds.render("isostream_remesh_seconds", "Time to re-extract the dirty bricks of one publish.");
   o << frame_to_publish_seconds.render("isostream_frame_to_publish_seconds",
                                         "From a frame's send time to the publish that includes it.");

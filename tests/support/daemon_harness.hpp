@@ -24,7 +24,8 @@ inline std::string unique_ipc(const std::string& what) {
 
 class DaemonHarness {
  public:
-  DaemonHarness(Grid grid, float iso, NormalOptions opt, int brick = 8, int tick_ms = 0, int pub_hwm = 100000)
+  DaemonHarness(Grid grid, float iso, NormalOptions opt, int brick = 8, int tick_ms = 0, int pub_hwm = 100000,
+                server::MissingOptions missing = {})
       : log(server::make_json_logger("test-daemon", "off")) {
     cfg.frames_endpoint = unique_ipc("frames");
     cfg.publish_endpoint = unique_ipc("pub");
@@ -35,7 +36,7 @@ class DaemonHarness {
     cfg.max_frame_bytes = 1 << 20;
     cfg.pub_hwm = pub_hwm;
     stop_fd = eventfd(0, EFD_CLOEXEC);
-    daemon = std::make_unique<server::Daemon>(ctx, cfg, server::LiveSurface(std::move(grid), iso, opt, brick), log,
+    daemon = std::make_unique<server::Daemon>(ctx, cfg, server::LiveSurface(std::move(grid), iso, opt, brick, missing), log,
                                               metrics);
     thread = std::thread([this] { rc = daemon->run(stop_fd); });
     while (!metrics.ready) std::this_thread::sleep_for(std::chrono::milliseconds(1));

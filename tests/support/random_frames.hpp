@@ -3,14 +3,19 @@
 // infinities), applied to a mirror grid the test extracts in full; and that
 // full extraction with unit normals.
 #pragma once
+#include <gtest/gtest.h>
+
 #include <cmath>
+#include <map>
 #include <limits>
 #include <utility>
 #include <vector>
 
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
+#include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
+#include "isostream/surface.hpp"
 #include "isostream/random.hpp"
 #include "isostream/server/live_surface.hpp"
 
@@ -53,6 +58,32 @@ inline Mesh full_mesh(const Grid& g, float iso, const NormalOptions& opt) {
   estimate_mesh_normals(g, c, iso, m, opt);
   for (auto& n : m.normals) n = to_f(normalized(to_d(n)));
   return m;
+}
+
+// The offline surface of `data` under a missing-sample policy, with unit
+// normals and flags; `held` marks samples a Hold policy keeps (they are data
+// with a value, but flagged).
+inline Mesh full_mesh(const Grid& data, float iso, const NormalOptions& opt, MissingPolicy policy, int radius,
+                      const BitMask* held = nullptr) {
+  if (policy == MissingPolicy::Hole) return full_mesh(data, iso, opt);
+  BitMask est;
+  const Grid g = fill_missing(data, radius, &est);
+  Mesh m = full_mesh(g, iso, opt);
+  flag_inferred_vertices(m, g, est, held);
+  return m;
+}
+
+// Flags equal per vertex key (missing flags = all zero).
+inline ::testing::AssertionResult same_flags(const Mesh& a, const Mesh& b) {
+  std::map<std::uint64_t, std::uint8_t> fb;
+  for (std::size_t i = 0; i < b.vertex_count(); ++i) fb[b.keys[i]] = i < b.flags.size() ? b.flags[i] : 0;
+  std::size_t set = 0;
+  for (std::size_t i = 0; i < a.vertex_count(); ++i) {
+    const std::uint8_t f = i < a.flags.size() ? a.flags[i] : 0;
+    set += f != 0;
+    if (fb[a.keys[i]] != f) return ::testing::AssertionFailure() << "flags differ at key " << a.keys[i];
+  }
+  return ::testing::AssertionSuccess() << set << " flagged";
 }
 
 inline Mesh full_mesh(const Grid& g, float iso, Estimator e) {

@@ -14,11 +14,16 @@ struct Mesh {
   std::vector<Vec3f> positions;         // world coordinates
   std::vector<Vec3f> normals;           // gradient direction (raw, may be zero = undefined)
   std::vector<std::uint32_t> triangles; // 3 vertex indices per triangle
+  std::vector<std::uint8_t> flags;      // per vertex (kVertex* bits), or empty = all zero
 
   std::size_t vertex_count() const { return keys.size(); }
   std::size_t triangle_count() const { return triangles.size() / 3; }
-  void clear() { keys.clear(); positions.clear(); normals.clear(); triangles.clear(); }
+  void clear() { keys.clear(); positions.clear(); normals.clear(); triangles.clear(); flags.clear(); }
+  bool flagged(std::size_t v, std::uint8_t bit) const { return v < flags.size() && (flags[v] & bit); }
 };
+
+// Mesh::flags bits.
+inline constexpr std::uint8_t kVertexInferred = 1;  // an endpoint of the vertex's edge was held or estimated, not measured
 
 // Appends `part` to `into`, sharing vertices whose keys are already present.
 void append_merged(Mesh& into, const Mesh& part);

@@ -6,8 +6,12 @@
 //  lsn            §5   Nielson's Locally Supported Normals (reconstruction)
 //  spline         §6   Wood & Newman tetrahedral-spline normal (default)
 //  edge-trilinear §6.5 per-cell trilinear gradient at the vertex from the
-//                      two candidate tetrahedra, with the spline fallback;
-//                      isostream's own estimator
+//                      two candidate tetrahedra, with the spline fallback
+//  auto           isostream's default: per edge endpoint and axis, the
+//                 central difference where both neighbours have a value,
+//                 one-sided where one has, the tetrahedral-spline term where
+//                 neither has; blended along the edge. Always defined where
+//                 the surface is (see normals.cpp).
 #pragma once
 #include <array>
 #include <cstddef>
@@ -23,17 +27,17 @@
 
 namespace iso {
 
-enum class Estimator { Central, Lsn, Spline, EdgeTrilinear };
+enum class Estimator { Central, Lsn, Spline, EdgeTrilinear, Auto };
 // Every estimator, in the order the docs and --help list them.
-inline constexpr std::array<Estimator, 4> kEstimators = {Estimator::Central, Estimator::Lsn, Estimator::Spline,
-                                                         Estimator::EdgeTrilinear};
+inline constexpr std::array<Estimator, 5> kEstimators = {Estimator::Auto, Estimator::Central, Estimator::Lsn,
+                                                         Estimator::Spline, Estimator::EdgeTrilinear};
 enum class LsnFaceRule { IsolateAbove, IsolateBelow, Asymptotic };
 enum class LsnAverage { Unit, Raw };
 enum class TetDerivative { Exact, Eq8 };
 enum class TetTie { Nearest, Average, Lower };
 
 struct NormalOptions {
-  Estimator method = Estimator::Spline;
+  Estimator method = Estimator::Spline;  // the paper's; programs default to Auto
   LsnFaceRule lsn_face_rule = LsnFaceRule::IsolateAbove;
   LsnAverage lsn_average = LsnAverage::Unit;
   TetDerivative tet_derivative = TetDerivative::Exact;
@@ -50,6 +54,7 @@ struct NormalStats {
   std::size_t apex_fallbacks = 0;   // spline: incidences needing >= 1 axis fallback
   std::size_t axis_fallbacks = 0;   // spline: transverse terms taken from the other apex
   std::size_t zero_perps = 0;       // lsn: degenerate virtual triangles
+  std::size_t spline_terms = 0;     // auto: axis terms taken from the spline (neither neighbour had a value)
   void add(const NormalStats& o);
 };
 

@@ -28,6 +28,10 @@ struct RenderOptions {
   // Vertices with an undefined (zero) normal are shaded with this colour so
   // estimator failures are visible.
   Vec3 undefined_color{1.0, 0.0, 1.0};
+  // Vertices flagged kVertexInferred (resting on held or estimated samples)
+  // get this colour, so a dashboard shows what is not measured.
+  bool show_inferred = true;
+  Vec3 inferred_color{0.42, 0.62, 0.95};
 };
 
 struct Image {

@@ -11,6 +11,7 @@
 
 #include "isostream/grid.hpp"
 #include "isostream/mesh.hpp"
+#include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
 
 namespace iso::proto {
@@ -50,7 +51,8 @@ struct SensorFrame {
 };
 
 // The whole mesh of one brick. `mesh.normals` are sent as given (the daemon
-// sends unit vectors, or zero = undefined).
+// sends unit vectors, or zero = undefined); `mesh.flags` per vertex, empty
+// when no vertex is flagged.
 struct BrickMessage {
   Index3 coords{0, 0, 0};
   std::uint64_t version = 0;
@@ -66,6 +68,9 @@ struct GridInfo {
   Estimator estimator = Estimator::Spline;
   int brick_size = 0;
   std::uint64_t epoch = 0;
+  MissingPolicy missing = MissingPolicy::Hole;
+  int estimate_radius = 0;
+  int hold_ms = 0;
 };
 
 struct Heartbeat {

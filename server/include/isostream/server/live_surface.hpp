@@ -1,32 +1,45 @@
 // live_surface.hpp: the daemon's model of the world, with no sockets: the
-// grid (values + validity), its classification, and the current mesh of
-// every brick. Frames write samples; a changed sample dirties exactly the
-// bricks whose cells or vertex normals read it; remesh() re-extracts the dirty
-// bricks and returns the meshes of the ones that changed. It knows nothing
-// of the wire: the daemon's BrickCache encodes what remesh() returns.
+// data grid (measured and held samples), the surface grid Marching Cubes
+// reads (the data with missing samples estimated, per the MissingPolicy),
+// its classification, and the version and hash of every brick's mesh.
+// Frames write samples; a change dirties exactly the bricks whose cells or
+// vertex normals can read it; remesh() re-estimates what the change can
+// reach, re-extracts the dirty bricks and returns the meshes of the ones that
+// changed. It knows nothing of the wire: the daemon's BrickCache encodes
+// what remesh() returns.
 //
-// Halo: a brick's mesh is the triangles of the cells whose minimum corner m
+// Halo. A brick's mesh is the triangles of the cells whose minimum corner m
 // lies in it. MC reads the cell corners m..m+1; every estimator reads, for a
 // vertex on an edge of that cell, samples within m-1..m+2 on each axis
-// (spline/LSN: the <= 4 cells around the edge and their face neighbours;
-// central: the endpoints' 6-neighbourhoods). So a change at point p dirties
-// the cells with minimum corner in [p-2, p+1] on each axis, and the bricks
-// that contain them.
+// (spline/LSN/auto: the <= 4 cells around the edge and their face
+// neighbours; central: the endpoints' 6-neighbourhoods). So a change of the
+// surface grid at p dirties the cells with minimum corner in [p-2, p+1] on
+// each axis, and the bricks that hold them. A change of the data at q can
+// change surface-grid samples within R = estimate_reach(radius) of q
+// (missing.hpp; R = 0 with MissingPolicy::Hole): remesh() first re-estimates
+// the samples within R of every changed data sample (reading data within
+// 2R), then dirties the bricks around each sample whose surface value or
+// validity actually changed — exact, so a change far from any dropout
+// costs no more than without estimation.
 #pragma once
 #include <array>
 #include <cstdint>
+#include <deque>
 #include <span>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "isostream/grid.hpp"
 #include "isostream/marching_cubes.hpp"
+#include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
 
 namespace iso::server {
 
 // One brick whose mesh changed: its new mesh (unit normals, zero where
-// undefined), or removed = it has no triangles now.
+// undefined; flags when a vertex rests on a held or estimated sample), or
+// removed = it has no triangles now.
 struct BrickChange {
   int brick = 0;                 // linear brick index
   Index3 coords{0, 0, 0};
@@ -35,19 +48,40 @@ struct BrickChange {
   Mesh mesh;
 };
 
+struct MissingOptions {
+  MissingPolicy policy = MissingPolicy::Hole;
+  int estimate_radius = kDefaultEstimateRadius;
+  std::int64_t hold_ms = 5000;   // MissingPolicy::Hold
+  // How far around a data change samples are re-estimated; -1 = the derived
+  // estimate_reach(radius). Only tests set it, to show that a narrower
+  // region breaks incremental == full.
+  int halo = -1;
+};
+
 class LiveSurface {
  public:
-  LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size);
+  LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size, MissingOptions missing = {});
 
+  // The data: measured and held samples (valid), NaN elsewhere.
   const Grid& grid() const { return grid_; }
+  // What Marching Cubes and the estimators read: the data, plus estimates.
+  const Grid& surface_grid() const { return fills() ? filled_ : grid_; }
   float iso() const { return iso_; }
   const NormalOptions& options() const { return options_; }
+  const MissingOptions& missing() const { return missing_; }
   int brick_size() const { return brick_; }
   Index3 brick_counts() const { return nb_; }
 
-  // Writes a box of samples (x fastest); NaN/Inf = dropout. Returns how many
-  // samples changed. The box must lie inside the grid (the caller validated).
-  std::size_t write(const PointBox& box, std::span<const float> samples);
+  // Writes a box of samples (x fastest); NaN/Inf = dropout. With
+  // MissingPolicy::Hold a measured sample that drops out is held until
+  // now_ms + hold_ms. Returns how many samples changed value or state. The
+  // box must lie inside the grid (the caller validated).
+  std::size_t write(const PointBox& box, std::span<const float> samples, std::int64_t now_ms = 0);
+  // Held samples whose time is up (<= now_ms) become missing (then estimated).
+  // Returns how many expired.
+  std::size_t expire_holds(std::int64_t now_ms);
+  // The earliest hold expiry, or -1 when nothing is held.
+  std::int64_t next_hold_expiry() const;
 
   // New isovalue and/or estimator: reclassifies and dirties every brick;
   // every non-empty brick is reported by the next remesh().
@@ -62,6 +96,8 @@ class LiveSurface {
   std::size_t nonempty_bricks() const { return nonempty_; }
   std::size_t total_vertices() const { return vertices_; }
   std::size_t total_triangles() const { return triangles_; }
+  std::size_t held_samples() const { return held_until_.size(); }
+  std::size_t estimated_samples() const { return estimated_count_; }
 
  private:
   // Change detection keeps no copy of a mesh: a 128-bit hash of its arrays
@@ -74,14 +110,25 @@ class LiveSurface {
     bool force = false;      // report on the next remesh even if unchanged (new surface definition)
     std::size_t vertices = 0, triangles = 0;
   };
+  bool fills() const { return missing_.policy != MissingPolicy::Hole; }
+  int halo() const { return missing_.halo >= 0 ? missing_.halo : (fills() ? estimate_reach(missing_.estimate_radius) : 0); }
   void mark_point(int x, int y, int z);
   void mark_brick(int b);
+  void note_changed(int x, int y, int z);  // dirty bricks and the region to re-estimate
+  void refill();
   Index3 brick_coords(int b) const;
 
   Grid grid_;
+  Grid filled_;              // fills() only
+  BitMask estimated_, held_; // per sample; held_ only with MissingPolicy::Hold
+  std::unordered_map<std::size_t, std::int64_t> held_until_;
+  std::deque<std::pair<std::int64_t, std::size_t>> hold_queue_;  // (expiry, sample), in write order
+  std::vector<PointBox> pending_fill_;  // data changed in these boxes since the last refill
+  std::size_t estimated_count_ = 0;
   Classes classes_;
   float iso_;
   NormalOptions options_;
+  MissingOptions missing_;
   int brick_;
   Index3 nb_{0, 0, 0};
   std::vector<Brick> bricks_;

@@ -44,6 +44,9 @@ struct Metrics {
   std::atomic<std::uint64_t> vertices{0};
   std::atomic<std::uint64_t> triangles{0};
   std::atomic<std::uint64_t> dirty_bricks{0};
+  std::atomic<std::uint64_t> held_samples{0};
+  std::atomic<std::uint64_t> estimated_samples{0};
+  std::atomic<std::uint64_t> holds_expired{0};
   Histogram remesh_seconds;
   Histogram frame_to_publish_seconds;  // sender's send time to our publish
   std::atomic<std::int64_t> loop_heartbeat_ns{0};  // steady clock of the last loop pass

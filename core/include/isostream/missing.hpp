@@ -1,0 +1,70 @@
+// missing.hpp: estimating missing samples so that a dropout is neither a hole
+// in the surface nor a silent guess.
+//
+// Every sample has a state: measured (a sensor said so), held (its last
+// measurement, kept for a while after it dropped out; daemon only), estimated
+// (computed here from its neighbours), or missing (none of these: its cells
+// are holes). Estimated and held samples take part in Marching Cubes and in
+// the estimators but never count as data: vertices whose edge has such an
+// endpoint are flagged (Mesh::flags).
+//
+// The rule (fill_missing): an outward, synchronous fill over at most
+// `radius` rounds. In round r a sample with no value yet, with a neighbour
+// that got a value before round r, gets a value from those earlier values
+// only. Per axis a, the best stencil the earlier values allow:
+//   cubic        (-f(-2) + 4 f(-1) + 4 f(+1) - f(+2)) / 6    (exact for cubics)
+//   midpoint     (f(-1) + f(+1)) / 2                         (2nd order)
+//   extrapolate  2 f(+-1) - f(+-2), per side                 (2nd order)
+//   nearest      f(+-1)                                      (1st order)
+// and of the best tier present at the point, the mean over its axes
+// weighted by 1 / (d^2 + tiny), d the difference of the two values the
+// stencil spans: the axis along which the data changes least — the
+// surface's tangent — counts most, so an estimate does not smear across an
+// edge. Every stencil but `nearest` (used only when no axis offers two
+// values in line) is exact on linear fields. Rounds read only values
+// from earlier rounds, so the result does not depend on the visiting order,
+// and the value at p depends only on data within Chebyshev distance
+// 2 * radius of p (estimate_reach). That is what lets the daemon re-estimate
+// a box exactly as a whole-grid pass would. docs/ALGORITHMS.md ("Missing
+// samples") gives the measurements behind the rule.
+#pragma once
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "isostream/bitmask.hpp"
+#include "isostream/grid.hpp"
+
+namespace iso {
+
+enum class MissingPolicy {
+  Hole,      // a missing sample stays missing: its cells are holes (the paper's setting)
+  Hold,      // daemon: keep the last measured value for --hold-ms, then estimate
+  Estimate,  // estimate from neighbours within the radius (default)
+};
+std::string_view missing_policy_name(MissingPolicy p);
+std::optional<MissingPolicy> parse_missing_policy(std::string_view name);
+std::vector<std::string> missing_policy_names();
+
+inline constexpr int kDefaultEstimateRadius = 2;
+inline constexpr int kMaxEstimateRadius = 8;
+
+// How far (Chebyshev, in samples) a change to `data` can move estimates:
+// `radius` rounds, each reading up to 2 samples away (the cubic stencil).
+inline int estimate_reach(int radius) { return 2 * radius; }
+
+// Recomputes `filled` for the points of `box`: where `data` is valid, its
+// value; else the estimate if the fill reaches the point within `radius`
+// rounds (estimated bit set); else invalid (NaN). Reads `data` within
+// box + estimate_reach(radius). `filled` and `estimated` have the shape of
+// `data`. Returns how many points of `box` changed value or validity in
+// `filled`, and appends their linear indices to `changed_points` if given.
+std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, Grid& filled, BitMask& estimated,
+                         std::vector<std::size_t>* changed_points = nullptr);
+
+// The whole grid: a copy of `data` with missing samples estimated.
+Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr);
+
+}  // namespace iso
