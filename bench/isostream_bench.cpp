@@ -32,6 +32,7 @@
 #include "isostream/normals.hpp"
 #include "isostream/parallel.hpp"
 #include "isostream/server/daemon.hpp"
+#include "isostream/random.hpp"
 #include "isostream/sparse.hpp"
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
@@ -55,10 +56,13 @@ class Collector : public benchmark::ConsoleReporter {
  public:
   explicit Collector(OutputOptions o) : ConsoleReporter(o) {}
   std::map<std::string, double> median_ns;
+  std::map<std::string, std::map<std::string, double>> counters;  // of the median run
   void ReportRuns(const std::vector<Run>& runs) override {
     for (const Run& r : runs)
-      if (r.run_type == Run::RT_Aggregate && r.aggregate_name == "median")
+      if (r.run_type == Run::RT_Aggregate && r.aggregate_name == "median") {
         median_ns[r.run_name.function_name] = r.GetAdjustedRealTime() * 1e6 / 1e6;  // ms (time unit ms)
+        for (const auto& [k, c] : r.counters) counters[r.run_name.function_name][k] = c.value;
+      }
     ConsoleReporter::ReportRuns(runs);
   }
 };
@@ -88,7 +92,7 @@ void register_extract(const Options& o) {
     cases.push_back({"sphere-256", Field::Sphere, 256});
   }
   for (const Case& c : cases) {
-    for (const char* est : {"central", "lsn", "spline"})
+    for (const char* est : {"central", "lsn", "spline", "auto"})
       for (bool fresh : {false, true}) {
         const std::string name = "extract/" + c.name + "/" + est + (fresh ? "/fresh" : "/warm");
         benchmark::RegisterBenchmark(name.c_str(), [c, est = std::string(est), fresh, o](benchmark::State& st) {
@@ -140,7 +144,7 @@ void register_orient(const Options& o) {
   const int n = o.quick ? 96 : 256;
   for (auto [name, f] : {std::pair{"flower", Field::Flower}, std::pair{"six-peaks", Field::SixPeaks},
                          std::pair{"marschner-lobb", Field::MarschnerLobb}})
-    for (const char* est : {"lsn", "spline"}) {
+    for (const char* est : {"lsn", "spline", "auto"}) {
       const std::string bname = std::string("orient/") + name + "/" + est;
       benchmark::RegisterBenchmark(bname.c_str(), [f = f, n, est = std::string(est), name = std::string(name)](benchmark::State& st) {
         static std::map<std::string, std::shared_ptr<std::pair<SparseGrid, Mesh>>> prepared;
@@ -211,6 +215,49 @@ void register_incremental(const Options& o) {
         published = surface->remesh(o.threads).size();
       }
       st.counters["bricks_published"] = double(published);
+    })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+  }
+  // The cost of estimation: the same one-brick frames (12^3 interior samples,
+  // 5 % of them dropouts, fixed) on a grid with 5 % dropouts, with holes and
+  // with estimation, in the same run.
+  auto dropped = std::make_shared<const Grid>(dropout_d2(*base, 0.05, 7));
+  for (MissingPolicy policy : {MissingPolicy::Hole, MissingPolicy::Estimate}) {
+    const std::string name = std::string("incremental/1brick-5pct/") + std::string(missing_policy_name(policy));
+    server::MissingOptions mo;
+    mo.policy = policy;
+    NormalOptions opt;
+    opt.method = Estimator::Auto;
+    auto s5 = std::make_shared<server::LiveSurface>(*dropped, 0, opt, 16, mo);
+    s5->remesh(o.threads);
+    benchmark::RegisterBenchmark(name.c_str(), [=](benchmark::State& st) {
+      std::size_t published = 0, k = 0, bricks = 0;
+      double refill = 0;
+      const std::size_t ring = std::min<std::size_t>(active.size(), 64);
+      for (auto _ : st) {
+        st.PauseTiming();
+        // Each brick of the ring in turn; its shift flips on every visit, so
+        // every iteration changes the mesh.
+        const float shift = ((k / ring) % 2) ? 0.02f : -0.02f;
+        const int b = active[k++ % ring];
+        const Index3 bc{b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1])};
+        PointBox box{{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2}, {12, 12, 12}};
+        for (int a = 0; a < 3; ++a) box.size[a] = std::max(0, std::min(12, base->dims[a] - box.lo[a]));
+        std::vector<float> v;
+        for (int z = 0; z < box.size[2]; ++z)
+          for (int y = 0; y < box.size[1]; ++y)
+            for (int x = 0; x < box.size[0]; ++x) {
+              const std::size_t p = base->index(box.lo[0] + x, box.lo[1] + y, box.lo[2] + z);
+              v.push_back(uniform01(7, 999, p) < 0.05 ? std::numeric_limits<float>::quiet_NaN() : base->values[p] + shift);
+            }
+        st.ResumeTiming();
+        s5->write(box, v);
+        published = s5->remesh(o.threads).size();
+        bricks += s5->last_remesh().bricks;
+        refill += s5->last_remesh().refill_seconds;
+      }
+      st.counters["bricks_published"] = double(published);
+      st.counters["bricks_per_frame"] = double(bricks) / double(std::max<std::size_t>(1, k));
+      st.counters["refill_ms"] = 1e3 * refill / double(std::max<std::size_t>(1, k));
     })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
   }
   benchmark::RegisterBenchmark("incremental/full", [=](benchmark::State& st) {
@@ -492,8 +539,30 @@ int main(int argc, char** argv) {
   }
   for (const char* f : {"flower", "six-peaks", "marschner-lobb"}) {
     auto l = m.find(std::string("orient/") + f + "/lsn"), s = m.find(std::string("orient/") + f + "/spline");
+    auto a = m.find(std::string("orient/") + f + "/auto");
     if (l != m.end() && s != m.end())
       std::printf("orient/%-15s lsn %8.2f ms  spline %8.2f ms  lsn/spline = %.2f (paper 2.6-2.7, target >= 3)\n", f, l->second, s->second, l->second / s->second);
+    if (a != m.end() && s != m.end())
+      std::printf("orient/%-15s auto %7.2f ms  auto/spline = %.2f on the sparse grid (target <= 1)\n", f, a->second, a->second / s->second);
+  }
+  for (const auto& [name, ms] : m) {
+    if (name.rfind("extract/", 0) != 0 || name.find("/auto/") == std::string::npos) continue;
+    auto sp = m.find(name.substr(0, name.find("/auto/")) + "/spline/" + name.substr(name.find("/auto/") + 6));
+    if (sp != m.end()) std::printf("%-44s auto/spline = %.2f (target <= 1)\n", name.c_str(), ms / sp->second);
+  }
+  {
+    auto h = m.find("incremental/1brick-5pct/hole"), e = m.find("incremental/1brick-5pct/estimate");
+    auto hb = rep.counters.find("incremental/1brick-5pct/hole"), eb = rep.counters.find("incremental/1brick-5pct/estimate");
+    if (h != m.end() && e != m.end() && hb != rep.counters.end() && eb != rep.counters.end()) {
+      const double hbr = hb->second.at("bricks_per_frame"), ebr = eb->second.at("bricks_per_frame");
+      const double refill = eb->second.at("refill_ms");
+      std::printf("incremental/1brick at 5 %% dropouts: hole %.3f ms (%.1f bricks), estimate %.3f ms (%.1f bricks)\n",
+                  h->second, hbr, e->second, ebr);
+      std::printf("  the estimation step: %.3f ms = %.0f %% of the estimate frame (target <= 20 %%); per brick "
+                  "re-extracted: hole %.3f ms, estimate %.3f ms (+%.0f %%)\n",
+                  refill, 100 * refill / e->second, h->second / hbr, e->second / ebr,
+                  100 * ((e->second / ebr) / (h->second / hbr) - 1));
+    }
   }
   if (m.count("incremental/full"))
     for (const char* k : {"1brick", "1pct", "10pct"}) {

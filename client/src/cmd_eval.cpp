@@ -1,5 +1,6 @@
 // isostream eval: reproduce the paper's experiments and write the report.
 #include <filesystem>
+#include <map>
 #include <iostream>
 #include <memory>
 
@@ -24,6 +25,10 @@ void add_eval(CLI::App& app) {
   cmd->add_option("--jobs", cfg->jobs, "parallel tasks")->capture_default_str()->check(CLI::Range(1, 256));
   cmd->add_option("--isovalues", cfg->isovalues, "isovalues per real volume")->capture_default_str()->check(CLI::Range(1, 1000));
   cmd->add_option("--seed", cfg->seed, "seed of the dropout and noise models")->capture_default_str();
+  cmd->add_option("--missing", cfg->missing, "streaming section: the policy compared with holes (estimate; hold acts as estimate offline)")
+      ->transform(CLI::CheckedTransformer(std::map<std::string, MissingPolicy>{
+          {"hole", MissingPolicy::Hole}, {"hold", MissingPolicy::Hold}, {"estimate", MissingPolicy::Estimate}}));
+  cmd->add_flag("--no-streaming{false}", cfg->streaming, "skip the streaming (dropouts without holes) section");
   cmd->callback([cfg] {
     eval::run_all(*cfg);
     std::cerr << "eval: wrote " << (std::filesystem::path(cfg->out_dir) / "RESULTS.md").string() << "\n";

@@ -61,12 +61,17 @@ std::vector<std::string> params(const Results& r, const std::string& e, const st
 
 std::string sweep_svg(const Results& r, const std::string& e, const std::string& d, const std::string& title,
                       const std::string& xlabel) {
-  const std::vector<std::string> methods = estimator_names();
-  const char* colors[] = {"#1b9e77", "#d95f02", "#7570b3", "#e7298a"};
+  return sweep_svg(r, e, d, title, xlabel, estimator_names(), "rms", "RMS angular error (rad)");
+}
+
+std::string sweep_svg(const Results& r, const std::string& e, const std::string& d, const std::string& title,
+                      const std::string& xlabel, const std::vector<std::string>& methods, const std::string& metric,
+                      const std::string& ylabel) {
+  const char* colors[] = {"#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02"};
   std::map<std::string, std::vector<std::pair<double, double>>> lines;
   double xmax = 0, ymax = 0, xmin = 1e300;
   for (const Row& row : r.rows()) {
-    if (row.experiment != e || row.dataset != d || row.metric != "rms" || std::isnan(row.value)) continue;
+    if (row.experiment != e || row.dataset != d || row.metric != metric || std::isnan(row.value)) continue;
     const double x = param_value(row.param);
     lines[row.method].push_back({x, row.value});
     xmax = std::max(xmax, x);
@@ -89,7 +94,7 @@ std::string sweep_svg(const Results& r, const std::string& e, const std::string&
     << "<line x1=\"" << L << "\" y1=\"" << T << "\" x2=\"" << L << "\" y2=\"" << H - B << "\" stroke=\"black\"/>\n"
     << "<text x=\"" << (L + W - R) / 2 << "\" y=\"" << H - 10 << "\" text-anchor=\"middle\">" << xlabel << "</text>\n"
     << "<text x=\"15\" y=\"" << (T + H - B) / 2 << "\" transform=\"rotate(-90 15 " << (T + H - B) / 2
-    << ")\" text-anchor=\"middle\">RMS angular error (rad)</text>\n";
+    << ")\" text-anchor=\"middle\">" << ylabel << "</text>\n";
   for (int i = 0; i <= 4; ++i) {
     const double y = ymax * 1.05 * i / 4;
     s << "<text x=\"" << L - 5 << "\" y=\"" << Y(y) + 4 << "\" text-anchor=\"end\">" << num(y, 2) << "</text>\n";
@@ -100,7 +105,7 @@ std::string sweep_svg(const Results& r, const std::string& e, const std::string&
   int k = 0;
   for (const std::string& m : methods) {
     auto it = lines.find(m);
-    if (it == lines.end()) continue;
+    if (it == lines.end() || k >= 6) continue;
     auto pts = it->second;
     std::sort(pts.begin(), pts.end());
     s << "<polyline fill=\"none\" stroke=\"" << colors[k] << "\" stroke-width=\"2\" points=\"";

@@ -11,6 +11,7 @@
 
 #include "isostream/eval/experiments.hpp"
 #include "isostream/eval/report.hpp"
+#include "isostream/eval/streaming.hpp"
 #include "isostream/parallel.hpp"
 #include "isostream/io/volume_io.hpp"
 
@@ -20,18 +21,21 @@ namespace {
 
 struct Volume8 {
   std::string name, file;
-  bool eight_bit;  // values 0..255 (Table 5 uses isovalue 40)
+  bool eight_bit;                // values 0..255 (Table 5 uses isovalue 40)
+  std::array<float, 3> stream;   // streaming-section isovalues (shared/data README's suggestions)
 };
 
 const Volume8 kVolumes[] = {
-    {"lobster", "lobster_kvs_120x120x34_uint8.nhdr", true},
-    {"teapot", "boston_teapot_256x256x178_uint8.nhdr", true},
-    {"mri-head", "mri_head_vispy_256x256x256_uint8.nhdr", true},
-    {"lidc2-chest", "lidc2_chest_ct_256x256x133_uint8.nhdr", true},
-    {"headsq", "headsq_quarter_64x64x93_int16.nhdr", false},
-    {"head-mr", "HeadMRVolume_48x62x42_uint8.nhdr", true},
-    {"itk-t1", "itk_KmeansTest_T1_128x128x62_int16.nii.gz", true},
+    {"lobster", "lobster_kvs_120x120x34_uint8.nhdr", true, {40, 60, 128}},
+    {"teapot", "boston_teapot_256x256x178_uint8.nhdr", true, {30, 50, 150}},
+    {"mri-head", "mri_head_vispy_256x256x256_uint8.nhdr", true, {25, 40, 90}},
+    {"lidc2-chest", "lidc2_chest_ct_256x256x133_uint8.nhdr", true, {20, 40, 150}},
+    {"headsq", "headsq_quarter_64x64x93_int16.nhdr", false, {500, 800, 1150}},
+    {"head-mr", "HeadMRVolume_48x62x42_uint8.nhdr", true, {30, 50, 100}},
+    {"itk-t1", "itk_KmeansTest_T1_128x128x62_int16.nii.gz", true, {30, 40, 90}},
 };
+
+const std::vector<double> kStreamingP = {0.01, 0.05, 0.1, 0.2};
 
 using Task = std::function<void(Results&)>;
 
@@ -62,6 +66,17 @@ Results run_all(const EvalConfig& cfg) {
     for (float iso : isovalues_for(*g, cfg.quick ? 5 : cfg.isovalues, true))
       tasks.push_back([g, iso, risk, name = v.name](Results& r) { real_volume_iso(name, *g, iso, risk, r); });
     if (v.eight_bit) tasks.push_back([g, name = v.name](Results& r) { undefined_counts(name, *g, 40, r); });
+    if (cfg.streaming)
+      for (float iso : v.stream) {
+        if (cfg.quick && iso != v.stream[0]) continue;
+        for (double p : cfg.quick ? std::vector<double>{0.05, 0.2} : kStreamingP)
+          tasks.push_back([g, iso, p, name = v.name, ours = cfg.missing](Results& r) {
+            const StreamingCase c{name, iso, p, 7, -1};
+            streaming_study(*g, c, MissingPolicy::Hole, Estimator::Spline, r);
+            streaming_study(*g, c, ours, Estimator::Spline, r);
+            streaming_study(*g, c, ours, Estimator::Auto, r);
+          });
+      }
   }
 
   const std::vector<Field> table3 = {Field::MarschnerLobb, Field::SixPeaks, Field::Genus3, Field::Flower, Field::Peaks};
@@ -78,6 +93,18 @@ Results run_all(const EvalConfig& cfg) {
     });
     tasks.push_back([f, mid](Results& r) { ablation_study(f, mid, r); });
   }
+  if (cfg.streaming)
+    for (Field f : table3) {
+      if (cfg.quick && f != Field::SixPeaks && f != Field::MarschnerLobb) continue;
+      for (double p : cfg.quick ? std::vector<double>{0.05, 0.2} : kStreamingP)
+        tasks.push_back([f, mid, p, ours = cfg.missing](Results& r) {
+          const StreamingCase c{std::string(field_info(f).name), 0, p, 7, int(f)};
+          const Grid g = sample_field(f, mid);
+          streaming_study(g, c, MissingPolicy::Hole, Estimator::Spline, r);
+          streaming_study(g, c, ours, Estimator::Spline, r);
+          streaming_study(g, c, ours, Estimator::Auto, r);
+        });
+    }
   for (Field f : {Field::MarschnerLobb, Field::SixPeaks}) {
     for (double p : {0.01, 0.05, 0.1, 0.2, 0.5, 1.0})
       tasks.push_back([f, mid, p, s = cfg.seed](Results& r) { dropout_study(f, mid, false, p, s, r); });
@@ -119,6 +146,16 @@ Results run_all(const EvalConfig& cfg) {
   all.write_tsv((fs::path(cfg.out_dir) / "results.tsv").string());
   const double secs = std::chrono::duration<double>(Clock::now() - t0).count();
   std::string md = markdown_report(all, cfg, secs);
+  md += streaming_report(all, cfg.out_dir, cfg.missing);
+  if (cfg.streaming && picture_volume) {
+    const float iso = cfg.quick ? 40.f : 60.f;
+    md += "Picture row (" + std::string(cfg.quick ? "head-mr" : "lobster") + ", isovalue " +
+          std::to_string(int(iso)) + ", 5 % dropouts): complete data; holes (spline); estimated with spline "
+          "shading; estimated with auto shading; the same with estimated parts tinted blue (as `isostream watch` "
+          "shows them).\n\n";
+    for (auto& f : render_streaming_pictures(*picture_volume, iso, 0.05, 7, cfg.quick ? "head-mr" : "lobster", cfg.out_dir))
+      md += "![" + f + "](" + f + ")\n\n";
+  }
   md += "\n## Pictures\n\n";
   for (const auto& img : images) md += "![" + img + "](" + img + ")\n\n";
   md += "Estimator panels, left to right: CD on the full grid, LSN and spline on the sparse grid; error maps: "

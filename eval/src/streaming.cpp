@@ -1,11 +1,20 @@
 // streaming.cpp: see streaming.hpp.
 #include "isostream/eval/streaming.hpp"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
 #include <sstream>
+#include <tuple>
 #include <unordered_map>
 
+#include "isostream/eval/report.hpp"
 #include "isostream/fields.hpp"
+#include "isostream/io/render.hpp"
 #include "isostream/sparse.hpp"
 #include "isostream/surface.hpp"
 
@@ -102,6 +111,143 @@ void streaming_study(const Grid& complete, const StreamingCase& c, MissingPolicy
     add("rms_vs_exact", vs_exact.rms());
     add("cd_complete_rms_vs_exact", cd_exact.rms());
   }
+}
+
+std::vector<std::string> streaming_methods(MissingPolicy ours) {
+  const std::string o(missing_policy_name(ours));
+  return {"hole/spline", o + "/spline", o + "/auto"};
+}
+
+namespace {
+
+std::string num(double v, int prec = 3) {
+  if (std::isnan(v)) return "–";
+  std::ostringstream s;
+  s.precision(prec);
+  s << v;
+  return s.str();
+}
+
+double p_of(const std::string& param) { return std::stod(param.substr(param.find(";p=") + 3)); }
+
+// (dataset, p, method, metric) -> mean over isovalues, and the worst.
+struct Agg {
+  double sum = 0, worst_low = 1e300, worst_high = -1e300;
+  int n = 0;
+  double mean() const { return n ? sum / n : std::nan(""); }
+};
+
+}  // namespace
+
+std::string streaming_report(const Results& r, const std::string& out_dir, MissingPolicy ours) {
+  namespace fs = std::filesystem;
+  const std::vector<std::string> methods = streaming_methods(ours);
+  const std::string& est_spline = methods[1];
+  const std::string& est_auto = methods[2];
+  std::map<std::tuple<std::string, double, std::string, std::string>, Agg> agg;
+  std::map<std::string, std::set<std::string>> isos;
+  std::vector<std::string> datasets;
+  for (const Row& row : r.rows()) {
+    if (row.experiment != "streaming" || std::isnan(row.value)) continue;
+    Agg& a = agg[{row.dataset, p_of(row.param), row.method, row.metric}];
+    a.sum += row.value;
+    a.worst_low = std::min(a.worst_low, row.value);
+    a.worst_high = std::max(a.worst_high, row.value);
+    ++a.n;
+    if (std::find(datasets.begin(), datasets.end(), row.dataset) == datasets.end()) datasets.push_back(row.dataset);
+    isos[row.dataset].insert(row.param.substr(0, row.param.find(';')));
+  }
+  if (datasets.empty()) return "";
+  auto get = [&](const std::string& d, double p, const std::string& m, const std::string& k) {
+    auto it = agg.find({d, p, m, k});
+    return it == agg.end() ? std::nan("") : it->second.mean();
+  };
+  std::ostringstream o;
+  o << "\n## Streaming setting: dropouts without holes\n\n"
+       "D2 dropouts (each sample lost independently with probability p, seed 7) on the **complete** volume, "
+       "extracted three ways and measured against the complete data: `hole/spline` is the behaviour before "
+       "missing-sample estimation (a cell with a missing corner is a hole; spline normals), `estimate/spline` and "
+       "`estimate/auto` fill missing samples (`--missing estimate`, radius 2) and shade with the spline or with "
+       "`auto`. *Area* and *crossings* are the fractions of the complete surface's area and intersected edges kept "
+       "(an estimate can also add crossings, so area can exceed 1); *disp.* is the mean displacement of the kept "
+       "crossings along their edge, in voxels; *RMS* is the angle to central differences on the complete grid at "
+       "the kept crossings; *exact* (analytic fields) is auto's angle to the exact gradient beside CD's on the "
+       "complete grid. Each number is the mean over the dataset's isovalues (listed); `isostream eval` writes "
+       "every row to results.tsv.\n\n"
+       "Targets: area and crossings kept >= 0.99 at p <= 5 %, >= 0.97 at 20 %; displacement <= 0.05 voxel at 5 %; "
+       "auto RMS <= 0.05 rad at 5 %, <= 0.12 at 20 %; 0 undefined; on analytic fields auto vs exact <= 1.5 x CD's.\n\n";
+  std::set<double> ps;
+  for (auto& [k, a] : agg) ps.insert(std::get<1>(k));
+  for (const std::string& d : datasets) {
+    const bool field = !std::isnan(get(d, *ps.begin(), est_auto, "rms_vs_exact"));
+    o << "### " << d << "\n\nIsovalues:";
+    for (const std::string& i : isos[d]) o << " " << i.substr(4);
+    o << "\n\n| p | area hole | area est. | crossings hole | crossings est. | disp. est. | RMS hole/spline | "
+         "RMS est./spline | RMS est./auto | auto undefined |" << (field ? " auto vs exact | CD complete vs exact |" : "")
+      << "\n|---|---|---|---|---|---|---|---|---|---|" << (field ? "---|---|" : "") << "\n";
+    for (double p : ps) {
+      if (std::isnan(get(d, p, est_auto, "area_kept"))) continue;
+      o << "| " << num(100 * p) << " % | " << num(get(d, p, "hole/spline", "area_kept")) << " | "
+        << num(get(d, p, est_auto, "area_kept")) << " | " << num(get(d, p, "hole/spline", "crossings_kept"))
+        << " | " << num(get(d, p, est_auto, "crossings_kept")) << " | "
+        << num(get(d, p, est_auto, "displacement_voxels"), 2) << " | "
+        << num(get(d, p, "hole/spline", "rms_vs_cd")) << " | " << num(get(d, p, est_spline, "rms_vs_cd"))
+        << " | **" << num(get(d, p, est_auto, "rms_vs_cd")) << "** | "
+        << num(get(d, p, est_auto, "undefined")) << " |";
+      if (field)
+        o << " " << num(get(d, p, est_auto, "rms_vs_exact")) << " | "
+          << num(get(d, p, est_auto, "cd_complete_rms_vs_exact")) << " |";
+      o << "\n";
+    }
+    // Plots against p: crossings kept and RMS vs CD.
+    Results line;
+    for (auto& [k, a] : agg) {
+      if (std::get<0>(k) != d) continue;
+      line.add({"s", d, "p=" + num(std::get<1>(k), 6), std::get<2>(k), std::get<3>(k), a.mean()});
+    }
+    std::string slug = d;
+    for (char& ch : slug)
+      if (!std::isalnum(static_cast<unsigned char>(ch))) ch = '-';
+    const std::string f1 = "img/streaming-crossings-" + slug + ".svg", f2 = "img/streaming-rms-" + slug + ".svg";
+    std::ofstream(fs::path(out_dir) / f1) << sweep_svg(line, "s", d, d + ": crossings kept", "dropout probability p",
+                                                       methods, "crossings_kept", "fraction kept");
+    std::ofstream(fs::path(out_dir) / f2) << sweep_svg(line, "s", d, d + ": RMS angle vs complete-data CD",
+                                                       "dropout probability p", methods, "rms_vs_cd",
+                                                       "RMS angle (rad)");
+    o << "\n![" << f1 << "](" << f1 << ") ![" << f2 << "](" << f2 << ")\n\n";
+  }
+  return o.str();
+}
+
+std::vector<std::string> render_streaming_pictures(const Grid& complete, float iso, double p, std::uint64_t seed,
+                                                   const std::string& label, const std::string& out_dir) {
+  namespace fs = std::filesystem;
+  fs::create_directories(fs::path(out_dir) / "img");
+  RenderOptions ro;
+  ro.width = 320;
+  ro.height = 280;
+  ro.camera.azimuth_deg = -60;
+  ro.camera.elevation_deg = 35;
+  const Grid dropped = dropout_d2(complete, p, seed);
+  std::vector<Image> row;
+  SurfaceOptions so;
+  so.normals.method = Estimator::Auto;
+  so.normals.central_one_sided = true;  // a picture: no undefined rim at the volume boundary
+  row.push_back(render_mesh(extract_surface(complete, iso, so), ro));
+  SurfaceOptions holes = so;
+  holes.missing = MissingPolicy::Hole;
+  holes.normals.method = Estimator::Spline;
+  row.push_back(render_mesh(extract_surface(dropped, iso, holes), ro));
+  SurfaceOptions est_spline = so;
+  est_spline.normals.method = Estimator::Spline;
+  RenderOptions plain = ro;
+  plain.show_inferred = false;
+  row.push_back(render_mesh(extract_surface(dropped, iso, est_spline), plain));
+  row.push_back(render_mesh(extract_surface(dropped, iso, so), plain));
+  row.push_back(render_mesh(extract_surface(dropped, iso, so), ro));
+  const std::string file = "img/streaming-" + label + ".png";
+  write_png(side_by_side(row), (fs::path(out_dir) / file).string());
+  return {file};
 }
 
 }  // namespace iso::eval

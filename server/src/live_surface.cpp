@@ -2,6 +2,7 @@
 #include "isostream/server/live_surface.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
@@ -176,16 +177,63 @@ void LiveSurface::refill() {
       }
     estimated_count_ += after - before;
     // Exactly the samples whose surface value or validity changed dirty
-    // their bricks (with the estimator halo), nothing more.
-    for (std::size_t p : changed) {
+    // their bricks (with the estimator halo), and only where a mesh can read
+    // them: a vertex reads p only if a cell with minimum corner in
+    // [p-2, p+1] has a crossing, so where every sample of [p-2, p+2] has one
+    // known class, before and after the change, no brick's mesh moves.
+    // (A point whose bricks are all dirty already needs no check: the
+    // common case inside the written box.)
+    marks_.clear();
+    for (std::size_t p : changed) marks_.push_back(std::uint8_t(!bricks_dirty(p) && crossing_near(p)));
+    for (std::size_t i = 0; i < changed.size(); ++i) {
+      const std::size_t p = changed[i];
       const bool valid = filled_.valid.get(p);
       classes_.known.set(p, valid);
       classes_.below.set(p, valid && filled_.values[p] < iso_);
+    }
+    for (std::size_t i = 0; i < changed.size(); ++i) {
+      const std::size_t p = changed[i];
+      if (bricks_dirty(p) || (!marks_[i] && !crossing_near(p))) continue;
       const Index3 c = grid_.coords(p);
       mark_point(c[0], c[1], c[2]);
     }
   }
   pending_fill_.clear();
+}
+
+bool LiveSurface::bricks_dirty(std::size_t p) const {
+  const Index3 c = grid_.coords(p);
+  int lo[3], hi[3];
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = std::max(0, c[a] - 2) / brick_;
+    hi[a] = std::min(grid_.dims[a] - 2, c[a] + 1) / brick_;
+  }
+  for (int k = lo[2]; k <= hi[2]; ++k)
+    for (int j = lo[1]; j <= hi[1]; ++j)
+      for (int i = lo[0]; i <= hi[0]; ++i)
+        if (!dirty_[std::size_t((k * nb_[1] + j) * nb_[0] + i)]) return false;
+  return true;
+}
+
+bool LiveSurface::crossing_near(std::size_t p) const {
+  const Index3 c = grid_.coords(p);
+  int lo[3], hi[3];
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = std::max(0, c[a] - 2);
+    hi[a] = std::min(grid_.dims[a] - 1, c[a] + 2);
+  }
+  bool first = true, below = false;
+  for (int z = lo[2]; z <= hi[2]; ++z)
+    for (int y = lo[1]; y <= hi[1]; ++y) {
+      std::size_t q = grid_.index(lo[0], y, z);
+      for (int x = lo[0]; x <= hi[0]; ++x, ++q) {
+        if (!classes_.known.get(q)) return true;  // a hole's edge: be safe
+        const bool b = classes_.below.get(q);
+        if (first) { below = b; first = false; }
+        else if (b != below) return true;
+      }
+    }
+  return false;
 }
 
 void LiveSurface::reset_surface(float iso, const NormalOptions& options) {
@@ -231,7 +279,10 @@ std::array<std::uint64_t, 2> hash_mesh(const Mesh& m) {
 }  // namespace
 
 std::vector<BrickChange> LiveSurface::remesh(int threads) {
+  const auto t0 = std::chrono::steady_clock::now();
   refill();
+  last_remesh_.refill_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  last_remesh_.bricks = dirty_list_.size();
   std::sort(dirty_list_.begin(), dirty_list_.end());
   const Grid& g = surface_grid();
   // Vertices resting on a held or estimated sample are flagged.

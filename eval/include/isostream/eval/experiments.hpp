@@ -11,6 +11,7 @@
 
 #include "isostream/eval/accuracy.hpp"
 #include "isostream/fields.hpp"
+#include "isostream/missing.hpp"
 
 namespace iso::eval {
 
@@ -66,6 +67,8 @@ struct EvalConfig {
   int jobs = 2;
   int isovalues = 50;
   std::uint64_t seed = 1;
+  MissingPolicy missing = MissingPolicy::Estimate;  // the streaming section's policy beside holes
+  bool streaming = true;                            // run the streaming section
 };
 
 // Everything above over the configured datasets, on `jobs` threads, with

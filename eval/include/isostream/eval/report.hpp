@@ -11,6 +11,10 @@ namespace iso::eval {
 // method of one (experiment, dataset); returns SVG text.
 std::string sweep_svg(const Results& r, const std::string& experiment, const std::string& dataset,
                       const std::string& title, const std::string& xlabel);
+// The same for any metric and list of methods.
+std::string sweep_svg(const Results& r, const std::string& experiment, const std::string& dataset,
+                      const std::string& title, const std::string& xlabel, const std::vector<std::string>& methods,
+                      const std::string& metric, const std::string& ylabel);
 
 std::string markdown_report(const Results& r, const EvalConfig& cfg, double seconds);
 

@@ -6,6 +6,7 @@
 // the exact gradient, beside CD's own error on the complete grid).
 #pragma once
 #include <string>
+#include <vector>
 
 #include "isostream/eval/experiments.hpp"
 #include "isostream/missing.hpp"
@@ -28,5 +29,19 @@ void streaming_study(const Grid& complete, const StreamingCase& c, MissingPolicy
 
 // Area of a triangle mesh (world units).
 double surface_area(const Mesh& m);
+
+// The methods the streaming section compares: holes with spline normals
+// (the behaviour before estimation) first, then `ours` with spline and auto.
+std::vector<std::string> streaming_methods(MissingPolicy ours = MissingPolicy::Estimate);
+
+// The report section: per dataset and p, each metric averaged over the
+// dataset's isovalues, beside the targets; SVG plots against p written to
+// out_dir/img. Returns Markdown.
+std::string streaming_report(const Results& r, const std::string& out_dir, MissingPolicy ours = MissingPolicy::Estimate);
+
+// One picture row for a volume: complete data, holes (hole/spline), and
+// estimated with spline and with auto shading (estimated parts tinted).
+std::vector<std::string> render_streaming_pictures(const Grid& complete, float iso, double p, std::uint64_t seed,
+                                                   const std::string& label, const std::string& out_dir);
 
 }  // namespace iso::eval

@@ -96,6 +96,13 @@ class LiveSurface {
   std::size_t nonempty_bricks() const { return nonempty_; }
   std::size_t total_vertices() const { return vertices_; }
   std::size_t total_triangles() const { return triangles_; }
+  // What the last remesh() did: bricks re-extracted, and the time its
+  // re-estimation step took (zero with MissingPolicy::Hole).
+  struct RemeshStats {
+    std::size_t bricks = 0;
+    double refill_seconds = 0;
+  };
+  const RemeshStats& last_remesh() const { return last_remesh_; }
   std::size_t held_samples() const { return held_until_.size(); }
   std::size_t estimated_samples() const { return estimated_count_; }
 
@@ -116,6 +123,8 @@ class LiveSurface {
   void mark_brick(int b);
   void note_changed(int x, int y, int z);  // dirty bricks and the region to re-estimate
   void refill();
+  bool crossing_near(std::size_t p) const;
+  bool bricks_dirty(std::size_t p) const;   // every brick mark_point(p) would mark is dirty already  // some sample of [p-2, p+2] differs in class, or is unknown
   Index3 brick_coords(int b) const;
 
   Grid grid_;
@@ -124,6 +133,8 @@ class LiveSurface {
   std::unordered_map<std::size_t, std::int64_t> held_until_;
   std::deque<std::pair<std::int64_t, std::size_t>> hold_queue_;  // (expiry, sample), in write order
   std::vector<PointBox> pending_fill_;  // data changed in these boxes since the last refill
+  std::vector<std::uint8_t> marks_;     // refill scratch
+  RemeshStats last_remesh_;
   std::size_t estimated_count_ = 0;
   Classes classes_;
   float iso_;
