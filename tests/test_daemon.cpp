@@ -5,6 +5,7 @@
 #include <sys/wait.h>
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <limits>
 
@@ -245,6 +246,92 @@ TEST(Daemon, MalformedRequestsGetAnErrorReplyNotSilence) {
   const auto reply = proto::decode_control_reply(msg->part(2));
   EXPECT_FALSE(reply.ok);
   EXPECT_NE(reply.error.find("unknown estimator"), std::string::npos);
+}
+
+TEST(Daemon, SnapshotPeersThatNeverReadBlockNobodyAndAreDropped) {
+  // Many bricks, tiny queues: a snapshot cannot fit in what libzmq buffers.
+  Grid g = sample_field(Field::Sphere, 48);
+  test::DaemonHarness d(g, 0, NormalOptions{}, 4, 0, 100000, {}, [](server::DaemonConfig& c) {
+    c.router_hwm = 8;
+    c.max_snapshots = 4;
+    c.snapshot_stall_ms = 400;
+  });
+  std::vector<zmq::socket_t> silent;
+  for (int i = 0; i < 6; ++i) {
+    silent.emplace_back(d.ctx, zmq::socket_type::dealer);
+    silent.back().set(zmq::sockopt::rcvhwm, 1);
+    silent.back().set(zmq::sockopt::linger, 0);
+    silent.back().connect(d.cfg.snapshot_endpoint);
+    for (int k = 0; k < 3; ++k)
+      proto::send(silent.back(), "ICANHAZ", proto::make_header(Kind::SnapshotRequest, 0, 0),
+                  proto::encode_snapshot_request({}));
+  }
+  std::this_thread::sleep_for(100ms);
+  // The loop still answers a Control at once, applies frames, and a reading
+  // client gets its snapshot (after "busy" answers while the silent peers
+  // hold every slot, until they are dropped).
+  const auto t0 = std::chrono::steady_clock::now();
+  proto::Control ctl;
+  ctl.isovalue = 0.05f;
+  EXPECT_TRUE(client::send_control(d.ctx, d.cfg.snapshot_endpoint, ctl, 2s).ok);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 1s);
+  Gateway gw(d.ctx, d.cfg.frames_endpoint);
+  test::send_frame(gw.push, "g", test::dense_frame("g", 1, {{1, 1, 1}, {2, 2, 2}}, std::vector<float>(8, 1.0f)));
+  ASSERT_TRUE(d.wait_handled(1, 2s));
+  client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 5000ms});
+  c.sync();
+  EXPECT_GT(c.store().bricks(), 100u);
+  EXPECT_GE(d.metrics.snapshots_dropped, 4u);
+  EXPECT_GE(d.metrics.snapshots_busy, 1u);
+  EXPECT_GE(d.metrics.snapshots_served, 1u);
+  // And it stops promptly whatever the silent peers hold.
+  const auto t1 = std::chrono::steady_clock::now();
+  d.stop();
+  EXPECT_LT(std::chrono::steady_clock::now() - t1, 2s);
+}
+
+TEST(Daemon, HugeSamplesAreDropoutsAndNothingPublishedIsNonFinite) {
+  Grid g = sample_field(Field::SixPeaks, 24);
+  server::MissingOptions mo;
+  mo.policy = MissingPolicy::Estimate;
+  NormalOptions opt;
+  opt.method = Estimator::Auto;
+  test::DaemonHarness d(g, 0, opt, 8, 0, 100000, mo);
+  zmq::socket_t sub(d.ctx, zmq::socket_type::sub);
+  sub.set(zmq::sockopt::subscribe, "M/");
+  sub.set(zmq::sockopt::rcvhwm, 0);
+  sub.connect(d.cfg.publish_endpoint);
+  std::this_thread::sleep_for(100ms);
+  Gateway gw(d.ctx, d.cfg.frames_endpoint);
+  std::uint64_t huge = 0;
+  for (std::uint64_t k = 1; k <= 40; ++k) {
+    const PointBox box{{int(k % 3) * 6, int(k % 4) * 5, int(k % 5) * 4}, {8, 8, 8}};
+    std::vector<float> v(box.count());
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      const double u = uniform01(k, 1, i);
+      v[i] = u < 0.2 ? 3.4e38f : (u < 0.4 ? -1e38f : (u < 0.45 ? 2e30f : float(u - 0.7)));
+      huge += u < 0.45;
+    }
+    test::send_frame(gw.push, "big", test::dense_frame("big", k, box, v));
+  }
+  ASSERT_TRUE(d.wait_handled(40));
+  EXPECT_EQ(d.metrics.frames_accepted, 40u);
+  EXPECT_EQ(d.metrics.samples_out_of_range, huge);
+  EXPECT_NE(d.metrics.render().find("isostream_samples_rejected_total{reason=\"range\"} " + std::to_string(huge)),
+            std::string::npos);
+  std::size_t bricks = 0;
+  while (auto msg = proto::receive(sub, true)) {
+    v1::BrickMesh b;
+    ASSERT_TRUE(b.ParseFromArray(msg->parts[2].data(), int(msg->parts[2].size())));
+    for (const std::string* f : {&b.positions_f32le(), &b.normals_f32le()})
+      for (std::size_t i = 0; i + 4 <= f->size(); i += 4) {
+        float x;
+        std::memcpy(&x, f->data() + i, 4);
+        ASSERT_TRUE(std::isfinite(x)) << "brick " << b.bx() << "," << b.by() << "," << b.bz();
+      }
+    ++bricks;
+  }
+  EXPECT_GT(bricks, 10u);
 }
 
 TEST(Daemon, ASubscriberThatDropsUpdatesResyncsAndConverges) {

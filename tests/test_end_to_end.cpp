@@ -2,7 +2,10 @@
 // isostreamd + isostream gateway + isostream watch (two, one late), compared
 // with an offline `isostream extract` of the gateway's final grid; watcher
 // restart, daemon restart (new epoch) and a garbage-sending gateway.
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 
 #include <filesystem>
 #include <fstream>
@@ -205,6 +208,38 @@ TEST_F(EndToEnd, DaemonSettingsComeFromFlagsThenEnvironmentThenConfigFile) {
   EXPECT_FLOAT_EQ(iso_of("file", {}, {}), 0.3f);
   EXPECT_FLOAT_EQ(iso_of("env", {"ISOSTREAM_ISO=0.2"}, {}), 0.2f);
   EXPECT_FLOAT_EQ(iso_of("flag", {"ISOSTREAM_ISO=0.2"}, {"--iso", "0.1"}), 0.1f);
+}
+
+TEST_F(EndToEnd, BadDaemonArgumentsAreStartUpErrorsNamingTheFlagAndValue) {
+  auto fails_with = [&](std::vector<std::string> extra, const std::string& expect) {
+    std::vector<std::string> argv = {test::bin("server/isostreamd"), "--field", "sphere", "--n", "12",
+                                     "--frames", test::unique_ipc("f"), "--publish", test::unique_ipc("p"),
+                                     "--snapshot", test::unique_ipc("s"), "--metrics", ""};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    Process d = Process::start(argv, path("bad"));
+    const int rc = d.wait(10s);
+    EXPECT_NE(rc, 0) << expect;
+    EXPECT_NE(d.read_err().find(expect), std::string::npos) << d.read_err();
+  };
+  fails_with({"--frames", "bogus://x"}, "--frames 'bogus://x'");
+  fails_with({"--frames", "tcp://127.0.0.1:99999"}, "--frames 'tcp://127.0.0.1:99999': the port must be 1-65535");
+  fails_with({"--snapshot", "ipc:///nonexistent/dir/sock"}, "--snapshot 'ipc:///nonexistent/dir/sock'");
+  fails_with({"--metrics", "127.0.0.1:abc"}, "--metrics '127.0.0.1:abc'");
+  fails_with({"--metrics", "127.0.0.1:99999"}, "--metrics '127.0.0.1:99999'");
+  fails_with({"--iso", "nan"}, "--iso must be finite");
+  fails_with({"--max-frame-bytes", "0"}, "--max-frame-bytes");
+  // A metrics port in use (here one this test holds) is refused, not shared.
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ASSERT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  ASSERT_EQ(::listen(fd, 1), 0);
+  socklen_t len = sizeof a;
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+  const std::string busy = "127.0.0.1:" + std::to_string(ntohs(a.sin_port));
+  fails_with({"--metrics", busy}, "--metrics '" + busy + "': cannot listen");
+  ::close(fd);
 }
 
 TEST_F(EndToEnd, AWatcherThatCannotKeepUpGivesUpLoudly) {

@@ -1,6 +1,8 @@
 // Volume I/O: every shared volume loads with its documented dims and data
 // checksum; each kind of malformed file gives its own clear error.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
 #include <zlib.h>
 
 #include <cstring>
@@ -167,6 +169,77 @@ TEST_F(Malformed, EachKindHasItsOwnError) {
   std::memcpy(nii.data() + 70, &u8, 2);
   EXPECT_EQ(load_volume(write("ok.nii", nii)).grid.dims, (Index3{4, 3, 2}));
   expect_error(write("trunc.nii", nii.substr(0, 360)), "data is truncated");
+}
+
+// `prefix` then `zeros` zero bytes, gzipped in 1 MiB steps (never holding the
+// plaintext, so a test can watch its own peak memory).
+std::string gzip_zeros(const std::string& prefix, std::size_t zeros) {
+  z_stream zs{};
+  deflateInit2(&zs, 1, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY);
+  std::string out, chunk(1 << 20, '\0'), buf(1 << 16, '\0');
+  auto pump = [&](const char* data, std::size_t n, int flush) {
+    zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(data));
+    zs.avail_in = uInt(n);
+    do {
+      zs.next_out = reinterpret_cast<Bytef*>(buf.data());
+      zs.avail_out = uInt(buf.size());
+      deflate(&zs, flush);
+      out.append(buf.data(), buf.size() - zs.avail_out);
+    } while (zs.avail_out == 0);
+  };
+  pump(prefix.data(), prefix.size(), Z_NO_FLUSH);
+  for (std::size_t left = zeros; left > 0;) {
+    const std::size_t n = std::min(left, chunk.size());
+    pump(chunk.data(), n, Z_NO_FLUSH);
+    left -= n;
+  }
+  pump(nullptr, 0, Z_FINISH);
+  deflateEnd(&zs);
+  return out;
+}
+
+long peak_rss_kb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss;
+}
+
+TEST_F(Malformed, DecompressionBombsStopAtTheSizeTheHeaderImplies) {
+  // 256 MiB of zeros in about 1 MiB of gzip, claimed to be a 4x3x2 volume.
+  const long before = peak_rss_kb();
+  const std::string bomb = gzip_zeros("", std::size_t(256) << 20);
+  ASSERT_LT(bomb.size(), std::size_t(4) << 20);
+  expect_error(write("bomb_4x3x2_uint8.raw.gz", bomb), "inflates to more than the 25 bytes");
+  expect_error(write("bomb.nhdr", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3 2\nencoding: gzip\ndata file: bomb_4x3x2_uint8.raw.gz\n"),
+               "inflates to more than the 25 bytes");
+  // NIfTI: a valid 352-byte header for 4x3x2 uint8, then the bomb's zeros.
+  std::string hdr(352, '\0');
+  const std::int32_t h = 348;
+  std::memcpy(hdr.data(), &h, 4);
+  std::memcpy(hdr.data() + 344, "n+1", 4);
+  const std::int16_t dims[4] = {3, 4, 3, 2}, u8 = 2;
+  std::memcpy(hdr.data() + 40, dims, 8);
+  std::memcpy(hdr.data() + 70, &u8, 2);
+  const float vox = 352;
+  std::memcpy(hdr.data() + 108, &vox, 4);
+  expect_error(write("bomb.nii.gz", gzip_zeros(hdr, std::size_t(256) << 20)), "inflates to more than the 377 bytes");
+  EXPECT_EQ(load_volume(write("fine.nii.gz", gzip(hdr + std::string(24, '\x05')))).grid.dims, (Index3{4, 3, 2}));
+  // None of that allocated the inflated sizes.
+  EXPECT_LT(peak_rss_kb() - before, 64 * 1024) << "KiB";
+}
+
+TEST_F(Malformed, DevicesFifosAndAbsurdDimsAreRefusedNotRead) {
+  expect_error("/dev/zero", "not a regular file", RawOptions{Index3{2, 2, 2}, DType::U8});
+  const std::string fifo = (dir / "pipe").string();
+  ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+  expect_error(fifo, "not a regular file", RawOptions{Index3{2, 2, 2}, DType::U8});
+  expect_error(write("fifo.nhdr", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 2 2\ndata file: pipe\n"), "not a regular file");
+  expect_error(write("zero.nhdr", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 2 2 2\ndata file: /dev/zero\n"), "not a regular file");
+  // Dims whose product overflows 64 bits, or needs far more than the budget:
+  // a clear error with the size, before any allocation.
+  expect_error(write("huge.raw", "x"), "would need", RawOptions{Index3{4194304, 4194304, 1048576}, DType::U8});
+  expect_error(write("big.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 4096 4096 4096\nencoding: raw\n\n"), "would need");
+  EXPECT_THROW(make_grid({2048, 2048, 2048}), std::length_error);
 }
 
 TEST_F(Malformed, GoodFilesRoundTrip) {

@@ -1,6 +1,8 @@
 // clone_client.cpp: snapshot + ordered deltas + resync (see header).
 #include "isostream/client/clone_client.hpp"
 
+#include <thread>
+
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
 
@@ -27,30 +29,41 @@ namespace {
 template <class OnMessage>
 void request(zmq::context_t& ctx, const std::string& endpoint, std::string_view topic, Kind kind,
              const std::string& payload, std::chrono::milliseconds timeout, OnMessage&& on_message) {
-  zmq::socket_t dealer(ctx, zmq::socket_type::dealer);
-  dealer.set(zmq::sockopt::linger, 0);
-  dealer.set(zmq::sockopt::rcvhwm, 0);
-  dealer.connect(endpoint);
-  proto::send(dealer, topic, proto::make_header(kind, 0, 0), payload);
   const auto deadline = Clock::now() + timeout;
-  while (true) {
-    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
-    if (left.count() <= 0) throw SnapshotTimeout("no answer from " + endpoint + " within " +
-                                                 std::to_string(timeout.count()) + " ms");
-    zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
-    zmq::poll(&item, 1, left);
-    if (!(item.revents & ZMQ_POLLIN)) continue;
-    auto msg = proto::receive(dealer, true);
-    if (!msg || msg->parts_seen != 3) continue;
-    proto::Header h;
-    try {
-      h = proto::decode_header(msg->part(1));
-      if (h.kind == Kind::RequestError)
-        throw RequestRefused("daemon refused the request: " + proto::decode_request_error(msg->part(2)).error);
-      if (on_message(h, msg->part(2))) return;
-    } catch (const proto::DecodeError&) {
-      continue;  // not an answer we can read; wait for the rest or the deadline
+  auto timed_out = [&] {
+    return SnapshotTimeout("no answer from " + endpoint + " within " + std::to_string(timeout.count()) + " ms");
+  };
+  while (true) {  // once per "busy, retry after" answer
+    zmq::socket_t dealer(ctx, zmq::socket_type::dealer);
+    dealer.set(zmq::sockopt::linger, 0);
+    dealer.set(zmq::sockopt::rcvhwm, 0);
+    dealer.connect(endpoint);
+    proto::send(dealer, topic, proto::make_header(kind, 0, 0), payload);
+    int retry_after_ms = 0;
+    while (retry_after_ms == 0) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
+      if (left.count() <= 0) throw timed_out();
+      zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
+      zmq::poll(&item, 1, left);
+      if (!(item.revents & ZMQ_POLLIN)) continue;
+      auto msg = proto::receive(dealer, true);
+      if (!msg || msg->parts_seen != 3) continue;
+      try {
+        const proto::Header h = proto::decode_header(msg->part(1));
+        if (h.kind == Kind::RequestError) {
+          const proto::RequestError e = proto::decode_request_error(msg->part(2));
+          if (e.retry_after_ms <= 0) throw RequestRefused("daemon refused the request: " + e.error);
+          retry_after_ms = e.retry_after_ms;
+          continue;
+        }
+        if (on_message(h, msg->part(2))) return;
+      } catch (const proto::DecodeError&) {
+        continue;  // not an answer we can read; wait for the rest or the deadline
+      }
     }
+    const auto wake = std::min(deadline, Clock::now() + std::chrono::milliseconds(retry_after_ms));
+    std::this_thread::sleep_until(wake);
+    if (Clock::now() >= deadline) throw timed_out();
   }
 }
 }  // namespace

@@ -3,6 +3,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <stdexcept>
+#include <string>
 
 #include "isostream/mc_table.hpp"
 #include "isostream/parallel.hpp"
@@ -11,7 +14,23 @@ namespace iso {
 
 double Grid::min_spacing() const { return std::min({spacing[0], spacing[1], spacing[2]}); }
 
+std::size_t checked_grid_size(const Index3& dims, std::size_t max_samples) {
+  const std::string shape = std::to_string(dims[0]) + "x" + std::to_string(dims[1]) + "x" + std::to_string(dims[2]);
+  for (int a = 0; a < 3; ++a)
+    if (dims[a] < 1) throw std::length_error("grid " + shape + ": every dimension must be at least 1");
+  const double n = double(dims[0]) * double(dims[1]) * double(dims[2]);
+  if (n > double(max_samples)) {
+    char count[32], gib[32];
+    std::snprintf(count, sizeof count, "%.4g", n);
+    std::snprintf(gib, sizeof gib, "%.4g", n * (4.0 + 3.0 / 8) / double(1ull << 30));
+    throw std::length_error("grid " + shape + " has " + count + " samples and would need " + gib +
+                            " GiB; the limit is " + std::to_string(max_samples) + " samples");
+  }
+  return std::size_t(dims[0]) * std::size_t(dims[1]) * std::size_t(dims[2]);
+}
+
 Grid make_grid(Index3 dims, std::array<double, 3> spacing, std::array<double, 3> origin) {
+  checked_grid_size(dims);
   Grid g;
   g.dims = dims;
   g.spacing = spacing;

@@ -489,7 +489,7 @@ void estimate_normals(const Grid& grid, const Classes& cls, float iso,
                       std::span<const std::uint64_t> keys, std::span<Vec3f> out,
                       const NormalOptions& opt, NormalStats* st) {
   const CoordDecoder dec(grid);
-  for (std::size_t i = 0; i < keys.size(); ++i) out[i] = to_f(estimate_one(grid, cls, dec, iso, keys[i], opt, st));
+  for (std::size_t i = 0; i < keys.size(); ++i) out[i] = direction_to_f(estimate_one(grid, cls, dec, iso, keys[i], opt, st));
 }
 
 void estimate_mesh_normals(const Grid& grid, const Classes& cls, float iso, Mesh& mesh,
@@ -503,7 +503,7 @@ void estimate_mesh_normals(const Grid& grid, const Classes& cls, float iso, Mesh
   parallel_for(chunks, threads, [&](std::size_t c, int) {
     const std::size_t lo = c * chunk, hi = std::min(n, lo + chunk);
     NormalStats* ps = st ? &part[c] : nullptr;
-    for (std::size_t i = lo; i < hi; ++i) mesh.normals[i] = to_f(estimate_one(grid, cls, dec, iso, mesh.keys[i], opt, ps));
+    for (std::size_t i = lo; i < hi; ++i) mesh.normals[i] = direction_to_f(estimate_one(grid, cls, dec, iso, mesh.keys[i], opt, ps));
   });
   if (st)
     for (const auto& p : part) st->add(p);

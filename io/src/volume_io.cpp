@@ -22,6 +22,19 @@ namespace {
   throw VolumeError(path + ": " + what);
 }
 
+// What a volume of `dims` x `t` after `offset` header bytes occupies, checked
+// against the grid budget first (an error, not an allocation, when too big),
+// plus one byte so that "longer than the header says" is still seen.
+std::size_t expected_bytes(const std::string& path, const Index3& dims, DType t, std::int64_t offset) {
+  std::size_t n = 0;
+  try {
+    n = checked_grid_size(dims);
+  } catch (const std::length_error& e) {
+    fail(path, e.what());
+  }
+  return n * dtype_size(t) + std::size_t(std::max<std::int64_t>(0, offset)) + 1;
+}
+
 bool ends_with(std::string_view s, std::string_view suffix) {
   if (s.size() < suffix.size()) return false;
   std::string a(s.substr(s.size() - suffix.size())), b(suffix);
@@ -29,22 +42,37 @@ bool ends_with(std::string_view s, std::string_view suffix) {
   return a == b;
 }
 
-std::string gunzip(const std::string& path, const std::string& in) {
+// Inflates at most `limit` bytes. Output grows as it comes (a bomb costs no
+// more than `limit`), and zlib's 32-bit avail_out is fed in chunks, so
+// payloads beyond 4 GiB work. More data than `limit`: an error, unless
+// `prefix_only`, which returns the first `limit` bytes.
+std::string gunzip(const std::string& path, const std::string& in, std::size_t limit, bool prefix_only = false) {
   z_stream zs{};
   if (inflateInit2(&zs, 15 + 16) != Z_OK) fail(path, "zlib initialisation failed");
   std::string out;
-  out.resize(std::max<std::size_t>(in.size() * 4, 1 << 16));
-  zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(in.data()));
-  zs.avail_in = uInt(in.size());
+  out.resize(std::min(limit, std::max<std::size_t>(in.size() * 4, 1 << 16)) + 1);  // +1: see an overrun
+  std::size_t fed = 0, produced = 0;
+  constexpr std::size_t kChunk = std::size_t(1) << 30;
   int rc = Z_OK;
   while (true) {
-    if (zs.total_out == out.size()) out.resize(out.size() * 2);
-    zs.next_out = reinterpret_cast<Bytef*>(out.data() + zs.total_out);
-    zs.avail_out = uInt(out.size() - zs.total_out);
+    if (zs.avail_in == 0 && fed < in.size()) {
+      const std::size_t n = std::min(kChunk, in.size() - fed);
+      zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(in.data() + fed));
+      zs.avail_in = uInt(n);
+      fed += n;
+    }
+    if (produced == out.size()) {
+      if (out.size() > limit) break;  // one byte past the limit: too long
+      out.resize(std::min(limit + 1, out.size() * 2));
+    }
+    const std::size_t room = std::min(kChunk, out.size() - produced);
+    zs.next_out = reinterpret_cast<Bytef*>(out.data() + produced);
+    zs.avail_out = uInt(room);
     rc = inflate(&zs, Z_NO_FLUSH);
+    produced += room - zs.avail_out;
     if (rc == Z_STREAM_END) break;
     if (rc == Z_OK) continue;
-    if (rc == Z_BUF_ERROR && zs.avail_in == 0) {
+    if (rc == Z_BUF_ERROR && zs.avail_in == 0 && fed == in.size()) {
       inflateEnd(&zs);
       fail(path, "gzip data is truncated");
     }
@@ -54,8 +82,12 @@ std::string gunzip(const std::string& path, const std::string& in) {
       fail(path, "gzip data is corrupt (" + msg + ")");
     }
   }
-  out.resize(zs.total_out);
   inflateEnd(&zs);
+  if (produced > limit) {
+    if (prefix_only) produced = limit;
+    else fail(path, "gzip data inflates to more than the " + std::to_string(limit) + " bytes the header implies");
+  }
+  out.resize(produced);
   return out;
 }
 
@@ -77,7 +109,12 @@ Grid decode(const std::string& path, const std::string& bytes, std::size_t offse
             DType t, bool big_endian, std::array<double, 3> spacing) {
   for (int a = 0; a < 3; ++a)
     if (dims[a] < 1) fail(path, "dimension " + std::to_string(a) + " is " + std::to_string(dims[a]));
-  const std::size_t n = std::size_t(dims[0]) * dims[1] * dims[2];
+  std::size_t n = 0;
+  try {
+    n = checked_grid_size(dims);
+  } catch (const std::length_error& e) {
+    fail(path, e.what());
+  }
   const std::size_t need = n * dtype_size(t);
   if (offset > bytes.size() || bytes.size() - offset < need)
     fail(path, "data is truncated: need " + std::to_string(need) + " bytes for " +
@@ -209,7 +246,7 @@ Volume load_nrrd(const std::string& path) {
     if (df.is_relative()) df = std::filesystem::path(path).parent_path() / df;
     source = df.string();
     try {
-      payload = read_file_bytes(source, false);
+      payload = read_file_bytes(source, false, gz ? kMaxFileBytes : expected_bytes(path, dims, *type, byte_skip));
     } catch (const VolumeError& e) {
       fail(path, std::string("data file ") + e.what());
     }
@@ -219,7 +256,12 @@ Volume load_nrrd(const std::string& path) {
   }
   if (gz) {
     if (!is_gzip(payload)) fail(source, "encoding is gzip but the data is not gzip");
-    payload = gunzip(source, payload);
+    try {
+      payload = gunzip(source, payload, expected_bytes(path, dims, *type, byte_skip));
+    } catch (const VolumeError& e) {
+      if (source == path) throw;
+      fail(path, std::string("data file ") + e.what());
+    }
   }
   Volume v;
   v.dtype = *type;
@@ -229,9 +271,18 @@ Volume load_nrrd(const std::string& path) {
 }
 
 Volume load_nifti(const std::string& path) {
-  const std::string b = read_file_bytes(path, true);
+  // A .nii.gz is inflated in two steps: the header, then exactly as much as
+  // the header says the volume holds (a bomb stops there).
+  std::string raw = read_file_bytes(path, false);
+  std::string b;
+  if (is_gzip(raw)) {
+    b = gunzip(path, raw, 352, true);
+  } else {
+    b = std::move(raw);
+    raw.clear();
+  }
   if (b.size() < 348) fail(path, "NIfTI header is truncated (" + std::to_string(b.size()) + " bytes)");
-  const auto* p = reinterpret_cast<const unsigned char*>(b.data());
+  const unsigned char* p = reinterpret_cast<const unsigned char*>(b.data());
   std::int32_t hdr = load_le<std::int32_t>(p, false);
   bool swap = false;
   if (hdr != 348) {
@@ -268,6 +319,10 @@ Volume load_nifti(const std::string& path) {
   const float vox = load_le<float>(p + 108, swap);
   if (!(vox >= 348) || vox != std::floor(vox)) fail(path, "NIfTI vox_offset " + std::to_string(vox) + " is invalid");
   const float slope = load_le<float>(p + 112, swap), inter = load_le<float>(p + 116, swap);
+  if (!raw.empty()) {
+    b = gunzip(path, raw, expected_bytes(path, dims, t, std::int64_t(vox)));
+    p = reinterpret_cast<const unsigned char*>(b.data());
+  }
   Volume v;
   v.dtype = t;
   v.grid = decode(path, b, std::size_t(vox), dims, t, swap, spacing);
@@ -299,7 +354,11 @@ Volume load_raw(const std::string& path, const RawOptions& opt) {
   }
   if (!o.dims) fail(path, "raw volume needs --dims X Y Z (or a name like NAME_XxYxZ_uint8.raw)");
   if (!o.dtype) fail(path, "raw volume needs --dtype (uint8, int16, uint16, float32, ...)");
-  const std::string b = read_file_bytes(path, true);
+  const std::size_t need = expected_bytes(path, *o.dims, *o.dtype, 0);
+  std::string b = read_file_bytes(path, false, kMaxFileBytes);
+  if (is_gzip(b)) b = gunzip(path, b, need);
+  else if (b.size() > need) fail(path, "data is longer than the header says: " + std::to_string(b.size()) +
+                                           " bytes, expected " + std::to_string(need));
   Volume v;
   v.dtype = *o.dtype;
   v.grid = decode(path, b, 0, *o.dims, *o.dtype, o.big_endian, o.spacing);
@@ -340,15 +399,23 @@ std::size_t dtype_size(DType t) {
   return 1;
 }
 
-std::string read_file_bytes(const std::string& path, bool gunzip_if_gz) {
+std::string read_file_bytes(const std::string& path, bool gunzip_if_gz, std::size_t max_bytes) {
   std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) fail(path, "no such file");
-  if (std::filesystem::is_directory(path, ec)) fail(path, "is a directory");
+  const auto st = std::filesystem::status(path, ec);
+  if (ec || !std::filesystem::exists(st)) fail(path, "no such file");
+  if (std::filesystem::is_directory(st)) fail(path, "is a directory");
+  // A device (/dev/zero) or a FIFO never ends: only regular files are read.
+  if (!std::filesystem::is_regular_file(st)) fail(path, "is not a regular file (a device, FIFO or socket)");
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) fail(path, "cannot stat: " + ec.message());
+  if (size > max_bytes)
+    fail(path, "is " + std::to_string(size) + " bytes, more than the " + std::to_string(max_bytes) + " expected");
   std::ifstream in(path, std::ios::binary);
   if (!in) fail(path, "cannot open for reading");
-  std::string b((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) fail(path, "read error");
-  if (gunzip_if_gz && is_gzip(b)) return gunzip(path, b);
+  std::string b(std::size_t(size), '\0');
+  in.read(b.data(), std::streamsize(size));
+  if (in.gcount() != std::streamsize(size)) fail(path, "read error (the file changed while being read?)");
+  if (gunzip_if_gz && is_gzip(b)) return gunzip(path, b, max_bytes);
   return b;
 }
 

@@ -393,12 +393,13 @@ ControlReply decode_control_reply(std::string_view bytes) {
 std::string encode_request_error(const RequestError& e) {
   v1::RequestError m;
   m.set_error(e.error);
+  m.set_retry_after_ms(std::uint32_t(std::max(0, e.retry_after_ms)));
   return m.SerializeAsString();
 }
 RequestError decode_request_error(std::string_view bytes) {
   v1::RequestError m;
   parse(m, bytes, "RequestError");
-  return {m.error()};
+  return {m.error(), int(std::min<std::uint32_t>(m.retry_after_ms(), 60000))};
 }
 
 }  // namespace iso::proto

@@ -4,6 +4,7 @@
 #include <poll.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 
 #include "isostream/proto/codec.hpp"
@@ -46,12 +47,28 @@ void Daemon::bind() {
   pub_.set(zmq::sockopt::sndhwm, cfg_.pub_hwm);
   // Snapshots stream through the ROUTER with their own generous queue: a tiny
   // PUB queue (which only makes a slow subscriber resync) must not starve them.
-  router_.set(zmq::sockopt::sndhwm, 100000);
+  router_.set(zmq::sockopt::sndhwm, cfg_.router_hwm);
   router_.set(zmq::sockopt::router_mandatory, 1);
   router_.set(zmq::sockopt::maxmsgsize, std::int64_t(1) << 20);
-  pull_.bind(cfg_.frames_endpoint);
-  pub_.bind(cfg_.publish_endpoint);
-  router_.bind(cfg_.snapshot_endpoint);
+  auto bind = [](zmq::socket_t& s, const char* flag, const std::string& ep) {
+    // libzmq takes tcp ports above 65535 (it wraps them); refuse them here.
+    if (ep.rfind("tcp://", 0) == 0) {
+      const auto colon = ep.rfind(':');
+      const std::string port = colon == std::string::npos || colon < 6 ? "" : ep.substr(colon + 1);
+      const bool digits = !port.empty() && port.size() <= 5 &&
+                          std::all_of(port.begin(), port.end(), [](char c) { return c >= '0' && c <= '9'; });
+      if (port != "*" && (!digits || std::stoi(port) < 1 || std::stoi(port) > 65535))
+        throw std::runtime_error(std::string(flag) + " '" + ep + "': the port must be 1-65535 or *");
+    }
+    try {
+      s.bind(ep);
+    } catch (const zmq::error_t& e) {
+      throw std::runtime_error(std::string(flag) + " '" + ep + "': " + e.what());
+    }
+  };
+  bind(pull_, "--frames", cfg_.frames_endpoint);
+  bind(pub_, "--publish", cfg_.publish_endpoint);
+  bind(router_, "--snapshot", cfg_.snapshot_endpoint);
   log_->info("bound frames={} publish={} snapshot={}", cfg_.frames_endpoint, cfg_.publish_endpoint,
              cfg_.snapshot_endpoint);
 }
@@ -121,6 +138,11 @@ void Daemon::handle_frame(const proto::Received& msg) {
     rate_log_.info(*log_, "new-gateway", "new gateway id=" + f.gateway_id + " array=" + std::to_string(f.array_id) +
                                              " first_seq=" + std::to_string(f.frame_seq));
   metrics_.lost_frames += v.lost;
+  if (d.out_of_range) {
+    metrics_.samples_out_of_range += d.out_of_range;
+    rate_log_.warn(*log_, "range", "gateway " + f.gateway_id + ": " + std::to_string(d.out_of_range) +
+                                       " samples beyond 1e30 treated as dropouts");
+  }
   metrics_.gateway_streams = sequencer_.streams();
   const std::size_t changed = surface_.write(f.box, f.samples, steady_ns() / 1'000'000);
   ++metrics_.frames_accepted;
@@ -141,10 +163,10 @@ void Daemon::reply(const std::string& identity, std::string_view topic, Kind kin
   }
 }
 
-void Daemon::reply_error(const std::string& identity, const std::string& why) {
+void Daemon::reply_error(const std::string& identity, const std::string& why, int retry_after_ms) {
   ++metrics_.requests_rejected;
-  rate_log_.warn(*log_, "request", "request rejected: " + why);
-  reply(identity, proto::kErrorTopic, Kind::RequestError, proto::encode_request_error({why}));
+  rate_log_.warn(*log_, retry_after_ms ? "request-busy" : "request", "request rejected: " + why);
+  reply(identity, proto::kErrorTopic, Kind::RequestError, proto::encode_request_error({why, retry_after_ms}));
 }
 
 void Daemon::apply_control(const std::string& identity, std::string_view payload) {
@@ -190,8 +212,13 @@ void Daemon::handle_request(const proto::Received& msg) {
     } catch (const proto::DecodeError& e) {
       return reply_error(identity, e.what());
     }
+    if (jobs_.size() >= cfg_.max_snapshots) {
+      ++metrics_.snapshots_busy;
+      return reply_error(identity, "busy: " + std::to_string(jobs_.size()) + " snapshots in progress", 200);
+    }
     SnapshotJob job;
     job.identity = identity;
+    job.progress = Clock::now();
     job.seq = seq_;
     job.epoch = epoch_;
     job.bricks = cache_.snapshot(req.prefix);
@@ -204,45 +231,64 @@ void Daemon::handle_request(const proto::Received& msg) {
   }
 }
 
-bool Daemon::pump_snapshots() {
-  while (!jobs_.empty()) {
-    SnapshotJob& j = jobs_.front();
-    bool gone = false;
-    auto send_part = [&](std::string_view topic, std::string_view header, std::string_view payload) {
-      const auto r = proto::send_to(router_, j.identity, topic, header, payload);
-      gone = r == proto::RouteResult::Unreachable;
-      return r == proto::RouteResult::Sent;
-    };
-    auto finish = [&] {
-      if (gone) log_->warn("snapshot client went away");
-      jobs_.pop_front();
-    };
-    if (!j.info_sent) {
-      if (!send_part(proto::kInfoTopic, proto::encode_header(proto::make_header(Kind::GridInfo, j.epoch, j.seq)),
-                     grid_info())) {
-        if (gone) { finish(); continue; }
-        return false;
-      }
-      j.info_sent = true;
+Daemon::Pump Daemon::pump_one(SnapshotJob& j) {
+  // Up to snapshot_chunk messages, never blocking: a full queue leaves the
+  // rest for a later pass (the other snapshots go on meanwhile).
+  std::size_t budget = cfg_.snapshot_chunk;
+  auto send = [&](std::string_view topic, std::string_view header, std::string_view payload) {
+    const auto r = proto::send_to(router_, j.identity, topic, header, payload);
+    if (r == proto::RouteResult::Sent) {
+      j.progress = Clock::now();
+      --budget;
     }
-    const std::string header = proto::encode_header(proto::make_header(Kind::Brick, j.epoch, 0));
-    for (; j.next < j.bricks.size(); ++j.next) {
-      const auto& b = j.bricks[j.next];
-      if (!send_part(b.topic, header, *b.payload)) break;
-    }
-    if (gone) { finish(); continue; }
-    if (j.next < j.bricks.size()) return false;
-    const proto::SnapshotEnd end{j.seq, j.epoch, std::uint32_t(j.bricks.size())};
-    if (!send_part(proto::kSnapshotEndTopic, proto::encode_header(proto::make_header(Kind::SnapshotEnd, j.epoch, j.seq)),
-                   proto::encode_snapshot_end(end))) {
-      if (gone) { finish(); continue; }
-      return false;
-    }
-    ++metrics_.snapshots_served;
-    log_->info("snapshot served bricks={} seq={}", j.bricks.size(), j.seq);
-    jobs_.pop_front();
+    return r;
+  };
+  if (!j.info_sent) {
+    const auto r = send(proto::kInfoTopic, proto::encode_header(proto::make_header(Kind::GridInfo, j.epoch, j.seq)),
+                        grid_info());
+    if (r != proto::RouteResult::Sent) return r == proto::RouteResult::Unreachable ? Pump::Gone : Pump::Blocked;
+    j.info_sent = true;
   }
-  return true;
+  const std::string header = proto::encode_header(proto::make_header(Kind::Brick, j.epoch, 0));
+  while (j.next < j.bricks.size()) {
+    if (budget == 0) return Pump::Blocked;
+    const auto& b = j.bricks[j.next];
+    const auto r = send(b.topic, header, *b.payload);
+    if (r != proto::RouteResult::Sent) return r == proto::RouteResult::Unreachable ? Pump::Gone : Pump::Blocked;
+    ++j.next;
+  }
+  const proto::SnapshotEnd end{j.seq, j.epoch, std::uint32_t(j.bricks.size())};
+  const auto r = send(proto::kSnapshotEndTopic, proto::encode_header(proto::make_header(Kind::SnapshotEnd, j.epoch, j.seq)),
+                      proto::encode_snapshot_end(end));
+  if (r != proto::RouteResult::Sent) return r == proto::RouteResult::Unreachable ? Pump::Gone : Pump::Blocked;
+  return Pump::Done;
+}
+
+bool Daemon::pump_snapshots() {
+  const auto now = Clock::now();
+  bool progress = false;
+  for (auto it = jobs_.begin(); it != jobs_.end();) {
+    const std::size_t before = it->next;
+    const bool had_info = it->info_sent;
+    const Pump p = pump_one(*it);
+    progress |= it->next != before || it->info_sent != had_info || p == Pump::Done;
+    if (p == Pump::Blocked && now - it->progress < std::chrono::milliseconds(cfg_.snapshot_stall_ms)) {
+      ++it;
+      continue;
+    }
+    if (p == Pump::Done) {
+      ++metrics_.snapshots_served;
+      log_->debug("snapshot served bricks={} seq={}", it->bricks.size(), it->seq);
+    } else {
+      ++metrics_.snapshots_dropped;
+      rate_log_.warn(*log_, "snapshot-dropped",
+                     p == Pump::Gone ? "snapshot dropped: the client went away"
+                                     : "snapshot dropped: the client took nothing for " +
+                                           std::to_string(cfg_.snapshot_stall_ms) + " ms");
+    }
+    it = jobs_.erase(it);
+  }
+  return progress;
 }
 
 void Daemon::publish_dirty() {
@@ -282,6 +328,7 @@ int Daemon::run(int stop_fd) {
 
   PublishPacer pacer(std::chrono::milliseconds(cfg_.tick_ms), 2, Clock::now());
   const auto beat = std::chrono::milliseconds(cfg_.heartbeat_ms);
+  bool snapshots_moving = false;
   auto next_beat = Clock::now() + beat;
   bool intake = true;
   while (true) {
@@ -289,11 +336,14 @@ int Daemon::run(int stop_fd) {
     const auto now = Clock::now();
     auto wake = next_beat;
     if (surface_.dirty_count()) wake = std::min(wake, now + pacer.wait(now));
+    // ROUTER is always "writable", so snapshots are pumped on a timer: at
+    // once while they move, every 5 ms while every peer's queue is full.
+    if (!jobs_.empty()) wake = std::min(wake, now + (snapshots_moving ? Clock::duration::zero() : std::chrono::milliseconds(5)));
     if (const std::int64_t hold = surface_.next_hold_expiry(); hold >= 0)
       wake = std::min(wake, Clock::time_point(std::chrono::milliseconds(hold)));
     const long timeout = std::max<long>(0, std::chrono::duration_cast<std::chrono::milliseconds>(wake - now).count());
     std::vector<zmq::pollitem_t> items = {
-        {router_.handle(), 0, short(ZMQ_POLLIN | (jobs_.empty() ? 0 : ZMQ_POLLOUT)), 0},
+        {router_.handle(), 0, ZMQ_POLLIN, 0},
         {nullptr, stop_fd, ZMQ_POLLIN, 0},
     };
     if (intake) items.push_back({pull_.handle(), 0, ZMQ_POLLIN, 0});
@@ -321,7 +371,7 @@ int Daemon::run(int stop_fd) {
       if (!msg) break;
       handle_request(*msg);
     }
-    pump_snapshots();
+    snapshots_moving = pump_snapshots();
     if (const std::size_t n = surface_.expire_holds(steady_ns() / 1'000'000)) metrics_.holds_expired += n;
     if (surface_.dirty_count() && pacer.try_take(Clock::now())) publish_dirty();
     if (Clock::now() >= next_beat) {

@@ -2,6 +2,9 @@
 // first problem found is the one reported.
 #include "isostream/server/frame_decoder.hpp"
 
+#include <cmath>
+#include <limits>
+
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
 
@@ -92,6 +95,11 @@ std::variant<DecodedFrame, Rejection> decode_frame(const std::vector<std::string
   if (parts[0] != proto::frame_topic(f.gateway_id))
     return Rejection{Reject::Topic, "topic \"" + printable_prefix(parts[0]) + "\" is not F/" + f.gateway_id};
   out.wire_bytes = bytes;
+  for (float& v : out.frame.samples)
+    if (std::isfinite(v) && std::fabs(v) > kMaxSampleMagnitude) {
+      v = std::numeric_limits<float>::quiet_NaN();
+      ++out.out_of_range;
+    }
   return out;
 }
 

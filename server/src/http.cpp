@@ -3,7 +3,12 @@
 
 #include <httplib.h>
 
+#include <sys/socket.h>
+
+#include <algorithm>
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <stdexcept>
 
 namespace iso::server {
@@ -18,9 +23,25 @@ std::int64_t steady_ns() {
 HttpEndpoint::HttpEndpoint(const Metrics& metrics, const std::string& address)
     : server_(std::make_unique<httplib::Server>()) {
   const auto colon = address.rfind(':');
-  if (colon == std::string::npos) throw std::runtime_error("metrics address '" + address + "' is not HOST:PORT");
-  const std::string host = address.substr(0, colon);
-  const int port = std::stoi(address.substr(colon + 1));
+  const std::string where = "--metrics '" + address + "'";
+  if (colon == std::string::npos) throw std::runtime_error(where + ": not HOST:PORT");
+  const std::string host = address.substr(0, colon), port_text = address.substr(colon + 1);
+  int port = -1;
+  if (!port_text.empty() && port_text.size() <= 5 &&
+      std::all_of(port_text.begin(), port_text.end(), [](char c) { return c >= '0' && c <= '9'; }))
+    port = std::stoi(port_text);
+  if (port < 0 || port > 65535) throw std::runtime_error(where + ": the port must be a number from 0 to 65535");
+  // httplib sets SO_REUSEPORT, which lets a second daemon share the port
+  // silently; a port in use must be a start-up error instead.
+  server_->set_socket_options([](int sock) {
+    int yes = 1;
+    setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+  });
+  // An idle keep-alive connection holds a worker: keep that short.
+  server_->set_keep_alive_timeout(2);
+  server_->set_keep_alive_max_count(100);
+  server_->set_read_timeout(2, 0);
+  server_->set_write_timeout(2, 0);
   server_->Get("/metrics", [&metrics](const httplib::Request&, httplib::Response& res) {
     res.set_content(metrics.render(), "text/plain; version=0.0.4");
   });
@@ -36,7 +57,8 @@ HttpEndpoint::HttpEndpoint(const Metrics& metrics, const std::string& address)
     res.set_content(ok ? "ready\n" : "starting\n", "text/plain");
   });
   port_ = port == 0 ? server_->bind_to_any_port(host) : (server_->bind_to_port(host, port) ? port : -1);
-  if (port_ < 0) throw std::runtime_error("cannot listen for metrics on " + address);
+  if (port_ < 0) throw std::runtime_error(where + ": cannot listen (" + std::string(std::strerror(errno)) +
+                                          "; is another daemon on this port?)");
   thread_ = std::thread([this] { server_->listen_after_bind(); });
 }
 

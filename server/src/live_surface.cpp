@@ -306,7 +306,7 @@ std::vector<BrickChange> LiveSurface::remesh(int threads) {
     m.normals.resize(m.keys.size());
     estimate_normals(g, classes_, iso_, m.keys, m.normals, options_);
     if (flags) flag_inferred_vertices(m, g, estimated_, held);
-    for (Vec3f& v : m.normals) v = to_f(normalized(to_d(v)));
+    for (Vec3f& v : m.normals) v = direction_to_f(normalized(to_d(v)));
     hashes[d] = hash_mesh(m);
   });
 

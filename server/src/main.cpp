@@ -130,7 +130,11 @@ int main(int argc, char** argv) {
   app.add_option("--tick-ms", a.cfg.tick_ms, "publish pacing: floods are coalesced to one publish per tick (bursts of 2)")->capture_default_str()->check(CLI::Range(0, 60000));
   app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256));
   app.add_option("--pub-hwm", a.cfg.pub_hwm, "PUB send queue per subscriber, messages (a full queue drops: the subscriber resyncs)")->capture_default_str()->check(CLI::Range(1, 100000000));
-  app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str();
+  app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str()
+      ->check(CLI::Range(std::size_t(1024), std::size_t(1) << 30));
+  app.add_option("--max-snapshots", a.cfg.max_snapshots, "snapshots streamed at once; more are answered busy")->capture_default_str()->check(CLI::Range(1, 4096));
+  app.add_option("--snapshot-stall-ms", a.cfg.snapshot_stall_ms, "drop a snapshot whose client takes nothing for this long")->capture_default_str()->check(CLI::Range(100, 600000));
+  app.add_option("--router-hwm", a.cfg.router_hwm, "ROUTER send queue per client, messages")->capture_default_str()->check(CLI::Range(16, 1000000));
   app.add_option("--max-gateways", a.cfg.sequencer.max_streams, "most (gateway, array) streams tracked at once")->capture_default_str()->check(CLI::Range(1, 1000000));
   app.add_option("--max-seq-jump", a.cfg.sequencer.max_seq_jump, "largest accepted frame_seq step (a larger one is rejected, reason seq_jump)")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--gateway-idle-s", a.gateway_idle_s, "forget a stream idle this long (its next frame starts it anew)")->capture_default_str();

@@ -46,10 +46,15 @@ std::string Metrics::render() const {
   counter("frame_bytes_total", "Bytes of accepted frames.", frame_bytes);
   counter("samples_received_total", "Samples in accepted frames.", samples_received);
   counter("samples_changed_total", "Samples whose value or validity changed.", samples_changed);
+  o << "# HELP isostream_samples_rejected_total Samples of accepted frames treated as dropouts, by reason.\n"
+       "# TYPE isostream_samples_rejected_total counter\nisostream_samples_rejected_total{reason=\"range\"} "
+    << samples_out_of_range.load() << "\n";
   counter("lost_frames_total", "Frames missing from gateways' frame_seq sequences.", lost_frames);
   counter("bricks_remeshed_total", "Dirty bricks re-extracted.", bricks_remeshed);
   counter("bricks_published_total", "Brick meshes published (changed or removed).", bricks_published);
   counter("snapshots_served_total", "Snapshots streamed to clients.", snapshots_served);
+  counter("snapshots_dropped_total", "Snapshots abandoned: the client went away or stopped reading.", snapshots_dropped);
+  counter("snapshots_busy_total", "Snapshot requests answered busy (--max-snapshots in progress).", snapshots_busy);
   counter("requests_rejected_total", "Malformed snapshot/control requests.", requests_rejected);
   counter("replies_dropped_total", "Replies to requests dropped: the peer was gone or not reading.", replies_dropped);
   counter("controls_applied_total", "Isovalue/estimator changes applied.", controls_applied);

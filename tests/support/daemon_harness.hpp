@@ -7,6 +7,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <functional>
 #include <memory>
 #include <string>
 #include <thread>
@@ -25,7 +26,7 @@ inline std::string unique_ipc(const std::string& what) {
 class DaemonHarness {
  public:
   DaemonHarness(Grid grid, float iso, NormalOptions opt, int brick = 8, int tick_ms = 0, int pub_hwm = 100000,
-                server::MissingOptions missing = {})
+                server::MissingOptions missing = {}, std::function<void(server::DaemonConfig&)> configure = {})
       : log(server::make_json_logger("test-daemon", "off")) {
     cfg.frames_endpoint = unique_ipc("frames");
     cfg.publish_endpoint = unique_ipc("pub");
@@ -35,6 +36,7 @@ class DaemonHarness {
     cfg.heartbeat_ms = 200;
     cfg.max_frame_bytes = 1 << 20;
     cfg.pub_hwm = pub_hwm;
+    if (configure) configure(cfg);
     stop_fd = eventfd(0, EFD_CLOEXEC);
     daemon = std::make_unique<server::Daemon>(ctx, cfg, server::LiveSurface(std::move(grid), iso, opt, brick, missing), log,
                                               metrics);

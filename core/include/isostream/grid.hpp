@@ -49,6 +49,15 @@ struct Grid {
   double min_spacing() const;
 };
 
+// The most samples a grid may hold: 2^31 (8 GiB of values, plus 1 bit each
+// for validity and classes). A larger request is an error that says how much
+// memory it would need, never a bad_alloc.
+inline constexpr std::size_t kMaxGridSamples = std::size_t(1) << 31;
+// dims[0] * dims[1] * dims[2], checked: throws std::length_error naming the
+// dims and the memory they would need when an axis is < 1 or the product
+// exceeds `max_samples` (or overflows).
+std::size_t checked_grid_size(const Index3& dims, std::size_t max_samples = kMaxGridSamples);
+
 // A grid of the given shape with every sample valid and zero.
 Grid make_grid(Index3 dims, std::array<double, 3> spacing = {1, 1, 1},
                std::array<double, 3> origin = {0, 0, 0});

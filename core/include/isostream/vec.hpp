@@ -32,5 +32,13 @@ struct Vec3f {
 };
 inline Vec3f to_f(Vec3 a) { return {float(a.x), float(a.y), float(a.z)}; }
 inline Vec3 to_d(Vec3f a) { return {a.x, a.y, a.z}; }
+// A direction as floats that cannot overflow: a non-finite vector becomes
+// zero ("undefined"), one beyond float's range is scaled down first.
+inline Vec3f direction_to_f(Vec3 a) {
+  if (!std::isfinite(a.x) || !std::isfinite(a.y) || !std::isfinite(a.z)) return {};
+  const double m = std::fmax(std::fabs(a.x), std::fmax(std::fabs(a.y), std::fabs(a.z)));
+  if (m > 1e30) a = (1e30 / m) * a;
+  return to_f(a);
+}
 
 }  // namespace iso

@@ -37,8 +37,14 @@ struct Volume {
 // the form NAME_XxYxZ_DTYPE.raw[.gz].
 Volume load_volume(const std::string& path, const RawOptions& raw = {});
 
-// Reads a whole file, gunzipping when it starts with the gzip magic.
-std::string read_file_bytes(const std::string& path, bool gunzip_if_gz);
+// The largest file read whole (volume files are bounded by the grid budget
+// anyway; this bounds headers and recordings).
+inline constexpr std::size_t kMaxFileBytes = std::size_t(16) << 30;
+
+// Reads a whole regular file of at most `max_bytes` (devices and FIFOs are
+// refused), gunzipping when it starts with the gzip magic (the inflated
+// size is bounded by `max_bytes` too).
+std::string read_file_bytes(const std::string& path, bool gunzip_if_gz, std::size_t max_bytes = kMaxFileBytes);
 
 // Writes a grid as NRRD (attached, raw float32, spacing and origin) so any
 // tool can read it back; invalid samples are written as NaN.

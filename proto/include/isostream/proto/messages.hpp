@@ -101,6 +101,7 @@ struct ControlReply {
 
 struct RequestError {
   std::string error;
+  int retry_after_ms = 0;  // > 0: busy, not malformed; try again after this
 };
 
 }  // namespace iso::proto

@@ -8,6 +8,7 @@
 #pragma once
 #include <zmq.hpp>
 
+#include <chrono>
 #include <cstdint>
 #include <deque>
 #include <memory>
@@ -33,6 +34,13 @@ struct DaemonConfig {
   std::size_t max_frame_bytes = 64u << 20;
   SequencerLimits sequencer;
   int pub_hwm = 100000;
+  // Snapshots. Each is streamed in chunks, round robin, never blocking: a
+  // peer whose queue stays full for snapshot_stall_ms loses its snapshot.
+  // More than max_snapshots at once: the request is answered "busy".
+  std::size_t max_snapshots = 16;
+  std::size_t snapshot_chunk = 64;       // messages per snapshot per loop pass
+  int snapshot_stall_ms = 10000;
+  int router_hwm = 512;                  // ROUTER send queue per peer, messages
 };
 
 class Daemon {
@@ -50,14 +58,17 @@ class Daemon {
     std::size_t next = 0;
     std::uint64_t seq = 0, epoch = 0;
     bool info_sent = false;
+    std::chrono::steady_clock::time_point progress{};  // last time the peer took a message
   };
+  enum class Pump { Done, Blocked, Gone };
+  Pump pump_one(SnapshotJob& j);
   void bind();
   void handle_frame(const proto::Received& msg);
   void handle_request(const proto::Received& msg);
   void reply(const std::string& identity, std::string_view topic, proto::Kind kind, const std::string& payload);
-  void reply_error(const std::string& identity, const std::string& why);
+  void reply_error(const std::string& identity, const std::string& why, int retry_after_ms = 0);
   void apply_control(const std::string& identity, std::string_view payload);
-  bool pump_snapshots();  // false while a job is blocked on HWM
+  bool pump_snapshots();  // true if any snapshot moved
   void publish_dirty();
   void publish_info();
   void heartbeat();

@@ -16,11 +16,16 @@
 namespace iso::server {
 
 inline constexpr std::size_t kMaxGatewayIdBytes = 64;
+// A finite sample beyond this magnitude is treated as a dropout (and
+// counted): far beyond any sensor's range, and far enough below float's
+// 3.4e38 that differences and interpolation cannot overflow.
+inline constexpr float kMaxSampleMagnitude = 1e30f;
 
 struct DecodedFrame {
   proto::SensorFrame frame;
   std::uint64_t sent_unix_ns = 0;   // Header.sent_unix_ns
   std::size_t wire_bytes = 0;
+  std::size_t out_of_range = 0;     // samples beyond kMaxSampleMagnitude, now dropouts
 };
 
 struct Rejection {

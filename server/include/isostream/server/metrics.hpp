@@ -29,10 +29,13 @@ struct Metrics {
   std::atomic<std::uint64_t> frame_bytes{0};
   std::atomic<std::uint64_t> samples_received{0};
   std::atomic<std::uint64_t> samples_changed{0};
+  std::atomic<std::uint64_t> samples_out_of_range{0};
   std::atomic<std::uint64_t> lost_frames{0};
   std::atomic<std::uint64_t> bricks_remeshed{0};
   std::atomic<std::uint64_t> bricks_published{0};
   std::atomic<std::uint64_t> snapshots_served{0};
+  std::atomic<std::uint64_t> snapshots_dropped{0};
+  std::atomic<std::uint64_t> snapshots_busy{0};
   std::atomic<std::uint64_t> requests_rejected{0};
   std::atomic<std::uint64_t> replies_dropped{0};
   std::atomic<std::uint64_t> gateway_streams{0};
