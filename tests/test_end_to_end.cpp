@@ -7,10 +7,12 @@
 #include <netinet/in.h>
 #include <sys/socket.h>
 
+#include <atomic>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <set>
+#include <thread>
 
 #include "isostream/client/clone_client.hpp"
 #include "isostream/io/mesh_io.hpp"
@@ -240,6 +242,38 @@ TEST_F(EndToEnd, BadDaemonArgumentsAreStartUpErrorsNamingTheFlagAndValue) {
   const std::string busy = "127.0.0.1:" + std::to_string(ntohs(a.sin_port));
   fails_with({"--metrics", busy}, "--metrics '" + busy + "': cannot listen");
   ::close(fd);
+}
+
+TEST_F(EndToEnd, AWatcherExitsOnTimeUnderAControlFlood) {
+  Process d = daemon("daemon");
+  {
+    zmq::context_t ctx;
+    client::CloneClient probe(ctx, {pub, snap, 10000ms});
+    probe.sync();  // the daemon is up
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  Process w = Process::start({test::bin("client/isostream"), "watch", "--publish", pub, "--snapshot", snap, "--out",
+                              dir.string(), "--name", "flood", "--interval", "0", "--duration", "3", "--no-glb",
+                              "--no-png", "--quiet", "--max-resyncs", "100000"},
+                             path("flood"));
+  std::atomic<bool> stop{false};
+  std::thread flood([&] {
+    zmq::context_t ctx;
+    for (int i = 0; !stop; ++i) {
+      proto::Control c;
+      c.isovalue = (i % 2) ? 0.01f : -0.01f;
+      try { client::send_control(ctx, snap, c, 1000ms); } catch (const std::exception&) {}
+      std::this_thread::sleep_for(10ms);
+    }
+  });
+  const int rc = w.wait(10s);
+  const auto took = std::chrono::steady_clock::now() - t0;
+  stop = true;
+  flood.join();
+  EXPECT_EQ(rc, 0) << w.read_err();
+  EXPECT_LT(took, 4500ms) << "--duration 3 under a Control flood";
+  d.signal(SIGTERM);
+  EXPECT_EQ(d.wait(5s), 0);
 }
 
 TEST_F(EndToEnd, AWatcherThatCannotKeepUpGivesUpLoudly) {

@@ -38,10 +38,10 @@ HttpEndpoint::HttpEndpoint(const Metrics& metrics, const std::string& address)
     setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
   });
   // An idle keep-alive connection holds a worker: keep that short.
-  server_->set_keep_alive_timeout(2);
+  server_->set_keep_alive_timeout(1);
   server_->set_keep_alive_max_count(100);
-  server_->set_read_timeout(2, 0);
-  server_->set_write_timeout(2, 0);
+  server_->set_read_timeout(1, 0);
+  server_->set_write_timeout(1, 0);
   server_->Get("/metrics", [&metrics](const httplib::Request&, httplib::Response& res) {
     res.set_content(metrics.render(), "text/plain; version=0.0.4");
   });

@@ -133,6 +133,7 @@ int main(int argc, char** argv) {
   app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str()
       ->check(CLI::Range(std::size_t(1024), std::size_t(1) << 30));
   app.add_option("--max-snapshots", a.cfg.max_snapshots, "snapshots streamed at once; more are answered busy")->capture_default_str()->check(CLI::Range(1, 4096));
+  app.add_option("--snapshot-chunk", a.cfg.snapshot_chunk, "snapshot messages sent per client per loop pass")->capture_default_str()->check(CLI::Range(1, 100000));
   app.add_option("--snapshot-stall-ms", a.cfg.snapshot_stall_ms, "drop a snapshot whose client takes nothing for this long")->capture_default_str()->check(CLI::Range(100, 600000));
   app.add_option("--router-hwm", a.cfg.router_hwm, "ROUTER send queue per client, messages")->capture_default_str()->check(CLI::Range(16, 1000000));
   app.add_option("--max-gateways", a.cfg.sequencer.max_streams, "most (gateway, array) streams tracked at once")->capture_default_str()->check(CLI::Range(1, 1000000));
