@@ -133,8 +133,11 @@ TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
     const Grid full = fill_missing(data, radius, &est_full);
     ASSERT_TRUE(full.valid == filled.valid) << "step " << k;
     ASSERT_TRUE(est_full == est) << "step " << k;
-    for (std::size_t q = 0; q < data.size(); ++q)
-      if (full.valid.get(q)) ASSERT_EQ(full.values[q], filled.values[q]) << "step " << k << " sample " << q;
+    for (std::size_t q = 0; q < data.size(); ++q) {
+      if (full.valid.get(q)) {
+        ASSERT_EQ(full.values[q], filled.values[q]) << "step " << k << " sample " << q;
+      }
+    }
   }
 }
 
