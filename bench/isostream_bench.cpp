@@ -185,6 +185,14 @@ void register_incremental(const Options& o) {
     std::sort(active.begin(), active.end(), [](int a, int b) { return (a * 2654435761u) % 1000003 < (b * 2654435761u) % 1000003; });
   }
   const int total = nb[0] * nb[1] * nb[2];
+  // The interior 12^3 samples of brick b: exactly that brick's cells and
+  // normals read them.
+  auto interior_box = [nb, base](int b) {
+    const Index3 bc{b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1])};
+    PointBox box{{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2}, {12, 12, 12}};
+    for (int a = 0; a < 3; ++a) box.size[a] = std::max(0, std::min(12, base->dims[a] - box.lo[a]));
+    return box;
+  };
   for (auto [label, count] : {std::pair{"1brick", 1}, std::pair{"1pct", std::max(1, total / 100)},
                               std::pair{"10pct", std::max(1, total / 10)}}) {
     const std::string name = std::string("incremental/") + label;
@@ -193,16 +201,12 @@ void register_incremental(const Options& o) {
       // brick (so exactly that brick reads them); alternate two offsets so
       // every iteration changes the mesh.
       std::size_t flip = 0, published = 0;
-      std::vector<std::vector<float>> frames;
       for (auto _ : st) {
         st.PauseTiming();
         const float shift = (flip++ % 2) ? 0.02f : -0.02f;
         std::vector<std::pair<PointBox, std::vector<float>>> writes;
         for (int i = 0; i < count && i < int(active.size()); ++i) {
-          const int b = active[std::size_t(i)];
-          const Index3 bc{b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1])};
-          PointBox box{{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2}, {12, 12, 12}};
-          for (int a = 0; a < 3; ++a) box.size[a] = std::max(0, std::min(12, base->dims[a] - box.lo[a]));
+          const PointBox box = interior_box(active[std::size_t(i)]);
           std::vector<float> v;
           for (int z = 0; z < box.size[2]; ++z)
             for (int y = 0; y < box.size[1]; ++y)
@@ -238,10 +242,7 @@ void register_incremental(const Options& o) {
         // Each brick of the ring in turn; its shift flips on every visit, so
         // every iteration changes the mesh.
         const float shift = ((k / ring) % 2) ? 0.02f : -0.02f;
-        const int b = active[k++ % ring];
-        const Index3 bc{b % nb[0], (b / nb[0]) % nb[1], b / (nb[0] * nb[1])};
-        PointBox box{{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2}, {12, 12, 12}};
-        for (int a = 0; a < 3; ++a) box.size[a] = std::max(0, std::min(12, base->dims[a] - box.lo[a]));
+        const PointBox box = interior_box(active[k++ % ring]);
         std::vector<float> v;
         for (int z = 0; z < box.size[2]; ++z)
           for (int y = 0; y < box.size[1]; ++y)

@@ -182,7 +182,9 @@ TEST(LiveSurface, IncrementalEqualsFullUnderEveryMissingPolicy) {
         EXPECT_EQ(run.s.held_samples(), 0u);
         ASSERT_TRUE(run.matches(2)) << "after the holds expired";
       }
-      if (policy != MissingPolicy::Hole) EXPECT_GT(run.s.estimated_samples(), 0u);
+      if (policy != MissingPolicy::Hole) {
+        EXPECT_GT(run.s.estimated_samples(), 0u);
+      }
     }
   }
 }
@@ -197,7 +199,7 @@ TEST(LiveSurface, ANarrowerReestimationRegionThanTheDerivedOneBreaksIncrementalE
   for (int shrink : {0, 1}) {
     server::MissingOptions mo;
     mo.policy = MissingPolicy::Estimate;
-    mo.halo = estimate_reach(mo.estimate_radius) - shrink;
+    mo.reestimate_margin = estimate_reach(mo.estimate_radius) - shrink;
     PolicyRun run(g, mo, Estimator::Auto);
     ASSERT_TRUE(run.matches(1));
     bool diverged = false;
@@ -205,7 +207,7 @@ TEST(LiveSurface, ANarrowerReestimationRegionThanTheDerivedOneBreaksIncrementalE
       run.frames(77, round * 6, 6, 0);
       diverged = !run.matches(2);
     }
-    EXPECT_EQ(diverged, shrink == 1) << "region " << mo.halo;
+    EXPECT_EQ(diverged, shrink == 1) << "region " << mo.reestimate_margin;
   }
 }
 

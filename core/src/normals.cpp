@@ -211,39 +211,55 @@ Vec3 block_vertex(const Grid& g, const Edge& e, const int L[3], const int U[3], 
   return x;
 }
 
+// ---- neighbours of an edge end, shared by central and auto ----
+// The sample one step beyond end `ia` along the edge axis (P - e_a for
+// ia = 0, Q + e_a for ia = 1): it lies outside the block.
+struct Beyond {
+  bool inside = false, valid = false;
+  double f = 0;
+};
+Beyond beyond_end(const Grid& g, const Edge& e, int ia) {
+  Beyond r;
+  const int far = e.P[e.a] + (ia ? 2 : -1);
+  r.inside = far >= 0 && far < g.dims[e.a];
+  if (r.inside) {
+    const std::size_t q = std::size_t(std::ptrdiff_t(e.p) + (ia ? 2 : -1) * e.sa);
+    r.valid = g.valid.get(q) && std::isfinite(g.values[q]);
+    r.f = g.values[q];
+  }
+  return r;
+}
+
+// The two neighbours of end `ia` across the edge, along b (k = 0) or c (k = 1).
+struct Across {
+  int axis;
+  std::uint8_t lo, hi;  // block flags
+  double vlo, vhi;      // meaningful where the flag has kValid
+};
+Across across(const Edge& e, int ia, int k) {
+  if (k == 0) return {e.b, e.flag[ia][0][1], e.flag[ia][2][1], e.value[ia][0][1], e.value[ia][2][1]};
+  return {e.c, e.flag[ia][1][0], e.flag[ia][1][2], e.value[ia][1][0], e.value[ia][1][2]};
+}
+
 // ---- central differences (§4) ----
 bool grad_at(const Grid& g, const Edge& e, int ia, bool one_sided, Vec3& out) {
-  // Along a: the far neighbour lies outside the block.
   {
-    const int x = e.P[e.a] + ia;
     const double h = g.spacing[e.a];
     const double self = ia ? e.fQ : e.fP, other = ia ? e.fP : e.fQ;
-    const int far = ia ? x + 1 : x - 1;
-    bool vfar = false;
-    double ffar = 0;
-    if (far >= 0 && far < g.dims[e.a]) {
-      const std::size_t q = std::size_t(std::ptrdiff_t(e.p) + (ia ? 2 : -1) * e.sa);
-      vfar = g.valid.get(q) && std::isfinite(g.values[q]);
-      ffar = g.values[q];
-    }
-    const double lo = ia ? other : ffar, hi = ia ? ffar : other;
-    if (vfar) out[e.a] = (hi - lo) / (2 * h);
-    else if (one_sided && !(far >= 0 && far < g.dims[e.a])) out[e.a] = ia ? (self - other) / h : (other - self) / h;
+    const Beyond far = beyond_end(g, e, ia);
+    const double lo = ia ? other : far.f, hi = ia ? far.f : other;
+    if (far.valid) out[e.a] = (hi - lo) / (2 * h);
+    else if (one_sided && !far.inside) out[e.a] = ia ? (self - other) / h : (other - self) / h;
     else return false;
   }
-  const int axes[2] = {e.b, e.c};
+  const double self = ia ? e.fQ : e.fP;
   for (int k = 0; k < 2; ++k) {
-    const int d = axes[k];
-    const double h = g.spacing[d];
-    const std::uint8_t fl = k == 0 ? e.flag[ia][0][1] : e.flag[ia][1][0];
-    const std::uint8_t fh = k == 0 ? e.flag[ia][2][1] : e.flag[ia][1][2];
-    const double vl = k == 0 ? e.value[ia][0][1] : e.value[ia][1][0];
-    const double vh = k == 0 ? e.value[ia][2][1] : e.value[ia][1][2];
-    const double self = ia ? e.fQ : e.fP;
-    if ((fl & kValid) && (fh & kValid)) out[d] = (vh - vl) / (2 * h);
+    const Across n = across(e, ia, k);
+    const double h = g.spacing[n.axis];
+    if ((n.lo & kValid) && (n.hi & kValid)) out[n.axis] = (n.vhi - n.vlo) / (2 * h);
     else if (!one_sided) return false;
-    else if ((fh & kValid) && !(fl & kInside)) out[d] = (vh - self) / h;
-    else if ((fl & kValid) && !(fh & kInside)) out[d] = (self - vl) / h;
+    else if ((n.hi & kValid) && !(n.lo & kInside)) out[n.axis] = (n.vhi - self) / h;
+    else if ((n.lo & kValid) && !(n.hi & kInside)) out[n.axis] = (self - n.vlo) / h;
     else return false;
   }
   return true;
@@ -353,30 +369,19 @@ Vec3 auto_normal(const Grid& g, const Edge& e, const NormalOptions& opt, NormalS
     Vec3 gr{};
     {  // along the edge: P and Q always have values
       const double h = g.spacing[e.a];
-      const int far = e.P[e.a] + (ia ? 2 : -1);
-      bool vfar = false;
-      double ffar = 0;
-      if (far >= 0 && far < g.dims[e.a]) {
-        const std::size_t q = std::size_t(std::ptrdiff_t(e.p) + (ia ? 2 : -1) * e.sa);
-        vfar = g.valid.get(q) && std::isfinite(g.values[q]);
-        ffar = g.values[q];
-      }
-      if (vfar) gr[e.a] = ia ? (ffar - e.fP) / (2 * h) : (e.fQ - ffar) / (2 * h);
+      const Beyond far = beyond_end(g, e, ia);
+      if (far.valid) gr[e.a] = ia ? (far.f - e.fP) / (2 * h) : (e.fQ - far.f) / (2 * h);
       else gr[e.a] = (e.fQ - e.fP) / h;
     }
     const double self = ia ? e.fQ : e.fP;
     for (int k = 0; k < 2; ++k) {
-      const int d = k == 0 ? e.b : e.c;
-      const double h = g.spacing[d];
-      const std::uint8_t fl = k == 0 ? e.flag[ia][0][1] : e.flag[ia][1][0];
-      const std::uint8_t fh = k == 0 ? e.flag[ia][2][1] : e.flag[ia][1][2];
-      const double vl = k == 0 ? e.value[ia][0][1] : e.value[ia][1][0];
-      const double vh = k == 0 ? e.value[ia][2][1] : e.value[ia][1][2];
-      if ((fl & kValid) && (fh & kValid)) gr[d] = (vh - vl) / (2 * h);
-      else if (fh & kValid) gr[d] = (vh - self) / h;
-      else if (fl & kValid) gr[d] = (self - vl) / h;
+      const Across n = across(e, ia, k);
+      const double h = g.spacing[n.axis];
+      if ((n.lo & kValid) && (n.hi & kValid)) gr[n.axis] = (n.vhi - n.vlo) / (2 * h);
+      else if (n.hi & kValid) gr[n.axis] = (n.vhi - self) / h;
+      else if (n.lo & kValid) gr[n.axis] = (self - n.vlo) / h;
       else {
-        gr[d] = spline_vec()[d];
+        gr[n.axis] = spline_vec()[n.axis];
         if (st) ++st->spline_terms;
       }
     }

@@ -14,15 +14,17 @@
 
 namespace iso::eval {
 
-namespace {
-
-std::string num(double v, int prec = 4) {
+std::string format_number(double v, int precision) {
   if (std::isnan(v)) return "–";
   std::ostringstream s;
-  s.precision(prec);
+  s.precision(precision);
   s << v;
   return s.str();
 }
+
+namespace {
+
+std::string num(double v, int prec = 4) { return format_number(v, prec); }
 
 double param_value(const std::string& p) {
   const auto eq = p.find('=');

@@ -72,9 +72,7 @@ Results run_all(const EvalConfig& cfg) {
         for (double p : cfg.quick ? std::vector<double>{0.05, 0.2} : kStreamingP)
           tasks.push_back([g, iso, p, name = v.name, ours = cfg.missing](Results& r) {
             const StreamingCase c{name, iso, p, 7, -1};
-            streaming_study(*g, c, MissingPolicy::Hole, Estimator::Spline, r);
-            streaming_study(*g, c, ours, Estimator::Spline, r);
-            streaming_study(*g, c, ours, Estimator::Auto, r);
+            streaming_study(*g, c, {{MissingPolicy::Hole, Estimator::Spline}, {ours, Estimator::Spline}, {ours, Estimator::Auto}}, r);
           });
       }
   }
@@ -100,9 +98,7 @@ Results run_all(const EvalConfig& cfg) {
         tasks.push_back([f, mid, p, ours = cfg.missing](Results& r) {
           const StreamingCase c{std::string(field_info(f).name), 0, p, 7, int(f)};
           const Grid g = sample_field(f, mid);
-          streaming_study(g, c, MissingPolicy::Hole, Estimator::Spline, r);
-          streaming_study(g, c, ours, Estimator::Spline, r);
-          streaming_study(g, c, ours, Estimator::Auto, r);
+          streaming_study(g, c, {{MissingPolicy::Hole, Estimator::Spline}, {ours, Estimator::Spline}, {ours, Estimator::Auto}}, r);
         });
     }
   for (Field f : {Field::MarschnerLobb, Field::SixPeaks}) {

@@ -154,7 +154,7 @@ std::int64_t LiveSurface::next_hold_expiry() const {
 
 void LiveSurface::refill() {
   if (!fills() || pending_fill_.empty()) return;
-  const int reach = halo();
+  const int reach = reestimate_margin();
   std::vector<std::size_t> changed;
   for (PointBox b : pending_fill_) {
     for (int a = 0; a < 3; ++a) {

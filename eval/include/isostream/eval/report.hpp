@@ -16,6 +16,9 @@ std::string sweep_svg(const Results& r, const std::string& experiment, const std
                       const std::string& title, const std::string& xlabel, const std::vector<std::string>& methods,
                       const std::string& metric, const std::string& ylabel);
 
+// A number for the report's tables: `precision` significant digits, "–" for NaN.
+std::string format_number(double v, int precision);
+
 std::string markdown_report(const Results& r, const EvalConfig& cfg, double seconds);
 
 // Renders the estimator comparison and error maps for one volume/isovalue

@@ -22,9 +22,15 @@ struct StreamingCase {
   int field = -1;               // an analytic Field, or -1 for a real volume
 };
 
-// One (policy, estimator) on one case; rows under experiment "streaming",
-// method "<policy>/<estimator>", param "iso=..;p=..".
-void streaming_study(const Grid& complete, const StreamingCase& c, MissingPolicy policy, Estimator est,
+struct StreamingMethod {
+  MissingPolicy policy;
+  Estimator estimator;
+};
+
+// Each (policy, estimator) on one case, sharing the complete-data mesh and
+// reference; rows under experiment "streaming", method "<policy>/<estimator>",
+// param "iso=..;p=..".
+void streaming_study(const Grid& complete, const StreamingCase& c, const std::vector<StreamingMethod>& methods,
                      Results& out);
 
 // Area of a triangle mesh (world units).

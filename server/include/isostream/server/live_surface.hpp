@@ -55,7 +55,7 @@ struct MissingOptions {
   // How far around a data change samples are re-estimated; -1 = the derived
   // estimate_reach(radius). Only tests set it, to show that a narrower
   // region breaks incremental == full.
-  int halo = -1;
+  int reestimate_margin = -1;
 };
 
 class LiveSurface {
@@ -118,7 +118,10 @@ class LiveSurface {
     std::size_t vertices = 0, triangles = 0;
   };
   bool fills() const { return missing_.policy != MissingPolicy::Hole; }
-  int halo() const { return missing_.halo >= 0 ? missing_.halo : (fills() ? estimate_reach(missing_.estimate_radius) : 0); }
+  int reestimate_margin() const {
+    return missing_.reestimate_margin >= 0 ? missing_.reestimate_margin
+                                           : (fills() ? estimate_reach(missing_.estimate_radius) : 0);
+  }
   void mark_point(int x, int y, int z);
   void mark_brick(int b);
   void note_changed(int x, int y, int z);  // dirty bricks and the region to re-estimate
