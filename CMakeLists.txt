@@ -14,13 +14,18 @@ set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 set(CMAKE_CXX_FLAGS_ASAN "-O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=undefined")
 set(CMAKE_EXE_LINKER_FLAGS_ASAN "-fsanitize=address,undefined")
 set(CMAKE_SHARED_LINKER_FLAGS_ASAN "-fsanitize=address,undefined")
+# The "fuzz" build type (clang): libFuzzer coverage plus ASan + UBSan.
+set(CMAKE_CXX_FLAGS_FUZZ "-O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined")
+set(CMAKE_EXE_LINKER_FLAGS_FUZZ "-fsanitize=address,undefined")
 
 add_compile_options(-Wall -Wextra -Wpedantic)
 
 option(ISOSTREAM_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(ISOSTREAM_BUILD_BENCH "Build bench/ (Google Benchmark; VTK baseline when found)" ON)
+option(ISOSTREAM_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; see tests/fuzz/run.sh)" OFF)
 
 find_package(Threads REQUIRED)
+find_package(Boost 1.74 REQUIRED)  # Beast and Asio (daemon HTTP, dashboard), header-only
 find_package(ZLIB REQUIRED)
 find_package(PNG REQUIRED)
 
@@ -37,4 +42,7 @@ if(ISOSTREAM_BUILD_TESTS)
 endif()
 if(ISOSTREAM_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+if(ISOSTREAM_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

@@ -3,7 +3,11 @@
 //   orient       the orientation pass alone, LSN vs spline (the paper's Table 6)
 //   incremental  one brick / 1 % / 10 % of the bricks vs a full extraction
 //   e2e          loopback TCP: frames/s, MB/s, frame-in -> delta-out latency
+//   curve        the e2e throughput and latency with CURVE + ZAP on vs off, same run
 //   memory       bytes per sample / vertex, peak RSS (use --memory N alone)
+//   durable      acknowledged frames/s and send->ack latency without a state
+//                store, with --sync full and periodic; store bytes per sample;
+//                restart time from a 256^3 store to the first snapshot served
 // Microbenchmarks use Google Benchmark (median of repetitions); a summary
 // table of ratios against the same-run baselines follows. VTK's TBB thread
 // count is fixed per process, so run --threads 1 and --threads 2 separately
@@ -27,6 +31,9 @@
 #include <thread>
 
 #include "isostream/client/clone_client.hpp"
+#include "isostream/client/gateway_link.hpp"
+#include "isostream/server/sample_blocks.hpp"
+#include <filesystem>
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
@@ -35,6 +42,7 @@
 #include "isostream/random.hpp"
 #include "isostream/sparse.hpp"
 #include "isostream/proto/codec.hpp"
+#include "isostream/proto/curve.hpp"
 #include "isostream/proto/transport.hpp"
 #include "vtk_baseline.hpp"
 
@@ -295,7 +303,46 @@ std::string frame_payload(const Grid& g, const std::string& gw, std::uint64_t se
   return proto::encode_frame(frame_of(g, gw, seq, lo, edge, shift));
 }
 
-E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
+// A daemon on three loopback ports from port_base, at the bench's threads and tick.
+server::DaemonConfig loopback_config(const Options& o, int port_base) {
+  server::DaemonConfig cfg;
+  cfg.frames_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base);
+  cfg.publish_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base + 1);
+  cfg.snapshot_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base + 2);
+  cfg.threads = o.threads;
+  cfg.tick_ms = o.tick_ms;
+  return cfg;
+}
+
+// CURVE for run_e2e: a server key, a key per gateway name (allowed as a
+// gateway), and one subscriber key, in a scratch folder.
+struct CurveSetup {
+  std::filesystem::path dir;
+  server::SecurityOptions security;
+  proto::CurveClient client(const std::string& name) const {
+    return proto::load_curve_client((dir / "server.key").string(), (dir / (name + ".key_secret")).string());
+  }
+};
+
+CurveSetup make_curve_setup(const std::vector<std::string>& gateways) {
+  CurveSetup c;
+  c.dir = std::filesystem::temp_directory_path() / ("isostream_bench_curve_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(c.dir);
+  proto::write_certificate_pair(c.dir.string(), "server");
+  proto::write_certificate_pair(c.dir.string(), "sub");
+  std::filesystem::create_directories(c.dir / "gateways");
+  std::filesystem::create_directories(c.dir / "subscribers");
+  std::filesystem::copy_file(c.dir / "sub.key", c.dir / "subscribers" / "sub.key");
+  for (const auto& g : gateways) {
+    proto::write_certificate_pair(c.dir.string(), g);
+    std::filesystem::copy_file(c.dir / (g + ".key"), c.dir / "gateways" / (g + ".key"));
+  }
+  c.security = {(c.dir / "server.key_secret").string(), (c.dir / "gateways").string(),
+                (c.dir / "subscribers").string(), ""};
+  return c;
+}
+
+E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base, const CurveSetup* curve = nullptr) {
   Grid g = sample_field(Field::MarschnerLobb, n);
   server::LiveSurface surface(g, 0, NormalOptions{}, 16);
   // Bricks the surface passes through: frames move the surface inside them.
@@ -303,12 +350,9 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
   for (const auto& b : surface.remesh(o.threads))
     if (b.mesh.triangle_count() > 200) busy.push_back(b.coords);
   server::Metrics metrics;
-  server::DaemonConfig cfg;
-  cfg.frames_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base);
-  cfg.publish_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base + 1);
-  cfg.snapshot_endpoint = "tcp://127.0.0.1:" + std::to_string(port_base + 2);
-  cfg.threads = o.threads;
-  cfg.tick_ms = o.tick_ms;
+  server::DaemonConfig cfg = loopback_config(o, port_base);
+  if (curve) cfg.security = curve->security;
+  auto keys = [&](const std::string& name) { return curve ? curve->client(name) : proto::CurveClient{}; };
   zmq::context_t ctx(1);
   auto log = server::make_json_logger("bench", "off");
   server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics);
@@ -322,7 +366,9 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
   std::vector<std::thread> subs;
   for (int s = 0; s < 2; ++s)
     subs.emplace_back([&, s] {
-      client::CloneClient c(ctx, {cfg.publish_endpoint, cfg.snapshot_endpoint});
+      client::CloneOptions co{cfg.publish_endpoint, cfg.snapshot_endpoint};
+      co.curve = keys("sub");
+      client::CloneClient c(ctx, co);
       c.sync();
       while (!done) {
         c.poll(std::chrono::milliseconds(5));
@@ -344,12 +390,16 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
   const auto t0 = Clock::now();
   if (paced) {
     zmq::socket_t push(ctx, zmq::socket_type::push);
+    proto::apply_curve(push, keys("lat"));
     push.connect(cfg.frames_endpoint);
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));  // the handshake done before the clock starts
     const int frames = o.quick ? 200 : 1000;
     for (int i = 0; i < frames; ++i) {
       std::this_thread::sleep_until(t0 + std::chrono::microseconds(10000 * i));  // 100 frames/s
       const std::string p = frame_payload(g, "lat", std::uint64_t(i + 1), lo, 12, (i % 2) ? 0.02f : -0.02f);
-      const std::uint64_t before = metrics.publish_seq;
+      // What the subscriber holds now: the daemon's publish_seq gauge is
+      // set after a tick's publishes, so a subscriber can be past it.
+      const std::uint64_t before = seen_seq.load();
       const auto sent = Clock::now();
       proto::send(push, proto::frame_topic("lat"), proto::make_header(proto::Kind::Frame, 0, 0), p);
       // Sleep-poll rather than spin: a spinning measurer would take a core from the daemon.
@@ -368,8 +418,9 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
       gws.emplace_back([&, k] {
         zmq::socket_t push(ctx, zmq::socket_type::push);
         push.set(zmq::sockopt::sndhwm, 100000);
-        push.connect(cfg.frames_endpoint);
         const std::string name = "gw" + std::to_string(k);
+        proto::apply_curve(push, keys(name));
+        push.connect(cfg.frames_endpoint);
         std::vector<proto::SensorFrame> frames;
         for (int v = 0; v < 2; ++v)
           frames.push_back(frame_of(g, name, 0, interior(std::size_t(k)), 12, v ? 0.02f : -0.02f));
@@ -401,6 +452,121 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base) {
   (void)!write(stop, &one, sizeof one);
   dt.join();
   close(stop);
+  return r;
+}
+
+// Durable state: one acknowledged gateway (the GatewayLink) against an
+// in-process daemon with no store, or a store with --sync full / periodic.
+struct Durable {
+  double frames_per_s = 0, median_ms = 0, p99_ms = 0, store_bytes_per_sample = 0, ready_s = 0, restart_s = 0;
+};
+
+enum class StoreMode { Memory, Full, Periodic };
+
+Durable run_durable(const Options& o, StoreMode mode, int n, int port_base) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("isostream-bench-store-" + std::to_string(::getpid()) + "-" +
+                                                    std::to_string(port_base));
+  fs::remove_all(dir);
+  Grid g = sample_field(Field::MarschnerLobb, n);
+  std::vector<Index3> busy;
+  {
+    server::LiveSurface probe(g, 0, NormalOptions{}, 16);
+    for (const auto& b : probe.remesh(o.threads))
+      if (b.mesh.triangle_count() > 200) busy.push_back(b.coords);
+  }
+  server::DaemonConfig cfg = loopback_config(o, port_base);
+  cfg.restore_grace_ms = 0;
+  auto make_durability = [&] {
+    server::Durability d;
+    if (mode == StoreMode::Memory) return d;
+    server::StoreOptions so;
+    so.dir = dir.string();
+    so.sync = mode == StoreMode::Full ? server::SyncMode::Full : server::SyncMode::Periodic;
+    d.store = std::make_unique<server::StateStore>(so);
+    d.restored = d.store->load();
+    return d;
+  };
+  Durable r;
+  zmq::context_t ctx(1);
+  auto log = server::make_json_logger("bench", "off");
+  auto interior = [&](std::size_t i) {
+    const Index3 bc = busy[(i * 7919) % busy.size()];
+    return Index3{bc[0] * 16 + 2, bc[1] * 16 + 2, bc[2] * 16 + 2};
+  };
+  {
+    server::Metrics metrics;
+    server::Daemon daemon(ctx, cfg, server::LiveSurface(g, 0, NormalOptions{}, 16), log, metrics, make_durability());
+    const int stop = eventfd(0, 0);
+    std::thread dt([&] { daemon.run(stop); });
+    while (!metrics.ready) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    client::LinkOptions lo;
+    lo.frames_endpoint = cfg.frames_endpoint;
+    lo.publish_endpoint = cfg.publish_endpoint;
+    lo.snapshot_endpoint = cfg.snapshot_endpoint;
+    client::GatewayLink link(ctx, lo, "bench", 0);
+    std::uint64_t seq = link.open();
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the ack subscription is in
+    // Throughput: one-brick frames as fast as acks allow.
+    const int frames = o.quick ? 1000 : 5000;
+    std::vector<proto::SensorFrame> two;
+    for (int v = 0; v < 2; ++v) two.push_back(frame_of(g, "bench", 0, interior(0), 12, v ? 0.02f : -0.02f));
+    const auto t0 = Clock::now();
+    for (int i = 0; i < frames; ++i) {
+      proto::SensorFrame f = two[std::size_t(i % 2)];
+      f.frame_seq = seq++;
+      link.send(std::move(f));
+    }
+    link.flush(std::chrono::seconds(60));
+    r.frames_per_s = frames / std::chrono::duration<double>(Clock::now() - t0).count();
+    // Latency at 100 frames/s: send -> ack (the frame is applied, committed
+    // and published).
+    std::vector<double> lat;
+    const int paced = o.quick ? 100 : 500;
+    const auto p0 = Clock::now();
+    for (int i = 0; i < paced; ++i) {
+      std::this_thread::sleep_until(p0 + std::chrono::microseconds(10000 * i));
+      proto::SensorFrame f = frame_of(g, "bench", 0, interior(std::size_t(i)), 12, (i % 2) ? 0.02f : -0.02f);
+      f.frame_seq = seq++;
+      const std::uint64_t want = f.frame_seq;
+      const auto sent = Clock::now();
+      link.send(std::move(f));
+      while (link.acked_seq() < want && Clock::now() - sent < std::chrono::seconds(2)) link.pump(std::chrono::milliseconds(1));
+      lat.push_back(std::chrono::duration<double, std::milli>(Clock::now() - sent).count());
+    }
+    std::sort(lat.begin(), lat.end());
+    r.median_ms = lat[lat.size() / 2];
+    r.p99_ms = lat[std::min(lat.size() - 1, lat.size() * 99 / 100)];
+    r.store_bytes_per_sample = double(metrics.store_bytes) / double(g.size());
+    const std::uint64_t one = 1;
+    (void)!write(stop, &one, sizeof one);
+    dt.join();
+    close(stop);
+  }
+  if (mode != StoreMode::Memory) {
+    // Restart: open the store, restore the grid, rebuild every mesh, serve.
+    const auto t0 = Clock::now();
+    server::Durability d = make_durability();
+    Grid restored = field_geometry(Field::MarschnerLobb, n);  // as isostreamd does with a stored state
+    float iso = 0;
+    NormalOptions opt;
+    std::vector<std::size_t> held;
+    server::restore_grid(*d.restored, d.store->data_file(), 16, restored, iso, opt.method, held);
+    server::Metrics metrics;
+    server::Daemon daemon(ctx, cfg, server::LiveSurface(std::move(restored), iso, opt, 16), log, metrics, std::move(d));
+    const int stop = eventfd(0, 0);
+    std::thread dt([&] { daemon.run(stop); });
+    while (!metrics.ready) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    r.ready_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    client::CloneClient c(ctx, {cfg.publish_endpoint, cfg.snapshot_endpoint, std::chrono::milliseconds(30000)});
+    c.sync();
+    r.restart_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    const std::uint64_t one = 1;
+    (void)!write(stop, &one, sizeof one);
+    dt.join();
+    close(stop);
+  }
+  fs::remove_all(dir);
   return r;
 }
 
@@ -502,7 +668,7 @@ int main(int argc, char** argv) {
       for (std::string s; std::getline(ss, s, ',');) o.sections.insert(s);
     } else if (a == "--memory" && i + 1 < argc) o.memory_n = std::stoi(argv[++i]);
     else if (a == "--help" || a == "-h") {
-      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages] [--memory N]\n"
+      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages,durable,curve] [--memory N]\n"
                   "  [Google Benchmark flags, e.g. --benchmark_filter=REGEX]\n"
                   "Example: isostream-bench --threads 2 --sections extract\n");
       return 0;
@@ -583,6 +749,45 @@ int main(int argc, char** argv) {
     const E2E r = run_e2e(o, 1, true, n, 17600);
     std::printf("e2e latency at 100 frames/s, one-brick frames, %d^3 grid: median %.2f ms, p99 %.2f ms over %zu frames%s\n",
                 n, r.median_ms, r.p99_ms, r.frames, r.p99_ms <= 5 ? "  (target p99 <= 5 ms met)" : "");
+  }
+  if (o.sections.count("curve")) {
+    // The same e2e runs with CURVE + ZAP off and on, alternated, in this process.
+    const int n = o.quick ? 128 : 256;
+    const CurveSetup keys = make_curve_setup({"lat", "gw0"});
+    E2E off_t, on_t, off_l, on_l;
+    for (int round = 0; round < 2; ++round) {
+      const E2E a = run_e2e(o, 1, false, n, 17800 + 40 * round);
+      const E2E b = run_e2e(o, 1, false, n, 17810 + 40 * round, &keys);
+      const E2E c = run_e2e(o, 1, true, n, 17820 + 40 * round);
+      const E2E d = run_e2e(o, 1, true, n, 17830 + 40 * round, &keys);
+      if (round == 0 || a.frames_per_s > off_t.frames_per_s) off_t = a;  // best of two: least disturbed
+      if (round == 0 || b.frames_per_s > on_t.frames_per_s) on_t = b;
+      if (round == 0 || c.median_ms < off_l.median_ms) off_l = c;
+      if (round == 0 || d.median_ms < on_l.median_ms) on_l = d;
+    }
+    std::printf("curve throughput, 1 gateway, %d^3: off %.0f frames/s (%.1f MB/s), on %.0f frames/s (%.1f MB/s) = %.2f of off\n",
+                n, off_t.frames_per_s, off_t.mb_per_s, on_t.frames_per_s, on_t.mb_per_s,
+                on_t.frames_per_s / off_t.frames_per_s);
+    std::printf("curve latency at 100 frames/s, %d^3: off median %.2f ms p99 %.2f ms, on median %.2f ms p99 %.2f ms "
+                "(median %.2fx, p99 %.2fx)\n",
+                n, off_l.median_ms, off_l.p99_ms, on_l.median_ms, on_l.p99_ms, on_l.median_ms / off_l.median_ms,
+                on_l.p99_ms / off_l.p99_ms);
+    std::filesystem::remove_all(keys.dir);
+  }
+  if (o.sections.count("durable")) {
+    const int n = o.quick ? 128 : 256;
+    const char* names[] = {"in memory", "--sync full", "--sync periodic"};
+    Durable base;
+    for (int m = 0; m < 3; ++m) {
+      const Durable r = run_durable(o, StoreMode(m), n, 17700 + 10 * m);
+      if (m == 0) base = r;
+      std::printf("durable %-16s %d^3: %6.0f acked frames/s (%.2f of in memory), send->ack median %.2f ms, p99 %.2f ms",
+                  names[m], n, r.frames_per_s, r.frames_per_s / base.frames_per_s, r.median_ms, r.p99_ms);
+      if (m > 0)
+        std::printf(", store %.2f bytes/sample, restart: ready %.2f s, first snapshot received %.2f s",
+                    r.store_bytes_per_sample, r.ready_s, r.restart_s);
+      std::printf("\n");
+    }
   }
   return 0;
 }

@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 out=${1:-bench-out}
 mkdir -p "$out"
 deploy/install-deps.sh --bench
-cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DISOSTREAM_BUILD_BENCH=ON
 cmake --build build --parallel "$(nproc)" --target isostream-bench
 for t in 1 2; do
   build/bench/isostream-bench --threads "$t" --benchmark_color=false | tee "$out/bench-$t-threads.txt"

@@ -6,7 +6,7 @@ find_package(Protobuf REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 protobuf_generate_cpp(PROTO_SRCS PROTO_HDRS isostream.proto)
-add_library(isostream_proto ${PROTO_SRCS} src/codec.cpp src/transport.cpp)
+add_library(isostream_proto ${PROTO_SRCS} src/codec.cpp src/transport.cpp src/curve.cpp)
 target_include_directories(isostream_proto PUBLIC include PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(isostream_proto PUBLIC PkgConfig::ZMQ isostream_core PRIVATE protobuf::libprotobuf)
 # Generated code is not ours to lint.

@@ -2,7 +2,7 @@
 # the integration tests drive the real event loop over real sockets.
 find_package(spdlog REQUIRED)
 find_package(PkgConfig REQUIRED)
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(LMDB REQUIRED IMPORTED_TARGET lmdb)
 add_library(isostream_server
   src/live_surface.cpp
   src/brick_cache.cpp
@@ -13,8 +13,12 @@ add_library(isostream_server
   src/logging.cpp
   src/http.cpp
   src/daemon.cpp
+  src/state_store.cpp
+  src/sample_blocks.cpp
+  src/key_ring.cpp
+  src/zap_handler.cpp
 )
 target_include_directories(isostream_server PUBLIC include)
-target_link_libraries(isostream_server PUBLIC isostream_proto spdlog::spdlog Threads::Threads PRIVATE PkgConfig::HTTPLIB)
+target_link_libraries(isostream_server PUBLIC isostream_proto spdlog::spdlog Threads::Threads PRIVATE Boost::headers PkgConfig::LMDB)
 add_executable(isostreamd src/main.cpp)
 target_link_libraries(isostreamd PRIVATE isostream_server isostream_cli)

@@ -31,6 +31,8 @@ isostream_test(test_codec test_codec.cpp)
 set(ISOSTREAM_TEST_LIBS isostream_server)
 isostream_test(test_live_surface test_live_surface.cpp)
 isostream_test(test_frame_path test_frame_path.cpp)
+isostream_test(test_http test_http.cpp)
+isostream_test(test_state_store test_state_store.cpp)
 
 set(ISOSTREAM_TEST_LIBS isostream_server isostream_client isostream_proto_schema)
 isostream_test(test_mesh_store test_mesh_store.cpp)
@@ -38,6 +40,43 @@ isostream_test(test_daemon test_daemon.cpp)
 add_dependencies(test_daemon isostreamd)
 isostream_test(test_end_to_end test_end_to_end.cpp)
 add_dependencies(test_end_to_end isostreamd isostream)
+isostream_test(test_durability test_durability.cpp)
+add_dependencies(test_durability isostreamd isostream)
+isostream_test(test_security test_security.cpp)
+add_dependencies(test_security isostreamd isostream)
+# An independent CURVE client: Debian's python3 with pyzmq's zmq.auth and a
+# protoc-compiled schema (exit 77 = python3-zmq or python3-protobuf missing).
+add_test(NAME security.pyzmq_client
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/curve_client.py $<TARGET_FILE:isostreamd>
+                 $<TARGET_FILE:isostream> ${PROJECT_SOURCE_DIR}/proto/isostream.proto
+                 ${CMAKE_CURRENT_BINARY_DIR}/pyzmq_client_work)
+set_tests_properties(security.pyzmq_client PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77)
+# The soak runs alone: it measures the daemon's health latency under load.
+add_executable(test_soak test_soak.cpp)
+target_link_libraries(test_soak PRIVATE GTest::gtest_main ${ISOSTREAM_TEST_LIBS})
+target_include_directories(test_soak PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(test_soak PRIVATE ISOSTREAM_BINARY_DIR="${PROJECT_BINARY_DIR}")
+add_dependencies(test_soak isostreamd isostream)
+add_test(NAME soak.everything_hostile_at_once COMMAND test_soak)
+set_tests_properties(soak.everything_hostile_at_once PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE LABELS soak)
+
+# The browser dashboard: its server without a browser, then the whole thing
+# in Debian's chromium (playwright-core from tests/browser/node_modules; exit
+# 77 = not installed, reported as skipped).
+set(ISOSTREAM_TEST_LIBS isostream_dashboard)
+isostream_test(test_dashboard test_dashboard.cpp)
+target_link_libraries(test_dashboard PRIVATE Boost::headers)
+find_program(NODE node)
+if(NODE)
+  add_test(NAME browser.dashboard
+           COMMAND ${NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/dashboard.test.mjs ${PROJECT_BINARY_DIR}
+                   ${PROJECT_BINARY_DIR}/dashboard.png)
+  set_tests_properties(browser.dashboard PROPERTIES TIMEOUT 240 RUN_SERIAL TRUE SKIP_RETURN_CODE 77 LABELS browser)
+endif()
+
+# The monitoring stack: promtool and a real prometheus against a real daemon.
+add_test(NAME deploy.monitoring COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/monitoring_test.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR})
+set_tests_properties(deploy.monitoring PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77)
 
 # deploy/: the local topology runs; the compose file and shell scripts lint.
 add_test(NAME deploy.run_local_smoke
@@ -52,8 +91,9 @@ find_program(SHELLCHECK shellcheck)
 if(SHELLCHECK)
   add_test(NAME deploy.shellcheck
            COMMAND ${SHELLCHECK} -x ${PROJECT_SOURCE_DIR}/deploy/install-deps.sh ${PROJECT_SOURCE_DIR}/deploy/test.sh
-                   ${PROJECT_SOURCE_DIR}/deploy/demo.sh ${PROJECT_SOURCE_DIR}/deploy/run-local.sh
+                   ${PROJECT_SOURCE_DIR}/deploy/demo.sh ${PROJECT_SOURCE_DIR}/deploy/run-local.sh ${PROJECT_SOURCE_DIR}/deploy/container-test.sh
                    ${PROJECT_SOURCE_DIR}/.ci/run ${CMAKE_CURRENT_SOURCE_DIR}/run_local_smoke.sh ${PROJECT_SOURCE_DIR}/bench/run.sh
+                   ${CMAKE_CURRENT_SOURCE_DIR}/monitoring_test.sh ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run.sh
            WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
 endif()
 

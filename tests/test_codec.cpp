@@ -277,6 +277,28 @@ TEST(Codec, SmallMessagesRoundTrip) {
   v1::Control unknown;
   unknown.set_estimator(v1::Estimator(42));
   EXPECT_EQ(fault_of([&] { proto::decode_control(unknown.SerializeAsString()); }), Fault::Range);
+  // Also found by fuzzing: libprotobuf logged an ERROR line to stderr for
+  // each string with invalid UTF-8 it parsed, one per hostile message.
+  v1::StreamQuery q;
+  q.set_gateway_id("ok");
+  std::string bad_utf8 = q.SerializeAsString();
+  bad_utf8.back() = '\xff';
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(fault_of([&] { proto::decode_stream_query(bad_utf8); }), Fault::Payload);
+  EXPECT_EQ(testing::internal::GetCapturedStderr(), "");
+  // What fuzz_wire_decoders found: Control{isovalue = NaN, estimator = 2}
+  // decoded as valid. Non-finite floats are refused by the codec.
+  const std::string found("\x0d\x00\x00\xc0\x7f\x30\x02", 7);
+  EXPECT_EQ(fault_of([&] { proto::decode_control(found); }), Fault::Range);
+  c.isovalue = std::numeric_limits<float>::infinity();
+  EXPECT_EQ(fault_of([&] { proto::decode_control(proto::encode_control(c)); }), Fault::Range);
+  proto::GridInfo nonfinite;
+  nonfinite.dims = {8, 8, 8};
+  nonfinite.isovalue = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_EQ(fault_of([&] { proto::decode_grid_info(proto::encode_grid_info(nonfinite)); }), Fault::Range);
+  nonfinite.isovalue = 0;
+  nonfinite.spacing[1] = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(fault_of([&] { proto::decode_grid_info(proto::encode_grid_info(nonfinite)); }), Fault::Range);
 
   const auto r = proto::decode_control_reply(proto::encode_control_reply({true, "x", 11}));
   EXPECT_TRUE(r.ok);

@@ -103,7 +103,7 @@ TEST(Daemon, EstimatedSurfaceStreamsWithVertexFlagsThatAnIndependentDecoderSees)
   EXPECT_GT(d.metrics.estimated_samples, 0u);
   // Straight off the wire with the generated protobuf code, not our codec.
   std::size_t bricks = 0, flagged = 0;
-  while (auto msg = proto::receive(sub, true)) {
+  while (auto msg = test::next_message(sub)) {
     v1::BrickMesh b;
     ASSERT_TRUE(b.ParseFromArray(msg->parts[2].data(), int(msg->parts[2].size())));
     if (b.removed()) continue;
@@ -290,6 +290,45 @@ TEST(Daemon, SnapshotPeersThatNeverReadBlockNobodyAndAreDropped) {
   EXPECT_LT(std::chrono::steady_clock::now() - t1, 2s);
 }
 
+TEST(Daemon, PeersThatKeepAskingAndNeverReadCannotStarveAReadingClient) {
+  // The silent peers ask again every 20 ms, faster than a reading client's
+  // "busy" retry (200 ms): without a penalty for a stalled snapshot they
+  // would take every slot the moment it frees, for ever.
+  Grid g = sample_field(Field::Sphere, 48);
+  test::DaemonHarness d(g, 0, NormalOptions{}, 4, 0, 100000, {}, [](server::DaemonConfig& c) {
+    c.router_hwm = 8;
+    c.max_snapshots = 2;
+    c.snapshot_stall_ms = 150;
+  });
+  std::atomic<bool> stop{false};
+  std::thread silent([&] {
+    zmq::context_t ctx;
+    std::vector<zmq::socket_t> peers;
+    for (int i = 0; i < 4; ++i) {
+      peers.emplace_back(ctx, zmq::socket_type::dealer);
+      peers.back().set(zmq::sockopt::rcvhwm, 1);
+      peers.back().set(zmq::sockopt::linger, 0);
+      peers.back().connect(d.cfg.snapshot_endpoint);
+    }
+    while (!stop) {
+      for (auto& p : peers)
+        proto::send(p, "ICANHAZ", proto::make_header(Kind::SnapshotRequest, 0, 0), proto::encode_snapshot_request({}),
+                    true);
+      std::this_thread::sleep_for(20ms);
+    }
+  });
+  std::this_thread::sleep_for(100ms);
+  for (int i = 0; i < 3; ++i) {
+    client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 3000ms});
+    EXPECT_NO_THROW(c.sync()) << "reading client " << i;
+    EXPECT_GT(c.store().bricks(), 100u);
+  }
+  stop = true;
+  silent.join();
+  EXPECT_GE(d.metrics.snapshots_dropped, 2u);
+  EXPECT_GE(d.metrics.snapshots_busy, 1u);
+}
+
 TEST(Daemon, HugeSamplesAreDropoutsAndNothingPublishedIsNonFinite) {
   Grid g = sample_field(Field::SixPeaks, 24);
   server::MissingOptions mo;
@@ -320,7 +359,7 @@ TEST(Daemon, HugeSamplesAreDropoutsAndNothingPublishedIsNonFinite) {
   EXPECT_NE(d.metrics.render().find("isostream_samples_rejected_total{reason=\"range\"} " + std::to_string(huge)),
             std::string::npos);
   std::size_t bricks = 0;
-  while (auto msg = proto::receive(sub, true)) {
+  while (auto msg = test::next_message(sub)) {
     v1::BrickMesh b;
     ASSERT_TRUE(b.ParseFromArray(msg->parts[2].data(), int(msg->parts[2].size())));
     for (const std::string* f : {&b.positions_f32le(), &b.normals_f32le()})

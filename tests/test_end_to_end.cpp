@@ -20,6 +20,7 @@
 #include "isostream/proto/transport.hpp"
 #include "support/daemon_harness.hpp"
 #include "support/process.hpp"
+#include "support/same_ply.hpp"
 
 namespace iso {
 namespace {
@@ -28,31 +29,7 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 using test::Process;
 
-// Same surface from two PLY files: identical triangle sets (as position
-// triples) and the same normal at every position, up to rounding.
-::testing::AssertionResult same_ply(const std::string& a_path, const std::string& b_path) {
-  const Mesh a = read_ply(a_path), b = read_ply(b_path);
-  if (a.triangle_count() == 0) return ::testing::AssertionFailure() << a_path << " is empty";
-  using P = std::array<float, 3>;
-  auto pos = [](const Mesh& m, std::uint32_t i) { return P{m.positions[i].x, m.positions[i].y, m.positions[i].z}; };
-  auto tris = [&](const Mesh& m) {
-    std::multiset<std::array<P, 3>> s;
-    for (std::size_t t = 0; t < m.triangle_count(); ++t)
-      s.insert({pos(m, m.triangles[3 * t]), pos(m, m.triangles[3 * t + 1]), pos(m, m.triangles[3 * t + 2])});
-    return s;
-  };
-  if (a.triangle_count() != b.triangle_count())
-    return ::testing::AssertionFailure() << "triangles " << a.triangle_count() << " vs " << b.triangle_count();
-  if (tris(a) != tris(b)) return ::testing::AssertionFailure() << "triangle sets differ";
-  std::map<P, Vec3> na;
-  for (std::size_t i = 0; i < a.vertex_count(); ++i) na[pos(a, std::uint32_t(i))] = to_d(a.normals[i]);
-  for (std::size_t i = 0; i < b.vertex_count(); ++i) {
-    const Vec3 n = na[pos(b, std::uint32_t(i))], m = to_d(b.normals[i]);
-    if ((norm(n) == 0) != (norm(m) == 0) || (norm(n) > 0 && angle_between(n, m) > 1e-5))
-      return ::testing::AssertionFailure() << "normal differs at vertex " << i;
-  }
-  return ::testing::AssertionSuccess();
-}
+using test::same_ply;
 
 class EndToEnd : public ::testing::Test {
  protected:
@@ -79,7 +56,7 @@ class EndToEnd : public ::testing::Test {
   Process gateway(const std::string& name, int count, const std::string& save) {
     return Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40", "--evolve",
                            "drift", "--dropout", "0.1", "--box", "8", "--rate", "500", "--count", std::to_string(count),
-                           "--connect", frames, "--id", name, "--seed", "7", "--save-grid", save},
+                           "--connect", frames, "--publish", pub, "--snapshot", snap, "--id", name, "--seed", "7", "--save-grid", save},
                           path(name));
   }
   void offline(const std::string& grid, const std::string& out) {
@@ -171,7 +148,7 @@ TEST_F(EndToEnd, RecordedFramesReplayToTheSameSurface) {
     Process d = daemon("daemon1");
     Process gw = Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40",
                                  "--evolve", "pulse", "--dropout", "0.05", "--box", "8", "--rate", "0", "--count",
-                                 "200", "--connect", frames, "--record", path("frames.rec"), "--save-grid",
+                                 "200", "--connect", frames, "--publish", pub, "--snapshot", snap, "--record", path("frames.rec"), "--save-grid",
                                  path("final.nrrd")},
                                 path("recorder"));
     ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
@@ -181,7 +158,7 @@ TEST_F(EndToEnd, RecordedFramesReplayToTheSameSurface) {
   Process d = daemon("daemon2");
   Process w = watcher("replayed", 2.0);
   Process gw = Process::start({test::bin("client/isostream"), "gateway", "--replay", path("frames.rec"), "--rate", "0",
-                               "--connect", frames, "--id", "replayer"},
+                               "--connect", frames, "--publish", pub, "--snapshot", snap, "--id", "replayer"},
                               path("replayer"));
   ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
   EXPECT_NE(gw.read_err().find("sent 200 frames"), std::string::npos) << gw.read_err();
@@ -291,7 +268,7 @@ TEST_F(EndToEnd, AWatcherThatCannotKeepUpGivesUpLoudly) {
                              path("watch"));
   Process gw = Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40",
                                "--evolve", "pulse", "--period", "0.05", "--box", "40", "--rate", "200", "--duration",
-                               "30", "--connect", frames},
+                               "30", "--connect", frames, "--publish", pub, "--snapshot", snap},
                               path("gw"));
   EXPECT_EQ(w.wait(40s), 3) << w.read_err();
   EXPECT_NE(w.read_err().find("cannot keep up"), std::string::npos) << w.read_err();
@@ -299,7 +276,7 @@ TEST_F(EndToEnd, AWatcherThatCannotKeepUpGivesUpLoudly) {
 }
 
 TEST_F(EndToEnd, GatewayFailsClearlyWhenTheDaemonIsUnreachable) {
-  Process gw = Process::start({test::bin("client/isostream"), "gateway", "--count", "5", "--connect", frames,
+  Process gw = Process::start({test::bin("client/isostream"), "gateway", "--count", "5", "--connect", frames, "--publish", pub, "--snapshot", snap,
                                "--connect-timeout", "0.5"},
                               path("gw"));
   EXPECT_EQ(gw.wait(10s), 1);

@@ -115,6 +115,46 @@ TEST(FrameSequencer, TableIsBoundedAndIdleStreamsExpire) {
   EXPECT_EQ(s.admit("g0", 0, 3, t + 62s).reject, Reject::Duplicate);
 }
 
+TEST(FrameSequencer, InOrderStreamsTakeOnlyTheNextFrameAndCountWhatTheyApplied) {
+  server::FrameSequencer s({16, 100, 600s});
+  const auto t = server::FrameSequencer::Clock::now();
+  EXPECT_FALSE(s.admit("a", 0, 1, t, true).reject);
+  EXPECT_FALSE(s.admit("a", 0, 2, t, true).reject);
+  EXPECT_EQ(s.admit("a", 0, 4, t, true).reject, Reject::Gap);  // 3 was lost: 4 waits for its resend
+  EXPECT_EQ(s.admit("a", 0, 2, t, true).reject, Reject::Duplicate);
+  EXPECT_FALSE(s.admit("a", 0, 3, t, true).reject);
+  EXPECT_FALSE(s.admit("a", 0, 4, t, true).reject);
+  EXPECT_EQ(s.record("a", 0).last_seq, 4u);
+  EXPECT_EQ(s.record("a", 0).applied, 4u);  // each once
+  // The same stream without the flag may jump (fire and forget).
+  EXPECT_FALSE(s.admit("a", 0, 10, t).reject);
+  EXPECT_EQ(s.record("a", 0).applied, 5u);
+  EXPECT_EQ(s.record("nobody", 0).last_seq, 0u);
+  // A restored stream continues where it stood.
+  s.restore("b", 2, {500, 480}, t);
+  EXPECT_EQ(s.admit("b", 2, 500, t, true).reject, Reject::Duplicate);
+  EXPECT_FALSE(s.admit("b", 2, 501, t, true).reject);
+  EXPECT_EQ(s.record("b", 2).applied, 481u);
+}
+
+TEST(FrameSequencer, AnInOrderStreamWithNoRecordStartsAtOne) {
+  // A daemon that died before committing frames 1..700 leaves no record;
+  // the gateway's next frame, 701, must wait for 1..700 to be resent
+  // instead of starting the stream there and losing them.
+  server::FrameSequencer s({16, 100, 600s});
+  const auto t = server::FrameSequencer::Clock::now();
+  const auto v = s.admit("g", 0, 701, t, true);
+  EXPECT_EQ(v.reject, Reject::Gap);
+  EXPECT_EQ(v.last, 0u);
+  EXPECT_EQ(s.streams(), 0u);  // refused frames make no record
+  EXPECT_FALSE(s.admit("g", 0, 1, t, true).reject);
+  EXPECT_EQ(s.record("g", 0).applied, 1u);
+  // A sender that knows it was forgotten re-opens at its own seq without the flag.
+  EXPECT_FALSE(s.admit("h", 0, 5001, t, false).reject);
+  EXPECT_FALSE(s.admit("h", 0, 5002, t, true).reject);
+  EXPECT_EQ(s.record("h", 0).applied, 2u);
+}
+
 TEST(PublishPacer, BurstsOfTwoThenOnePerTick) {
   using C = server::PublishPacer::Clock;
   const auto t = C::now();

@@ -2,6 +2,7 @@
 // extraction after any sequence of writes; only changed bricks are reported.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -9,6 +10,7 @@
 #include "isostream/random.hpp"
 #include "isostream/sparse.hpp"
 #include "isostream/server/live_surface.hpp"
+#include "isostream/server/sample_blocks.hpp"
 #include "support/mesh_compare.hpp"
 #include "support/random_frames.hpp"
 
@@ -223,6 +225,43 @@ TEST(LiveSurface, AChangeFarFromAnyDropoutDirtiesNoMoreBricksWithEstimation) {
   estimate.write({{12, 12, 12}, {1, 1, 1}}, v);
   EXPECT_EQ(hole.dirty_count(), 1u);
   EXPECT_EQ(estimate.dirty_count(), 1u);
+}
+
+}  // namespace
+}  // namespace iso
+
+namespace iso {
+namespace {
+
+TEST(LiveSurface, StoredBlocksGiveBackEverySampleAndItsStateAndOnlyChangedBlocksAreNamed) {
+  Grid g = sample_field(Field::SixPeaks, 21);  // 21 = 2 full blocks of 8 and a clipped one per axis
+  server::MissingOptions mo;
+  mo.policy = MissingPolicy::Hold;
+  mo.hold_ms = 1000;
+  server::LiveSurface s(g, 0, NormalOptions{}, 8, mo);
+  EXPECT_EQ(s.take_changed_blocks().size(), 27u);  // after construction: all of them
+  EXPECT_TRUE(s.take_changed_blocks().empty());
+  // One sample of the last block drops out and its hold runs out; two of the
+  // first drop out later and are still held.
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  s.write({{20, 20, 20}, {1, 1, 1}}, std::vector<float>{nan}, 0);
+  s.write({{3, 3, 3}, {2, 1, 1}}, std::vector<float>{nan, nan}, 600);
+  ASSERT_EQ(s.expire_holds(1200), 1u);
+  EXPECT_EQ(s.sample_state(g.index(3, 3, 3)), server::SampleState::Held);
+  auto changed = s.take_changed_blocks();
+  std::sort(changed.begin(), changed.end());
+  EXPECT_EQ(changed, (std::vector<int>{0, 26}));
+
+  Grid restored = field_geometry(Field::SixPeaks, 21);
+  std::vector<std::size_t> held;
+  for (int b = 0; b < s.block_count(); ++b) server::decode_block(server::encode_block(s, b), b, 8, restored, held);
+  EXPECT_EQ(held, (std::vector<std::size_t>{g.index(3, 3, 3), g.index(4, 3, 3)}));
+  for (std::size_t p = 0; p < g.size(); ++p) {
+    ASSERT_EQ(restored.valid.get(p), s.grid().valid.get(p)) << p;
+    if (restored.valid.get(p)) ASSERT_EQ(restored.values[p], s.grid().values[p]) << p;
+  }
+  EXPECT_FALSE(restored.valid.get(g.index(20, 20, 20)));
+  EXPECT_THROW(server::decode_block("short", 0, 8, restored, held), std::runtime_error);
 }
 
 }  // namespace

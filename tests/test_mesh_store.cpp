@@ -50,3 +50,30 @@ TEST(MeshStore, RemovalForgetsTheBrickAndSharedVerticesMergeByKey) {
 
 }  // namespace
 }  // namespace iso
+
+#include <set>
+
+#include "isostream/client/gateway.hpp"
+
+namespace iso {
+
+TEST(GatewayParts, PartsOfAnArrayAreDisjointAndTogetherCoverIt) {
+  auto src = client::make_field_source(Field::SixPeaks, 40, client::Evolution::None, 8);
+  const std::size_t tiles = client::tile_boxes(src->geometry().dims, 8).size();  // 125
+  std::set<std::array<int, 3>> seen;
+  for (int part = 1; part <= 3; ++part) {
+    client::FrameBuilder fb;
+    fb.box = 8;
+    fb.part = part;
+    fb.parts = 3;
+    std::set<std::array<int, 3>> mine;
+    for (std::uint64_t i = 0; i < 2 * tiles; ++i) {
+      const auto f = client::build_frame(*src, {}, fb, i, 0, i + 1);
+      mine.insert({f.box.lo[0], f.box.lo[1], f.box.lo[2]});
+    }
+    for (const auto& lo : mine) EXPECT_TRUE(seen.insert(lo).second) << "tile sent by two parts";
+  }
+  EXPECT_EQ(seen.size(), tiles);
+}
+
+}  // namespace iso

@@ -10,6 +10,7 @@
 #include <limits>
 
 #include "isostream/io/volume_io.hpp"
+#include "support/gzip.hpp"
 #include "support/sha256.hpp"
 #include "support/test_util.hpp"
 
@@ -17,6 +18,7 @@ namespace iso {
 namespace {
 
 namespace fs = std::filesystem;
+using test::gzip;
 
 // Re-encodes loaded values in the file's own dtype (lossless for the integer
 // types used here), so the checksum covers exactly what the loader produced.
@@ -105,19 +107,6 @@ class Malformed : public ::testing::Test {
     std::ofstream(dir / name, std::ios::binary) << bytes;
     return (dir / name).string();
   }
-  static std::string gzip(const std::string& in) {
-    z_stream zs{};
-    deflateInit2(&zs, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY);
-    std::string out(in.size() + 1024, '\0');
-    zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(in.data()));
-    zs.avail_in = uInt(in.size());
-    zs.next_out = reinterpret_cast<Bytef*>(out.data());
-    zs.avail_out = uInt(out.size());
-    deflate(&zs, Z_FINISH);
-    out.resize(zs.total_out);
-    deflateEnd(&zs);
-    return out;
-  }
   // Expects a VolumeError naming the file and containing `what`.
   void expect_error(const std::string& path, const std::string& what, const RawOptions& raw = {}) {
     try {
@@ -169,11 +158,31 @@ TEST_F(Malformed, EachKindHasItsOwnError) {
   std::memcpy(nii.data() + 70, &u8, 2);
   EXPECT_EQ(load_volume(write("ok.nii", nii)).grid.dims, (Index3{4, 3, 2}));
   expect_error(write("trunc.nii", nii.substr(0, 360)), "data is truncated");
+
+  // Found by fuzz_volume_reader: header numbers that made undefined
+  // conversions or non-finite grids, now each a clear error.
+  std::string far = nii;
+  const float huge = 2e32f;
+  std::memcpy(far.data() + 108, &huge, 4);
+  expect_error(write("vox.nii", far), "vox_offset");
+  std::string inf_pixdim = nii;
+  const float inf = std::numeric_limits<float>::infinity();
+  std::memcpy(inf_pixdim.data() + 84, &inf, 4);
+  expect_error(write("pixdim.nii", inf_pixdim), "pixdim[2] is not finite");
+  std::string scaled = nii;
+  const float slope = 1e38f;
+  std::memcpy(scaled.data() + 112, &slope, 4);
+  std::memset(scaled.data() + 352, 200, 24);
+  expect_error(write("scaled.nii", scaled), "beyond float's range");
+  expect_error(write("skip.nrrd", kHdr + "byte skip: 12abc\n\n" + data24), "malformed NRRD byte skip '12abc'");
+  expect_error(write("bigskip.nrrd", kHdr + "byte skip: 99999999999999999\n\n" + data24), "beyond any file");
+  expect_error(write("dir.nrrd", kHdr + "space directions: (1e200,0,0) (0,1e200,0) (0,0,1e200)\n\n" + data24),
+               "spacing and origin must be finite");
 }
 
 // `prefix` then `zeros` zero bytes, gzipped in 1 MiB steps (never holding the
 // plaintext, so a test can watch its own peak memory).
-std::string gzip_zeros(const std::string& prefix, std::size_t zeros) {
+std::string gzip_zeros(const std::string& prefix, std::size_t zeros, const std::string& suffix = {}) {
   z_stream zs{};
   deflateInit2(&zs, 1, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY);
   std::string out, chunk(1 << 20, '\0'), buf(1 << 16, '\0');
@@ -193,6 +202,7 @@ std::string gzip_zeros(const std::string& prefix, std::size_t zeros) {
     pump(chunk.data(), n, Z_NO_FLUSH);
     left -= n;
   }
+  pump(suffix.data(), suffix.size(), Z_NO_FLUSH);
   pump(nullptr, 0, Z_FINISH);
   deflateEnd(&zs);
   return out;
@@ -202,6 +212,34 @@ long peak_rss_kb() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
   return u.ru_maxrss;
+}
+
+TEST_F(Malformed, APayloadBeyond4GiBInflatesWhole) {
+  // zlib counts its output window in 32 bits: inflating more than 4 GiB in
+  // one call once wrapped and looped for ever. A 5 GiB payload (float64
+  // 1024 x 1024 x 640) must come back whole, its last sample included.
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "needs 8 GiB of plain memory: run in the Release pass only";
+#endif
+  long avail_kib = 0;
+  {
+    std::ifstream in("/proc/meminfo");
+    for (std::string key; in >> key;) {
+      if (key == "MemAvailable:") { in >> avail_kib; break; }
+      in.ignore(1 << 10, '\n');
+    }
+  }
+  if (avail_kib < 12L << 20) GTEST_SKIP() << "needs 12 GiB available, " << (avail_kib >> 20) << " GiB are";
+  const std::size_t samples = std::size_t(1024) * 1024 * 640;
+  const double last = 42.5;
+  const std::string tail(reinterpret_cast<const char*>(&last), 8);
+  write("big.raw.gz", gzip_zeros("", samples * 8 - 8, tail));
+  const std::string hdr = write("big.nhdr", "NRRD0004\ntype: double\ndimension: 3\nsizes: 1024 1024 640\n"
+                                            "encoding: gzip\ndata file: big.raw.gz\n");
+  const Grid g = load_volume(hdr).grid;
+  ASSERT_EQ(g.size(), samples);
+  EXPECT_EQ(g.values.back(), 42.5f);
+  EXPECT_EQ(g.values[samples / 2], 0.0f);
 }
 
 TEST_F(Malformed, DecompressionBombsStopAtTheSizeTheHeaderImplies) {

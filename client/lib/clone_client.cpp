@@ -5,6 +5,7 @@
 
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
+#include "request.hpp"
 
 namespace iso::client {
 
@@ -19,60 +20,16 @@ CloneClient::CloneClient(zmq::context_t& ctx, CloneOptions options)
   sub_.set(zmq::sockopt::heartbeat_timeout, 3000);
   for (auto topic : {proto::kBrickPrefix, proto::kHeartbeatTopic, proto::kInfoTopic})
     sub_.set(zmq::sockopt::subscribe, topic);
+  proto::apply_curve(sub_, opt_.curve);
   sub_.connect(opt_.publish_endpoint);
 }
 
-namespace {
-// One request on a fresh DEALER, so a late answer to an earlier timed-out
-// request can never be mistaken for this one. on_message(header, payload)
-// returns true when the answer is complete.
-template <class OnMessage>
-void request(zmq::context_t& ctx, const std::string& endpoint, std::string_view topic, Kind kind,
-             const std::string& payload, std::chrono::milliseconds timeout, OnMessage&& on_message) {
-  const auto deadline = Clock::now() + timeout;
-  auto timed_out = [&] {
-    return SnapshotTimeout("no answer from " + endpoint + " within " + std::to_string(timeout.count()) + " ms");
-  };
-  while (true) {  // once per "busy, retry after" answer
-    zmq::socket_t dealer(ctx, zmq::socket_type::dealer);
-    dealer.set(zmq::sockopt::linger, 0);
-    dealer.set(zmq::sockopt::rcvhwm, 0);
-    dealer.connect(endpoint);
-    proto::send(dealer, topic, proto::make_header(kind, 0, 0), payload);
-    int retry_after_ms = 0;
-    while (retry_after_ms == 0) {
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
-      if (left.count() <= 0) throw timed_out();
-      zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
-      zmq::poll(&item, 1, left);
-      if (!(item.revents & ZMQ_POLLIN)) continue;
-      auto msg = proto::receive(dealer, true);
-      if (!msg || msg->parts_seen != 3) continue;
-      try {
-        const proto::Header h = proto::decode_header(msg->part(1));
-        if (h.kind == Kind::RequestError) {
-          const proto::RequestError e = proto::decode_request_error(msg->part(2));
-          if (e.retry_after_ms <= 0) throw RequestRefused("daemon refused the request: " + e.error);
-          retry_after_ms = e.retry_after_ms;
-          continue;
-        }
-        if (on_message(h, msg->part(2))) return;
-      } catch (const proto::DecodeError&) {
-        continue;  // not an answer we can read; wait for the rest or the deadline
-      }
-    }
-    const auto wake = std::min(deadline, Clock::now() + std::chrono::milliseconds(retry_after_ms));
-    std::this_thread::sleep_until(wake);
-    if (Clock::now() >= deadline) throw timed_out();
-  }
-}
-}  // namespace
 
 void CloneClient::sync() {
   MeshStore fresh;
   proto::GridInfo info;
   std::uint64_t seq = 0, epoch = 0;
-  request(ctx_, opt_.snapshot_endpoint, proto::kSnapshotRequestTopic, Kind::SnapshotRequest,
+  detail::request(ctx_, opt_.snapshot_endpoint, opt_.curve, proto::kSnapshotRequestTopic, Kind::SnapshotRequest,
           proto::encode_snapshot_request({}), opt_.snapshot_timeout,
           [&](const proto::Header& h, std::string_view payload) {
             if (h.kind == Kind::GridInfo) {
@@ -86,13 +43,18 @@ void CloneClient::sync() {
               return true;
             }
             return false;
-          });
+          },
+          std::chrono::milliseconds(1000));  // asked a daemon that died: ask its successor
   if (epoch_ != 0 && epoch != epoch_) {
     ++stats_.epoch_changes;
     old_epochs_.push_back(epoch_);
     if (old_epochs_.size() > 16) old_epochs_.pop_front();
   }
   store_ = std::move(fresh);
+  if (opt_.track_changes) {
+    reset_ = true;
+    changed_.clear();
+  }
   info_ = info;
   seq_ = seq;
   epoch_ = epoch;
@@ -125,7 +87,9 @@ bool CloneClient::handle(const proto::Received& msg) {
       if (h.seq <= seq_) { ++stats_.deltas_skipped; return true; }
       if (h.seq != seq_ + 1) { ++stats_.gaps; return false; }
       try {
-        store_.apply(proto::decode_brick(msg.part(2)));
+        proto::BrickMessage b = proto::decode_brick(msg.part(2));
+        const BrickKey key{b.coords[0], b.coords[1], b.coords[2]};
+        if (store_.apply(std::move(b)) && opt_.track_changes) changed_[key] = h.sent_unix_ns;
       } catch (const proto::DecodeError&) {
         return false;  // a brick we cannot read: the snapshot is the way back
       }
@@ -145,6 +109,15 @@ bool CloneClient::handle(const proto::Received& msg) {
     default:
       return true;
   }
+}
+
+CloneChanges CloneClient::take_changes() {
+  CloneChanges c;
+  c.reset = reset_;
+  reset_ = false;
+  c.bricks.assign(changed_.begin(), changed_.end());
+  changed_.clear();
+  return c;
 }
 
 std::size_t CloneClient::poll(std::chrono::milliseconds timeout) {
@@ -181,9 +154,9 @@ std::size_t CloneClient::poll(std::chrono::milliseconds timeout) {
 }
 
 proto::ControlReply send_control(zmq::context_t& ctx, const std::string& endpoint, const proto::Control& control,
-                                 std::chrono::milliseconds timeout) {
+                                 std::chrono::milliseconds timeout, const proto::CurveClient& curve) {
   proto::ControlReply reply;
-  request(ctx, endpoint, proto::kControlTopic, Kind::Control, proto::encode_control(control), timeout,
+  detail::request(ctx, endpoint, curve, proto::kControlTopic, Kind::Control, proto::encode_control(control), timeout,
           [&](const proto::Header& h, std::string_view payload) {
             if (h.kind != Kind::ControlReply) return false;
             reply = proto::decode_control_reply(payload);

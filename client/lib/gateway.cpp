@@ -79,8 +79,11 @@ proto::SensorFrame build_frame(const SampleSource& src, const FaultModel& fm, co
                      std::uint64_t frame_index, double t, std::uint64_t frame_seq) {
   const Grid& g = src.geometry();
   const auto tiles = tile_boxes(g.dims, fb.box);
-  const std::size_t tile = std::size_t(frame_index % tiles.size());
-  const std::uint64_t sweep = frame_index / tiles.size();
+  const int parts = std::max(1, fb.parts), part = std::clamp(fb.part, 1, parts);
+  const std::size_t first = tiles.size() * std::size_t(part - 1) / std::size_t(parts);
+  const std::size_t mine = std::max<std::size_t>(1, tiles.size() * std::size_t(part) / std::size_t(parts) - first);
+  const std::size_t tile = std::min(tiles.size() - 1, first + std::size_t(frame_index % mine));
+  const std::uint64_t sweep = frame_index / mine;
   proto::SensorFrame out;
   out.box.lo = tiles[tile].first;
   out.box.size = tiles[tile].second;

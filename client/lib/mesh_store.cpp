@@ -11,7 +11,7 @@ bool MeshStore::apply(proto::BrickMessage b) {
     if (it != bricks_.end()) bricks_.erase(it);
     return true;
   }
-  bricks_[key] = Entry{b.version, std::move(b.mesh)};
+  bricks_[key] = StoredBrick{b.version, std::move(b.mesh)};
   return true;
 }
 
@@ -25,6 +25,11 @@ std::size_t MeshStore::triangles() const {
   std::size_t n = 0;
   for (const auto& [k, e] : bricks_) n += e.mesh.triangle_count();
   return n;
+}
+
+const StoredBrick* MeshStore::find(const BrickKey& key) const {
+  const auto it = bricks_.find(key);
+  return it == bricks_.end() ? nullptr : &it->second;
 }
 
 Mesh MeshStore::merged() const {

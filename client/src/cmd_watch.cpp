@@ -24,6 +24,7 @@ using Clock = std::chrono::steady_clock;
 
 struct WatchArgs {
   client::CloneOptions clone;
+  CurveArgs curve;
   std::string out_dir = "out";
   std::string name = "surface";
   bool ply = true, glb = true, png = true;
@@ -58,8 +59,10 @@ int run(const WatchArgs& a) {
   sigaddset(&mask, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &mask, nullptr);
 
+  client::CloneOptions co = a.clone;
+  co.curve = load_curve(a.curve);
   zmq::context_t ctx(1);
-  client::CloneClient c(ctx, a.clone);
+  client::CloneClient c(ctx, co);
   c.sync();
   const auto t0 = Clock::now();
   auto last_write = t0, last_status = t0, last_delta = t0;
@@ -143,6 +146,7 @@ void add_watch(CLI::App& app) {
   cmd->add_option("--elevation", a->render.camera.elevation_deg, "camera elevation (degrees)")->capture_default_str();
   cmd->add_option("--zoom", a->render.camera.zoom, "camera zoom")->capture_default_str();
   cmd->add_option("--snapshot-timeout-ms", a->clone.snapshot_timeout, "wait this long for a snapshot");
+  add_curve_options(cmd, a->curve);
   cmd->add_option("--rcvhwm", a->clone.rcvhwm, "SUB receive queue, messages")->capture_default_str()->check(CLI::Range(1, 100000000));
   cmd->add_flag("--quiet", a->quiet, "no status line");
   env_from_option_names(*cmd, "ISOSTREAM_WATCH_");

@@ -15,7 +15,9 @@ int main(int argc, char** argv) {
   iso::cli::add_gateway(app);
   iso::cli::add_watch(app);
   iso::cli::add_control(app);
+  iso::cli::add_keygen(app);
   iso::cli::add_eval(app);
+  iso::cli::add_dashboard(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -141,7 +141,7 @@ Vec3 field_gradient(Field f, Vec3 p) {
   return eval<Dual>(f, x, y, z).d;
 }
 
-Grid sample_field(Field f, int n) {
+Grid field_geometry(Field f, int n) {
   if (n < 2) throw std::invalid_argument("sample_field: n must be at least 2");
   const FieldInfo& info = field_info(f);
   double longest = 0;
@@ -154,7 +154,12 @@ Grid sample_field(Field f, int n) {
     dims[a] = int(std::floor(ext / h + 1e-9)) + 1;
     origin[a] = 0.5 * (info.lo[a] + info.hi[a]) - 0.5 * (dims[a] - 1) * h;
   }
-  Grid g = make_grid(dims, {h, h, h}, origin);
+  return make_grid(dims, {h, h, h}, origin);
+}
+
+Grid sample_field(Field f, int n) {
+  Grid g = field_geometry(f, n);
+  const Index3 dims = g.dims;
   for (int k = 0; k < dims[2]; ++k)
     for (int j = 0; j < dims[1]; ++j)
       for (int i = 0; i < dims[0]; ++i)

@@ -231,10 +231,15 @@ Volume load_nrrd(const std::string& path) {
     } else if (key == "data file" || key == "datafile") {
       data_file = val;
     } else if (key == "byte skip" || key == "byteskip") {
-      byte_skip = std::stol(val);
+      std::istringstream bs(val);
+      if (!(bs >> byte_skip) || !bs.eof()) fail(path, "malformed NRRD byte skip '" + val + "'");
       if (byte_skip < 0) fail(path, "byte skip -1 is not supported");
+      if (std::uint64_t(byte_skip) > kMaxFileBytes) fail(path, "NRRD byte skip " + val + " is beyond any file we read");
     }
   }
+  for (int a = 0; a < 3; ++a)
+    if (!std::isfinite(spacing[a]) || !std::isfinite(origin[a]))
+      fail(path, "NRRD spacing and origin must be finite (axis " + std::to_string(a) + ")");
   if (!type) fail(path, "NRRD header has no type");
   if (!have_sizes) fail(path, "NRRD header has no sizes");
   std::string payload;
@@ -315,10 +320,15 @@ Volume load_nifti(const std::string& path) {
   for (int a = 0; a < 3; ++a) {
     spacing[a] = std::fabs(load_le<float>(p + 80 + 4 * a, swap));
     if (spacing[a] == 0) spacing[a] = 1;
+    if (!std::isfinite(spacing[a])) fail(path, "NIfTI pixdim[" + std::to_string(a + 1) + "] is not finite");
   }
   const float vox = load_le<float>(p + 108, swap);
-  if (!(vox >= 348) || vox != std::floor(vox)) fail(path, "NIfTI vox_offset " + std::to_string(vox) + " is invalid");
+  // Bounded before any conversion to an integer (fuzz_volume_reader found a
+  // vox_offset of 2e32, undefined to convert): no file we read is that long.
+  if (!(vox >= 348) || vox != std::floor(vox) || double(vox) > double(kMaxFileBytes))
+    fail(path, "NIfTI vox_offset " + std::to_string(vox) + " is invalid");
   const float slope = load_le<float>(p + 112, swap), inter = load_le<float>(p + 116, swap);
+  if (std::isfinite(slope) && slope != 0 && !std::isfinite(inter)) fail(path, "NIfTI scl_inter is not finite");
   if (!raw.empty()) {
     b = gunzip(path, raw, expected_bytes(path, dims, t, std::int64_t(vox)));
     p = reinterpret_cast<const unsigned char*>(b.data());
@@ -327,7 +337,13 @@ Volume load_nifti(const std::string& path) {
   v.dtype = t;
   v.grid = decode(path, b, std::size_t(vox), dims, t, swap, spacing);
   if (std::isfinite(slope) && slope != 0 && (slope != 1 || inter != 0)) {
-    for (float& x : v.grid.values) x = float(double(x) * slope + inter);
+    for (float& x : v.grid.values) {
+      const double y = double(x) * slope + inter;
+      if (std::isnan(x)) continue;
+      if (!(std::fabs(y) <= double(std::numeric_limits<float>::max())))
+        fail(path, "NIfTI scl_slope/scl_inter take a sample beyond float's range");
+      x = float(y);
+    }
     v.dtype = DType::F32;
   }
   return v;

@@ -8,6 +8,8 @@
 #include <cstring>
 #include <limits>
 
+#include <google/protobuf/stubs/logging.h>
+
 #include "isostream.pb.h"
 
 namespace iso::proto {
@@ -30,6 +32,11 @@ std::string_view fault_name(Fault f) {
 namespace {
 
 template <class M> void parse(M& m, std::string_view bytes, const char* what) {
+  // libprotobuf writes an ERROR line to stderr for every string field with
+  // invalid UTF-8 it parses (found by fuzzing): one per hostile message,
+  // past the daemon's rate-limited log. The failure is reported as a
+  // DecodeError instead, which callers count and log with a bound.
+  google::protobuf::LogSilencer quiet;
   if (bytes.size() > std::size_t(std::numeric_limits<int>::max()) || !m.ParseFromArray(bytes.data(), int(bytes.size())))
     throw DecodeError(Fault::Payload, std::string(what) + " does not parse");
 }
@@ -136,6 +143,7 @@ std::string encode_frame(const SensorFrame& f, SampleEncoding enc) {
   m.set_array_id(f.array_id);
   m.set_frame_seq(f.frame_seq);
   m.set_capture_unix_ns(f.capture_unix_ns);
+  m.set_in_order(f.in_order);
   auto* b = m.mutable_box();
   b->set_x0(std::uint64_t(f.box.lo[0])); b->set_y0(std::uint64_t(f.box.lo[1])); b->set_z0(std::uint64_t(f.box.lo[2]));
   b->set_nx(std::uint64_t(f.box.size[0])); b->set_ny(std::uint64_t(f.box.size[1])); b->set_nz(std::uint64_t(f.box.size[2]));
@@ -190,6 +198,7 @@ SensorFrame decode_frame(std::string_view bytes) {
   f.array_id = m.array_id();
   f.frame_seq = m.frame_seq();
   f.capture_unix_ns = m.capture_unix_ns();
+  f.in_order = m.in_order();
   if (m.has_dense()) {
     const auto& d = m.dense();
     if (d.values_f32le().size() != count * 4)
@@ -306,8 +315,11 @@ GridInfo decode_grid_info(std::string_view bytes) {
     g.dims[a] = int(m.dims(a));
     g.spacing[a] = m.spacing(a);
     g.origin[a] = m.origin(a);
+    if (!std::isfinite(g.spacing[a]) || !std::isfinite(g.origin[a]))
+      throw DecodeError(Fault::Range, "GridInfo spacing and origin must be finite");
   }
   g.isovalue = m.isovalue();
+  if (!std::isfinite(g.isovalue)) throw DecodeError(Fault::Range, "GridInfo isovalue must be finite");
   const auto e = from_wire(m.estimator());
   if (!e) throw DecodeError(Fault::Range, "GridInfo names an unknown estimator " + std::to_string(int(m.estimator())));
   g.estimator = *e;
@@ -369,7 +381,12 @@ Control decode_control(std::string_view bytes) {
   v1::Control m;
   parse(m, bytes, "Control");
   Control c;
-  if (m.has_isovalue()) c.isovalue = m.isovalue();
+  if (m.has_isovalue()) {
+    // Found by fuzz_wire_decoders: a NaN isovalue parsed as a valid Control
+    // (the daemon refused it later; the codec now says so itself).
+    if (!std::isfinite(m.isovalue())) throw DecodeError(Fault::Range, "Control isovalue must be finite");
+    c.isovalue = m.isovalue();
+  }
   if (m.estimator() != v1::ESTIMATOR_UNSPECIFIED) {
     c.estimator = from_wire(m.estimator());
     if (!c.estimator) throw DecodeError(Fault::Range, "unknown estimator " + std::to_string(int(m.estimator())));
@@ -400,6 +417,34 @@ RequestError decode_request_error(std::string_view bytes) {
   v1::RequestError m;
   parse(m, bytes, "RequestError");
   return {m.error(), int(std::min<std::uint32_t>(m.retry_after_ms(), 60000))};
+}
+
+std::string encode_ack(const Ack& a) {
+  v1::Ack m;
+  m.set_gateway_id(a.gateway_id);
+  m.set_array_id(a.array_id);
+  m.set_durable_frame_seq(a.durable_frame_seq);
+  m.set_frames_applied(a.frames_applied);
+  m.set_durable(a.durable);
+  m.set_gap(a.gap);
+  return m.SerializeAsString();
+}
+Ack decode_ack(std::string_view bytes) {
+  v1::Ack m;
+  parse(m, bytes, "Ack");
+  return {m.gateway_id(), m.array_id(), m.durable_frame_seq(), m.frames_applied(), m.durable(), m.gap()};
+}
+
+std::string encode_stream_query(const StreamQuery& q) {
+  v1::StreamQuery m;
+  m.set_gateway_id(q.gateway_id);
+  m.set_array_id(q.array_id);
+  return m.SerializeAsString();
+}
+StreamQuery decode_stream_query(std::string_view bytes) {
+  v1::StreamQuery m;
+  parse(m, bytes, "StreamQuery");
+  return {m.gateway_id(), m.array_id()};
 }
 
 }  // namespace iso::proto

@@ -10,6 +10,7 @@
 namespace iso::proto {
 
 std::string frame_topic(std::string_view gateway) { return std::string(kFramePrefix) + std::string(gateway); }
+std::string ack_topic(std::string_view gateway) { return std::string(kAckPrefix) + std::string(gateway); }
 
 std::string brick_topic(const Index3& brick) {
   std::uint64_t code = 0;
@@ -41,6 +42,14 @@ struct BoundedParts {
 };
 }  // namespace
 
+std::string user_id(const Received& m) {
+  // Any part the peer sent carries it; a ROUTER's first part (the routing
+  // id) is made by the socket itself and carries nothing.
+  for (const auto& p : m.parts)
+    if (const char* id = zmq_msg_gets(p.handle(), "User-Id")) return id;
+  return {};
+}
+
 std::optional<Received> receive(zmq::socket_t& s, bool dontwait) {
   Received r;
   const auto n = zmq::recv_multipart(s, BoundedParts{&r}, dontwait ? zmq::recv_flags::dontwait : zmq::recv_flags::none);
@@ -48,15 +57,17 @@ std::optional<Received> receive(zmq::socket_t& s, bool dontwait) {
   return r;
 }
 
-bool send(zmq::socket_t& s, std::string_view topic, std::string_view header, std::string_view payload, bool dontwait) {
+SendResult send(zmq::socket_t& s, std::string_view topic, std::string_view header, std::string_view payload,
+                bool dontwait) {
   const auto first = dontwait ? zmq::send_flags::sndmore | zmq::send_flags::dontwait : zmq::send_flags::sndmore;
-  if (!s.send(zmq::buffer(topic.data(), topic.size()), first)) return false;
-  s.send(zmq::buffer(header.data(), header.size()), zmq::send_flags::sndmore);
-  s.send(zmq::buffer(payload.data(), payload.size()), zmq::send_flags::none);
-  return true;
+  if (!s.send(zmq::buffer(topic.data(), topic.size()), first)) return SendResult::WouldBlock;
+  if (!s.send(zmq::buffer(header.data(), header.size()), zmq::send_flags::sndmore | zmq::send_flags::dontwait))
+    return SendResult::Dropped;
+  if (!s.send(zmq::buffer(payload.data(), payload.size()), zmq::send_flags::dontwait)) return SendResult::Dropped;
+  return SendResult::Sent;
 }
 
-bool send(zmq::socket_t& s, std::string_view topic, const Header& h, std::string_view payload, bool dontwait) {
+SendResult send(zmq::socket_t& s, std::string_view topic, const Header& h, std::string_view payload, bool dontwait) {
   return send(s, topic, encode_header(h), payload, dontwait);
 }
 

@@ -27,6 +27,7 @@ std::string_view reject_name(Reject r) {
     case Reject::Stale: return "stale";
     case Reject::Duplicate: return "duplicate";
     case Reject::SeqJump: return "seq_jump";
+    case Reject::Gap: return "gap";
     case Reject::Gateways: return "gateways";
   }
   return "?";

@@ -6,6 +6,7 @@ namespace iso::server {
 void FrameSequencer::expire(Clock::time_point now) {
   for (auto it = streams_.begin(); it != streams_.end();) {
     if (now - it->second.last_seen >= limits_.idle_expiry) {
+      if (expired_keys_.size() < limits_.max_streams) expired_keys_.push_back(it->first);
       it = streams_.erase(it);
       ++expired_;
     } else {
@@ -16,7 +17,7 @@ void FrameSequencer::expire(Clock::time_point now) {
 }
 
 FrameSequencer::Verdict FrameSequencer::admit(std::string_view gateway, std::uint32_t array, std::uint64_t seq,
-                                              Clock::time_point now) {
+                                              Clock::time_point now, bool in_order) {
   Verdict v;
   if (seq == 0) {
     v.reject = Reject::Seq;
@@ -27,12 +28,20 @@ FrameSequencer::Verdict FrameSequencer::admit(std::string_view gateway, std::uin
   const auto key = std::make_pair(std::string(gateway), array);
   auto it = streams_.find(key);
   if (it == streams_.end()) {
+    // An in-order stream the daemon has no record of starts at 1: a later
+    // first seq means the frames before it were applied by a daemon that
+    // died before committing them, and they are about to be resent. (A
+    // sender that knows it was forgotten re-opens with in_order = false.)
+    if (in_order && seq != 1) {
+      v.reject = Reject::Gap;
+      return v;
+    }
     if (streams_.size() >= limits_.max_streams && now - last_sweep_ >= std::chrono::seconds(1)) expire(now);
     if (streams_.size() >= limits_.max_streams) {
       v.reject = Reject::Gateways;
       return v;
     }
-    streams_.emplace(key, Stream{seq, now});
+    streams_.emplace(key, Stream{seq, 1, now});
     v.new_stream = true;
     return v;
   }
@@ -40,12 +49,29 @@ FrameSequencer::Verdict FrameSequencer::admit(std::string_view gateway, std::uin
   v.last = s.last_seq;
   if (seq == s.last_seq) v.reject = Reject::Duplicate;
   else if (seq < s.last_seq) v.reject = Reject::Stale;
+  else if (in_order && seq != s.last_seq + 1) v.reject = Reject::Gap;
   else if (seq - s.last_seq > limits_.max_seq_jump) v.reject = Reject::SeqJump;
   if (v.reject) return v;
   v.lost = seq - s.last_seq - 1;
   s.last_seq = seq;
+  ++s.applied;
   s.last_seen = now;
   return v;
+}
+
+FrameSequencer::Record FrameSequencer::record(std::string_view gateway, std::uint32_t array) const {
+  const auto it = streams_.find(std::make_pair(std::string(gateway), array));
+  return it == streams_.end() ? Record{} : Record{it->second.last_seq, it->second.applied};
+}
+
+void FrameSequencer::restore(const std::string& gateway, std::uint32_t array, Record r, Clock::time_point now) {
+  streams_[{gateway, array}] = Stream{r.last_seq, r.applied, now};
+}
+
+std::vector<std::pair<std::string, std::uint32_t>> FrameSequencer::take_expired() {
+  std::vector<std::pair<std::string, std::uint32_t>> out;
+  out.swap(expired_keys_);
+  return out;
 }
 
 }  // namespace iso::server

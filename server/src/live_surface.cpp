@@ -28,7 +28,45 @@ LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_
   if (missing_.policy == MissingPolicy::Hold) held_.assign(grid_.size(), false);
   bricks_.resize(std::size_t(nb_[0]) * nb_[1] * nb_[2]);
   dirty_.assign(bricks_.size(), 0);
+  nblocks_ = block_counts(grid_.dims, brick_);
+  block_changed_.assign(std::size_t(block_count()), 1);
+  changed_blocks_.resize(block_changed_.size());
+  for (std::size_t b = 0; b < changed_blocks_.size(); ++b) changed_blocks_[b] = int(b);
   reset_surface(iso_, options_);
+}
+
+Index3 block_counts(const Index3& dims, int edge) {
+  return {(dims[0] + edge - 1) / edge, (dims[1] + edge - 1) / edge, (dims[2] + edge - 1) / edge};
+}
+
+PointBox block_box(const Index3& dims, int edge, int block) {
+  const Index3 n = block_counts(dims, edge);
+  const Index3 c{block % n[0], (block / n[0]) % n[1], block / (n[0] * n[1])};
+  PointBox b;
+  for (int a = 0; a < 3; ++a) {
+    b.lo[a] = c[a] * edge;
+    b.size[a] = std::min(edge, dims[a] - b.lo[a]);
+  }
+  return b;
+}
+
+int LiveSurface::block_count() const { return nblocks_[0] * nblocks_[1] * nblocks_[2]; }
+
+std::vector<int> LiveSurface::take_changed_blocks() {
+  std::vector<int> out;
+  out.swap(changed_blocks_);
+  for (int b : out) block_changed_[std::size_t(b)] = 0;
+  return out;
+}
+
+void LiveSurface::restore_held(const std::vector<std::size_t>& points, std::int64_t now_ms) {
+  if (missing_.policy != MissingPolicy::Hold) return;
+  for (std::size_t p : points) {
+    if (!grid_.valid.get(p) || held_.get(p)) continue;
+    held_.set(p, true);
+    held_until_[p] = now_ms + missing_.hold_ms;
+    hold_queue_.emplace_back(now_ms + missing_.hold_ms, p);
+  }
 }
 
 Index3 LiveSurface::brick_coords(int b) const {
@@ -57,6 +95,11 @@ void LiveSurface::mark_point(int x, int y, int z) {
 
 void LiveSurface::note_changed(int x, int y, int z) {
   mark_point(x, y, z);
+  const int blk = ((z / brick_) * nblocks_[1] + y / brick_) * nblocks_[0] + x / brick_;
+  if (!block_changed_[std::size_t(blk)]) {
+    block_changed_[std::size_t(blk)] = 1;
+    changed_blocks_.push_back(blk);
+  }
   if (!fills()) return;
   // Grow the last pending box when the point is next to it (a frame's box
   // arrives row by row), else start one; a long list collapses to its hull.

@@ -18,6 +18,7 @@
 #include "isostream/server/daemon.hpp"
 #include "isostream/server/http.hpp"
 #include "isostream/server/logging.hpp"
+#include "isostream/server/sample_blocks.hpp"
 
 namespace {
 
@@ -31,17 +32,23 @@ struct ServeArgs {
   long long hold_ms = 5000;
   iso::NormalOptions opt;
   iso::server::DaemonConfig cfg;
-  std::string metrics = "0.0.0.0:9100";
+  std::string metrics = "127.0.0.1:9100";
+  iso::server::HttpLimits http;
   int brick = 16;
   std::string log_level = "info";
   long long gateway_idle_s = 600;
+  iso::server::StoreOptions store;
+  std::string sync = "full";
+  int sync_interval_ms = 1000;
 };
 
-iso::Grid initial_grid(const ServeArgs& a) {
+// The grid the flags describe. geometry_only: a stored state will supply
+// the samples, so a --field need not be sampled.
+iso::Grid initial_grid(const ServeArgs& a, bool geometry_only) {
   if (!a.source.field.empty() || !a.init.empty()) {
     iso::cli::SourceOptions s = a.source;
     s.path = a.init;
-    iso::Grid g = iso::cli::load_source(s);
+    iso::Grid g = iso::cli::load_source(s, geometry_only);
     if (a.origin.size() == 3) g.origin = {a.origin[0], a.origin[1], a.origin[2]};
     return g;
   }
@@ -63,26 +70,55 @@ int serve(const ServeArgs& a) {
   sigemptyset(&mask);
   sigaddset(&mask, SIGINT);
   sigaddset(&mask, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &mask, nullptr);
+  sigset_t hup;
+  sigemptyset(&hup);
+  sigaddset(&hup, SIGHUP);  // reload the allowlists (without CURVE: logged, nothing else)
+  sigset_t all = mask;
+  sigaddset(&all, SIGHUP);
+  pthread_sigmask(SIG_BLOCK, &all, nullptr);
   const int sfd = signalfd(-1, &mask, SFD_CLOEXEC);
-  if (sfd < 0) throw std::runtime_error("signalfd failed");
+  const int hup_fd = signalfd(-1, &hup, SFD_CLOEXEC | SFD_NONBLOCK);
+  if (sfd < 0 || hup_fd < 0) throw std::runtime_error("signalfd failed");
 
   auto log = iso::server::make_json_logger("isostreamd", a.log_level);
   iso::NormalOptions opt = a.opt;
   iso::cli::finish_estimator_options(opt, a.normals);
-  iso::Grid grid = initial_grid(a);
+  float iso = a.iso;
+  if (!std::isfinite(iso)) throw std::runtime_error("--iso must be finite");
+  iso::server::Durability durable;
+  std::vector<std::size_t> held;
+  if (!a.store.dir.empty()) {
+    iso::server::StoreOptions so = a.store;
+    so.sync = a.sync == "periodic" ? iso::server::SyncMode::Periodic : iso::server::SyncMode::Full;
+    durable.store = std::make_unique<iso::server::StateStore>(so);
+    durable.sync_interval_ms = a.sync_interval_ms;
+    durable.restored = durable.store->load();
+  }
+  iso::Grid grid = initial_grid(a, durable.restored.has_value());
+  if (durable.store) {
+    if (durable.restored) {
+      // The store's samples, isovalue and estimator (Control may have changed
+      // them) replace the flags'; dims, spacing, origin and brick must agree.
+      iso::server::restore_grid(*durable.restored, durable.store->data_file(), a.brick, grid, iso, opt.method, held);
+      log->info("state restored from {} iso={} normals={}", durable.store->data_file(), iso,
+                iso::estimator_name(opt.method));
+    } else {
+      log->info("state store {} is new", durable.store->data_file());
+    }
+  }
   log->info("grid dims={}x{}x{} iso={} normals={} missing={} brick={}", grid.dims[0], grid.dims[1], grid.dims[2],
-            a.iso, a.normals, a.missing.policy, a.brick);
-  if (!std::isfinite(a.iso)) throw std::runtime_error("--iso must be finite");
+            iso, iso::estimator_name(opt.method), a.missing.policy, a.brick);
   iso::server::MissingOptions missing;
   missing.policy = a.missing.parsed();
   missing.estimate_radius = a.missing.radius;
   missing.hold_ms = a.hold_ms;
-  iso::server::LiveSurface surface(std::move(grid), a.iso, opt, a.brick, missing);
+  iso::server::LiveSurface surface(std::move(grid), iso, opt, a.brick, missing);
+  surface.restore_held(held, std::chrono::duration_cast<std::chrono::milliseconds>(
+                                 std::chrono::steady_clock::now().time_since_epoch()).count());
   iso::server::Metrics metrics;
   std::unique_ptr<iso::server::HttpEndpoint> http;
   if (!a.metrics.empty()) {
-    http = std::make_unique<iso::server::HttpEndpoint>(metrics, a.metrics);
+    http = std::make_unique<iso::server::HttpEndpoint>(metrics, a.metrics, a.http);
     log->info("metrics on http://{}/metrics", a.metrics);
   }
   int rc;
@@ -90,10 +126,11 @@ int serve(const ServeArgs& a) {
     zmq::context_t ctx(1);
     iso::server::DaemonConfig cfg = a.cfg;
     cfg.sequencer.idle_expiry = std::chrono::seconds(a.gateway_idle_s);
-    iso::server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics);
-    rc = daemon.run(sfd);
+    iso::server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics, std::move(durable));
+    rc = daemon.run(sfd, hup_fd);
   }
   close(sfd);
+  close(hup_fd);
   return rc;
 }
 
@@ -121,11 +158,16 @@ int main(int argc, char** argv) {
   iso::cli::add_missing_options(app, a.missing, true);
   app.add_option("--hold-ms", a.hold_ms, "--missing hold: how long a dropped-out sample keeps its last value")
       ->capture_default_str()->check(CLI::Range(0LL, 86400000LL));
-  iso::cli::env_from_option_names(app, "ISOSTREAM_");
   app.add_option("--frames", a.cfg.frames_endpoint, "PULL endpoint for gateways' frames")->capture_default_str();
   app.add_option("--publish", a.cfg.publish_endpoint, "PUB endpoint for brick deltas")->capture_default_str();
   app.add_option("--snapshot", a.cfg.snapshot_endpoint, "ROUTER endpoint for snapshots and control")->capture_default_str();
-  app.add_option("--metrics", a.metrics, "HOST:PORT for /metrics, /healthz, /readyz (empty = off)")->capture_default_str();
+  app.add_option("--metrics", a.metrics, "HOST:PORT for /metrics, /healthz, /readyz (empty = off; 0.0.0.0:9100 to serve other machines)")->capture_default_str();
+  app.add_option("--curve-secret", a.cfg.security.curve_secret, "the daemon's secret certificate (isostream keygen): CURVE on all three sockets, peers admitted by the --allow-* folders (empty = off)");
+  app.add_option("--allow-gateways", a.cfg.security.allow_gateways, "folder of public certificates (NAME.key) that may push frames, each as gateway_id NAME; SIGHUP rereads");
+  app.add_option("--allow-subscribers", a.cfg.security.allow_subscribers, "folder of public certificates that may subscribe and take snapshots; SIGHUP rereads");
+  app.add_option("--allow-operators", a.cfg.security.allow_operators, "folder of public certificates that may also send Control; SIGHUP rereads");
+  app.add_option("--http-max-connections", a.http.max_connections, "open HTTP connections at once; when full the oldest idle one is closed")->capture_default_str()->check(CLI::Range(1, 65536));
+  app.add_option("--http-timeout-ms", a.http.request_ms, "an HTTP request must arrive whole (and an idle keep-alive connection is closed) within this")->capture_default_str()->check(CLI::Range(10, 600000));
   app.add_option("--brick", a.brick, "cells per brick edge")->capture_default_str()->check(CLI::Range(1, 1024));
   app.add_option("--tick-ms", a.cfg.tick_ms, "publish pacing: floods are coalesced to one publish per tick (bursts of 2)")->capture_default_str()->check(CLI::Range(0, 60000));
   app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256));
@@ -135,12 +177,23 @@ int main(int argc, char** argv) {
   app.add_option("--max-snapshots", a.cfg.max_snapshots, "snapshots streamed at once; more are answered busy")->capture_default_str()->check(CLI::Range(1, 4096));
   app.add_option("--snapshot-chunk", a.cfg.snapshot_chunk, "snapshot messages sent per client per loop pass")->capture_default_str()->check(CLI::Range(1, 100000));
   app.add_option("--snapshot-stall-ms", a.cfg.snapshot_stall_ms, "drop a snapshot whose client takes nothing for this long")->capture_default_str()->check(CLI::Range(100, 600000));
+  app.add_option("--snapshot-penalty-ms", a.cfg.snapshot_penalty_ms, "a client whose snapshot stalled is answered busy for this long")->capture_default_str()->check(CLI::Range(0, 3600000));
   app.add_option("--router-hwm", a.cfg.router_hwm, "ROUTER send queue per client, messages")->capture_default_str()->check(CLI::Range(16, 1000000));
   app.add_option("--max-gateways", a.cfg.sequencer.max_streams, "most (gateway, array) streams tracked at once")->capture_default_str()->check(CLI::Range(1, 1000000));
   app.add_option("--max-seq-jump", a.cfg.sequencer.max_seq_jump, "largest accepted frame_seq step (a larger one is rejected, reason seq_jump)")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--gateway-idle-s", a.gateway_idle_s, "forget a stream idle this long (its next frame starts it anew)")->capture_default_str();
+  app.add_option("--state-dir", a.store.dir, "keep the grid, gateways' frame_seq and settings here (LMDB); restart continues the same epoch and seq (empty = in memory only)");
+  app.add_option("--sync", a.sync, "full: fsync every commit (loses nothing); periodic: every --sync-interval-ms (a power loss or OS crash loses up to that much; a process crash nothing)")
+      ->capture_default_str()->check(CLI::IsMember({"full", "periodic"}));
+  app.add_option("--sync-interval-ms", a.sync_interval_ms, "--sync periodic: how often")->capture_default_str()->check(CLI::Range(10, 60000));
+  app.add_option("--restore-grace-ms", a.cfg.restore_grace_ms, "after a restart from --state-dir, wait this long before taking frames (subscribers reconnect meanwhile and need no resync)")->capture_default_str()->check(CLI::Range(0, 60000));
+  app.add_flag("--state-reset", a.store.reset, "discard what --state-dir holds and start fresh");
+  app.add_option("--state-max-bytes", a.store.max_bytes, "the largest the store may grow (its map size); beyond it commits fail like a full disk")
+      ->capture_default_str()->check(CLI::Range(std::uint64_t(1) << 20, std::uint64_t(1) << 44));
   app.add_option("--log-level", a.log_level, "trace, debug, info, warn, error")->capture_default_str()
           ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
+
+  iso::cli::env_from_option_names(app, "ISOSTREAM_");
 
   std::string probe_url = "http://127.0.0.1:9100/healthz";
   int probe_timeout = 2000;

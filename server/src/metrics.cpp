@@ -43,6 +43,13 @@ std::string Metrics::render() const {
   for (std::size_t i = 0; i < kAllRejects.size(); ++i)
     o << "isostream_frames_rejected_total{reason=\"" << reject_name(kAllRejects[i]) << "\"} "
       << frames_rejected[i].load() << "\n";
+  o << "# HELP isostream_auth_failures_total Peers or messages refused by CURVE/ZAP policy, by socket and reason.\n"
+       "# TYPE isostream_auth_failures_total counter\n";
+  for (int s = 0; s < kAuthSockets; ++s)
+    for (int r = 0; r < kAuthFailures; ++r)
+      o << "isostream_auth_failures_total{socket=\"" << auth_socket_name(AuthSocket(s)) << "\",reason=\""
+        << auth_failure_name(AuthFailure(r)) << "\"} " << auth_failures[std::size_t(s)][std::size_t(r)].load() << "\n";
+  counter("key_reloads_total", "Allowlist reloads (SIGHUP) that took effect.", key_reloads);
   counter("frame_bytes_total", "Bytes of accepted frames.", frame_bytes);
   counter("samples_received_total", "Samples in accepted frames.", samples_received);
   counter("samples_changed_total", "Samples whose value or validity changed.", samples_changed);
@@ -60,6 +67,7 @@ std::string Metrics::render() const {
   counter("controls_applied_total", "Isovalue/estimator changes applied.", controls_applied);
   counter("heartbeats_total", "Heartbeats published.", heartbeats);
   gauge("gateway_streams", "(gateway, array) streams the sequencer tracks.", gateway_streams);
+  gauge("epoch", "The current epoch (ns since 1970 at its start; kept across restarts with --state-dir).", epoch);
   gauge("publish_seq", "Last seq published in the current epoch.", publish_seq);
   gauge("bricks", "Non-empty bricks held.", bricks);
   gauge("vertices", "Vertices over all bricks (shared ones counted per brick).", vertices);
@@ -68,6 +76,16 @@ std::string Metrics::render() const {
   gauge("held_samples", "Samples that dropped out and keep their last measured value (--missing hold).", held_samples);
   gauge("estimated_samples", "Missing samples given a value from their neighbours.", estimated_samples);
   counter("holds_expired_total", "Held samples whose --hold-ms ran out.", holds_expired);
+  counter("acks_published_total", "Acks published to gateways (one per stream per tick with news).", acks_published);
+  counter("store_commits_total", "State store commits (one per publish tick with changes).", store_commits);
+  counter("store_failures_total", "State store commits or syncs that failed (disk full, I/O error, map full).", store_failures);
+  gauge("store_bytes", "Size of the state store's data file.", store_bytes);
+  o << "# HELP isostream_store_ok 0 while the state store fails: nothing is acknowledged or published.\n"
+       "# TYPE isostream_store_ok gauge\nisostream_store_ok " << (store_ok.load() ? 1 : 0) << "\n";
+  o << store_commit_seconds.render("isostream_store_commit_seconds", "Time of one state store commit.");
+  gauge("http_connections", "Open connections to this HTTP endpoint.", http_connections);
+  counter("http_connections_evicted_total",
+          "HTTP connections closed to admit a new one (--http-max-connections reached).", http_connections_evicted);
   o << remesh_seconds.render("isostream_remesh_seconds", "Time to re-extract the dirty bricks of one publish.");
   o << frame_to_publish_seconds.render("isostream_frame_to_publish_seconds",
                                         "From a frame's send time to the publish that includes it.");

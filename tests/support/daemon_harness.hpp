@@ -2,6 +2,7 @@
 // test process, over ipc:// endpoints unique to the test, and gives the test
 // a gateway PUSH socket and helpers to build frames.
 #pragma once
+#include <optional>
 #include <sys/eventfd.h>
 #include <unistd.h>
 
@@ -21,6 +22,15 @@ namespace iso::test {
 inline std::string unique_ipc(const std::string& what) {
   static std::atomic<int> counter{0};
   return "ipc:///tmp/isostream-test-" + std::to_string(::getpid()) + "-" + std::to_string(counter++) + "-" + what;
+}
+
+// The next message on a SUB, waiting up to `quiet` for it (what was published
+// may still be in flight between the sockets); empty once nothing more comes.
+inline std::optional<proto::Received> next_message(zmq::socket_t& sub,
+                                                  std::chrono::milliseconds quiet = std::chrono::milliseconds(300)) {
+  zmq::pollitem_t item{sub.handle(), 0, ZMQ_POLLIN, 0};
+  if (zmq::poll(&item, 1, quiet) <= 0) return std::nullopt;
+  return proto::receive(sub, true);
 }
 
 class DaemonHarness {
@@ -50,16 +60,12 @@ class DaemonHarness {
     (void)!write(stop_fd, &one, sizeof one);
     thread.join();
   }
-  // Waits until `accepted + rejected` frames have been handled and published.
+  // Waits until `accepted + rejected` frames have been handled and everything
+  // they caused is published (Metrics::frames_settled).
   bool wait_handled(std::uint64_t frames, std::chrono::milliseconds timeout = std::chrono::seconds(20)) {
     const auto until = std::chrono::steady_clock::now() + timeout;
     while (std::chrono::steady_clock::now() < until) {
-      std::uint64_t n = metrics.frames_accepted;
-      for (auto& r : metrics.frames_rejected) n += r;
-      if (n >= frames && metrics.dirty_bricks == 0) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(30));  // let the publish finish
-        return true;
-      }
+      if (metrics.frames_settled >= frames) return true;
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
     }
     return false;
@@ -75,6 +81,16 @@ class DaemonHarness {
   int stop_fd = -1;
   int rc = -1;
 };
+
+// A frame of a grid's first 8x8x8 corner whose samples move with seq (for
+// a GatewayLink, which sets the gateway id itself).
+inline proto::SensorFrame corner_frame(std::uint64_t seq) {
+  proto::SensorFrame f;
+  f.frame_seq = seq;
+  f.box = {{0, 0, 0}, {8, 8, 8}};
+  for (int i = 0; i < 512; ++i) f.samples.push_back(float((i % 17) - 8) + 0.05f * float(seq % 40));
+  return f;
+}
 
 // A dense SensorFrame for `box` with values from `values` (NaN = dropout).
 inline std::string dense_frame(const std::string& gateway, std::uint64_t seq, const PointBox& box,

@@ -1,7 +1,10 @@
 // process.hpp: start the project's real programs as child processes for the
 // end-to-end tests, with stdout/stderr captured to files.
 #pragma once
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -72,6 +75,19 @@ struct Process {
     return s.str();
   }
 };
+
+// A loopback TCP port free a moment ago (for a child's --metrics).
+inline int free_tcp_port() {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
+  socklen_t len = sizeof a;
+  getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+  close(fd);
+  return ntohs(a.sin_port);
+}
 
 inline std::string bin(const std::string& rel) { return std::string(ISOSTREAM_BINARY_DIR) + "/" + rel; }
 

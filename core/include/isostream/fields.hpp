@@ -32,6 +32,9 @@ Vec3 field_gradient(Field f, Vec3 p);  // exact (dual numbers)
 // Samples `f` on its domain with `n` samples along the longest axis and the
 // same spacing on every axis, centred on the domain; values stored as float.
 Grid sample_field(Field f, int n);
+// The same grid's dims, spacing and origin, values left 0 (for a caller that
+// fills the values itself, e.g. from a stored state).
+Grid field_geometry(Field f, int n);
 
 // Quantises a grid to 0..255 like an 8-bit sensor (spec §8.6). Returns the
 // isovalue that `iso` maps to, rounded to an integer.

@@ -40,12 +40,14 @@ inline void add_source_options(CLI::App& app, SourceOptions& s, bool positional_
 
 // Loads the grid the options name; throws std::runtime_error with a message
 // suitable for the user.
-inline Grid load_source(const SourceOptions& s) {
+// geometry_only: a --field's dims, spacing and origin without sampling it
+// (its values are about to be replaced anyway).
+inline Grid load_source(const SourceOptions& s, bool geometry_only = false) {
   if (!s.field.empty() && !s.path.empty()) throw std::runtime_error("give either an input file or --field, not both");
   if (!s.field.empty()) {
     const auto f = parse_field(s.field);
     if (!f) throw std::runtime_error("unknown field '" + s.field + "' (known: " + field_names() + ")");
-    return sample_field(*f, s.n);
+    return geometry_only ? field_geometry(*f, s.n) : sample_field(*f, s.n);
   }
   if (s.path.empty()) throw std::runtime_error("no input: give a volume file or --field NAME");
   RawOptions raw;

@@ -11,9 +11,12 @@
 #include <cstdint>
 #include <deque>
 #include <optional>
+#include <map>
 #include <string>
+#include <vector>
 
 #include "isostream/client/mesh_store.hpp"
+#include "isostream/proto/curve.hpp"
 #include "isostream/proto/messages.hpp"
 #include "isostream/proto/transport.hpp"
 
@@ -26,6 +29,18 @@ struct CloneOptions {
   int rcvhwm = 100000;
   // One poll() resyncs at most this often; the rest waits for the next poll.
   int max_resyncs_per_poll = 1;
+  // Keep the keys of the bricks changed since take_changes() (a live view
+  // forwards just those); off, nothing is kept.
+  bool track_changes = false;
+  proto::CurveClient curve;  // off unless set: then the SUB and every request use it
+};
+
+// What changed since the last take_changes(): `reset` = a snapshot replaced
+// the whole store (send everything); else the bricks updated by deltas, each
+// with the daemon's send time of its latest delta.
+struct CloneChanges {
+  bool reset = false;
+  std::vector<std::pair<BrickKey, std::uint64_t>> bricks;  // key, sent_unix_ns
 };
 
 struct CloneStats {
@@ -67,6 +82,7 @@ class CloneClient {
   std::uint64_t epoch() const { return epoch_; }
   std::uint64_t seq() const { return seq_; }
   const proto::GridInfo& grid_info() const { return info_; }
+  CloneChanges take_changes();
   // Times of the resyncs (not the first snapshot), for "falling behind" checks.
   const std::deque<std::chrono::steady_clock::time_point>& resync_times() const { return resync_times_; }
 
@@ -82,12 +98,15 @@ class CloneClient {
   bool need_sync_ = false;                 // a resync was due when the last poll hit its limit
   std::deque<std::uint64_t> old_epochs_;  // messages still queued from these are ignored
   std::deque<std::chrono::steady_clock::time_point> resync_times_;
+  bool reset_ = false;                            // track_changes: a snapshot since take_changes()
+  std::map<BrickKey, std::uint64_t> changed_;     // track_changes: bounded by the store's bricks
 };
 
 // Sends a Control request (new isovalue and/or estimator) and waits for the
 // reply. Returns the reply; throws SnapshotTimeout on no answer and
 // RequestRefused when the daemon could not read the request.
 proto::ControlReply send_control(zmq::context_t& ctx, const std::string& snapshot_endpoint,
-                                 const proto::Control& control, std::chrono::milliseconds timeout);
+                                 const proto::Control& control, std::chrono::milliseconds timeout,
+                                 const proto::CurveClient& curve = {});
 
 }  // namespace iso::client

@@ -47,12 +47,16 @@ struct FrameBuilder {
   std::string gateway_id = "gateway-1";
   std::uint32_t array_id = 0;
   int box = 16;                // box edge in samples
+  // This gateway owns part `part` (1-based) of `parts` contiguous runs of
+  // the tiles (z-major, so slabs along z): real gateways own disjoint parts
+  // of the array, and two simulated ones must not write each other's.
+  int part = 1, parts = 1;
 };
 
 // Boxes of `box` samples tiling the grid, in x-fastest order.
 std::vector<std::pair<Index3, Index3>> tile_boxes(const Index3& dims, int box);
 
-// Builds frame number `frame_index` (0-based): box frame_index % tiles at
+// Builds frame number `frame_index` (0-based): the part's tile frame_index % (its tiles) at
 // time t; its samples are what the sensors said (NaN = dropout), x fastest.
 proto::SensorFrame build_frame(const SampleSource& src, const FaultModel& faults, const FrameBuilder& fb,
                      std::uint64_t frame_index, double t, std::uint64_t frame_seq);

@@ -14,6 +14,11 @@ struct BrickKey {
   auto operator<=>(const BrickKey&) const = default;
 };
 
+struct StoredBrick {
+  std::uint64_t version = 0;
+  Mesh mesh;
+};
+
 class MeshStore {
  public:
   // Applies one decoded brick; a version not newer than the held one is
@@ -25,13 +30,12 @@ class MeshStore {
   std::size_t triangles() const;
   // The whole surface, vertices shared between bricks merged by key.
   Mesh merged() const;
+  // One brick (null when it holds no mesh), and all of them in key order.
+  const StoredBrick* find(const BrickKey& key) const;
+  const std::map<BrickKey, StoredBrick>& all() const { return bricks_; }
 
  private:
-  struct Entry {
-    std::uint64_t version = 0;
-    Mesh mesh;
-  };
-  std::map<BrickKey, Entry> bricks_;
+  std::map<BrickKey, StoredBrick> bricks_;
 };
 
 }  // namespace iso::client

@@ -62,5 +62,9 @@ std::string encode_control_reply(const ControlReply& r);
 ControlReply decode_control_reply(std::string_view bytes);
 std::string encode_request_error(const RequestError& e);
 RequestError decode_request_error(std::string_view bytes);
+std::string encode_ack(const Ack& a);
+Ack decode_ack(std::string_view bytes);
+std::string encode_stream_query(const StreamQuery& q);
+StreamQuery decode_stream_query(std::string_view bytes);
 
 }  // namespace iso::proto

@@ -30,6 +30,8 @@ enum class Kind : std::uint32_t {
   Control = 7,          // client DEALER -> daemon ROUTER
   ControlReply = 8,
   RequestError = 9,     // the daemon's answer to a request it could not read
+  Ack = 10,             // daemon -> gateways (PUB A/<gateway_id>), and StreamQuery's answer
+  StreamQuery = 11,     // gateway DEALER -> daemon ROUTER
 };
 
 struct Header {
@@ -46,6 +48,7 @@ struct SensorFrame {
   std::uint32_t array_id = 0;
   std::uint64_t frame_seq = 0;
   std::uint64_t capture_unix_ns = 0;
+  bool in_order = false;  // resent until acknowledged: frame_seq must be last + 1
   PointBox box;
   std::vector<float> samples;
 };
@@ -102,6 +105,20 @@ struct ControlReply {
 struct RequestError {
   std::string error;
   int retry_after_ms = 0;  // > 0: busy, not malformed; try again after this
+};
+
+struct Ack {
+  std::string gateway_id;
+  std::uint32_t array_id = 0;
+  std::uint64_t durable_frame_seq = 0;
+  std::uint64_t frames_applied = 0;
+  bool durable = false;
+  bool gap = false;
+};
+
+struct StreamQuery {
+  std::string gateway_id;
+  std::uint32_t array_id = 0;
 };
 
 }  // namespace iso::proto

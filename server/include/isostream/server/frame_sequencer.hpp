@@ -6,6 +6,12 @@
 // forged frame lock a stream out). It tracks at most max_streams streams;
 // a stream idle for idle_expiry is forgotten (its next frame starts it anew),
 // so throwaway ids cannot fill the table for good.
+//
+// An in-order frame (SensorFrame::in_order: its sender resends what is not
+// acknowledged) must be exactly the stream's last + 1; a later one is a
+// gap (rejected, to be resent in order), so each frame is applied once. The
+// table (last seq and frames applied per stream) is what the state store
+// keeps and restores.
 #pragma once
 #include <chrono>
 #include <cstdint>
@@ -13,6 +19,8 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 #include "isostream/server/reject.hpp"
 
@@ -35,7 +43,19 @@ class FrameSequencer {
     bool new_stream = false;
     std::uint64_t last = 0;         // the stream's last accepted seq before this frame
   };
-  Verdict admit(std::string_view gateway, std::uint32_t array, std::uint64_t seq, Clock::time_point now);
+  Verdict admit(std::string_view gateway, std::uint32_t array, std::uint64_t seq, Clock::time_point now,
+               bool in_order = false);
+
+  struct Record {
+    std::uint64_t last_seq = 0;
+    std::uint64_t applied = 0;
+  };
+  // The stream's standing; {0, 0} for one not tracked.
+  Record record(std::string_view gateway, std::uint32_t array) const;
+  // A stored stream, as if its frames had just been applied.
+  void restore(const std::string& gateway, std::uint32_t array, Record r, Clock::time_point now);
+  // Streams forgotten by idle expiry since the last call.
+  std::vector<std::pair<std::string, std::uint32_t>> take_expired();
 
   std::size_t streams() const { return streams_.size(); }
   std::size_t expired() const { return expired_; }
@@ -44,6 +64,7 @@ class FrameSequencer {
  private:
   struct Stream {
     std::uint64_t last_seq = 0;
+    std::uint64_t applied = 0;
     Clock::time_point last_seen{};
   };
   void expire(Clock::time_point now);
@@ -51,6 +72,7 @@ class FrameSequencer {
   std::map<std::pair<std::string, std::uint32_t>, Stream, std::less<>> streams_;
   Clock::time_point last_sweep_{};
   std::size_t expired_ = 0;
+  std::vector<std::pair<std::string, std::uint32_t>> expired_keys_;
 };
 
 }  // namespace iso::server

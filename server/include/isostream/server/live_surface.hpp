@@ -48,6 +48,15 @@ struct BrickChange {
   Mesh mesh;
 };
 
+// What a data sample is. Estimated samples are not data: they live in the
+// surface grid only.
+enum class SampleState : std::uint8_t { Missing = 0, Measured = 1, Held = 2 };
+
+// The data grid in blocks of `edge` samples per axis (the state store's unit
+// of writing): how many, and the samples of block b (clipped at the far faces).
+Index3 block_counts(const Index3& dims, int edge);
+PointBox block_box(const Index3& dims, int edge, int block);
+
 struct MissingOptions {
   MissingPolicy policy = MissingPolicy::Hole;
   int estimate_radius = kDefaultEstimateRadius;
@@ -104,6 +113,26 @@ class LiveSurface {
   };
   const RemeshStats& last_remesh() const { return last_remesh_; }
   std::size_t held_samples() const { return held_until_.size(); }
+  SampleState sample_state(std::size_t p) const {
+    return !grid_.valid.get(p) ? SampleState::Missing
+           : (missing_.policy == MissingPolicy::Hold && held_.get(p)) ? SampleState::Held
+                                                                       : SampleState::Measured;
+  }
+
+  // For the state store: blocks of brick_size^3 samples whose data changed
+  // since the last call (all of them after construction), in no order.
+  std::vector<int> take_changed_blocks();
+  bool has_changed_blocks() const { return !changed_blocks_.empty(); }
+  int block_count() const;
+  PointBox block_box(int block) const { return server::block_box(grid_.dims, brick_, block); }
+  // Restoring a stored state: samples that were held (valid in the grid
+  // passed to the constructor) are held again, until now_ms + hold_ms (the
+  // hold restarts; ignored unless MissingPolicy::Hold); brick versions
+  // continue from what was published.
+  void restore_held(const std::vector<std::size_t>& points, std::int64_t now_ms);
+  void set_brick_version(int brick, std::uint64_t version) { bricks_[std::size_t(brick)].version = version; }
+  std::uint64_t brick_version(int brick) const { return bricks_[std::size_t(brick)].version; }
+  std::size_t brick_total() const { return bricks_.size(); }
   std::size_t estimated_samples() const { return estimated_count_; }
 
  private:
@@ -148,6 +177,9 @@ class LiveSurface {
   std::vector<Brick> bricks_;
   std::vector<std::uint8_t> dirty_;
   std::vector<int> dirty_list_;
+  Index3 nblocks_{0, 0, 0};
+  std::vector<std::uint8_t> block_changed_;
+  std::vector<int> changed_blocks_;
   std::size_t nonempty_ = 0, vertices_ = 0, triangles_ = 0;
 };
 

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <string>
 
+#include "isostream/server/key_ring.hpp"
 #include "isostream/server/reject.hpp"
 
 namespace iso::server {
@@ -50,9 +51,25 @@ struct Metrics {
   std::atomic<std::uint64_t> held_samples{0};
   std::atomic<std::uint64_t> estimated_samples{0};
   std::atomic<std::uint64_t> holds_expired{0};
+  std::atomic<std::uint64_t> acks_published{0};
+  std::atomic<std::uint64_t> store_commits{0};
+  std::atomic<std::uint64_t> store_failures{0};
+  std::atomic<std::uint64_t> store_bytes{0};
+  std::atomic<bool> store_ok{true};
+  Histogram store_commit_seconds;
+  // Refused peers by socket and reason (key_ring.hpp); written by the ZAP
+  // handler's thread and the event loop.
+  std::array<std::array<std::atomic<std::uint64_t>, kAuthFailures>, kAuthSockets> auth_failures{};
+  std::atomic<std::uint64_t> key_reloads{0};
+  std::atomic<std::uint64_t> http_connections{0};          // written by the HTTP thread
+  std::atomic<std::uint64_t> http_connections_evicted{0};
   Histogram remesh_seconds;
   Histogram frame_to_publish_seconds;  // sender's send time to our publish
   std::atomic<std::int64_t> loop_heartbeat_ns{0};  // steady clock of the last loop pass
+  // Frames handled (accepted or rejected) as of the last loop pass that left
+  // nothing to remesh, commit, publish or acknowledge: every effect of the
+  // first frames_settled frames is on the wire. Not rendered; tests wait on it.
+  std::atomic<std::uint64_t> frames_settled{0};
   std::atomic<bool> ready{false};
 
   std::string render() const;

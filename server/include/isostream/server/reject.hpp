@@ -26,12 +26,13 @@ enum class Reject {
   Stale,      // frame_seq below the last accepted one
   Duplicate,  // frame_seq equal to the last accepted one
   SeqJump,    // frame_seq more than --max-seq-jump past the last accepted one
+  Gap,        // an in-order frame that is not the last accepted one + 1 (resend expected)
   Gateways,   // too many (gateway, array) streams active at once
 };
-inline constexpr std::array<Reject, 16> kAllRejects = {
-    Reject::Frames,   Reject::Oversize, Reject::Header, Reject::Schema, Reject::Kind,      Reject::Payload,
-    Reject::Box,      Reject::Count,    Reject::Index,  Reject::Topic,  Reject::Identity,  Reject::Seq,
-    Reject::Stale,    Reject::Duplicate, Reject::SeqJump, Reject::Gateways};
+inline constexpr std::array<Reject, 17> kAllRejects = {
+    Reject::Frames, Reject::Oversize, Reject::Header,    Reject::Schema,  Reject::Kind, Reject::Payload,
+    Reject::Box,    Reject::Count,    Reject::Index,     Reject::Topic,   Reject::Identity, Reject::Seq,
+    Reject::Stale,  Reject::Duplicate, Reject::SeqJump,  Reject::Gap,     Reject::Gateways};
 std::string_view reject_name(Reject r);
 
 }  // namespace iso::server

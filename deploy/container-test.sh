@@ -1,0 +1,234 @@
+#!/usr/bin/env bash
+# Builds deploy/Dockerfile and runs deploy/docker-compose.yml for real, with
+# Debian's podman standing in for Docker (docker-compose 1.29 talks to
+# podman's API socket), and checks what a user of the stack depends on:
+# every service up, the daemon healthy, frames accepted growing, the
+# watcher's files written into a fresh named volume, a SIGKILLed daemon
+# restarted by the restart policy with its state intact (same epoch, streams
+# restored), and `down` within the grace period with exit code 0 for every
+# service. Nothing is pulled: the base image is made here with mmdebstrap
+# from Debian's mirror, and docker.io is blocked so an accidental pull fails
+# at once. Bounded in time; removes only what it made.
+#   deploy/container-test.sh            (as root; CI runs it from .ci/run)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+project=isostream-ci
+work=$(mktemp -d /tmp/isostream-container-test.XXXXXX)
+sock="$work/podman.sock"
+t0=$(date +%s)
+step() { echo "container-test: [$(( $(date +%s) - t0 )) s] $*"; }
+fail() { echo "container-test: FAILED: $*" >&2; exit 1; }
+
+# --- podman and its configuration, kept in $work (nothing system-wide) ---
+step "installing podman, runc, mmdebstrap"
+pkgs=(podman runc catatonit netavark aardvark-dns iptables mmdebstrap docker-compose curl)
+missing=()
+for p in "${pkgs[@]}"; do dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p"); done
+if [ "${#missing[@]}" -gt 0 ]; then
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends "${missing[@]}" > /dev/null
+fi
+# Facts about this machine kind: hybrid cgroups (crun refuses them: runc),
+# no systemd (cgroupfs, file events; healthchecks are run by hand below),
+# RLIMIT_NOFILE capped at 20000 for root. netavark + aardvark-dns: compose's
+# network, with the services reachable by name.
+cat > "$work/containers.conf" <<'EOF'
+[containers]
+default_ulimits = ["nofile=20000:20000", "nproc=32768:32768"]
+[network]
+network_backend = "netavark"
+[engine]
+runtime = "runc"
+cgroup_manager = "cgroupfs"
+events_logger = "file"
+EOF
+cat > "$work/registries.conf" <<'EOF'
+unqualified-search-registries = []
+[[registry]]
+location = "docker.io"
+blocked = true
+EOF
+export CONTAINERS_CONF="$work/containers.conf" CONTAINERS_REGISTRIES_CONF="$work/registries.conf"
+export DOCKER_HOST="unix://$sock" COMPOSE_PROJECT_NAME=$project
+compose=(docker-compose -f "$root/deploy/docker-compose.yml")
+
+service_pid=
+cleanup() {
+  set +e
+  if [ -n "$service_pid" ]; then
+    timeout 120 "${compose[@]}" down -v --timeout 20 > /dev/null 2>&1
+    kill "$service_pid" 2> /dev/null
+    wait "$service_pid" 2> /dev/null
+  fi
+  podman ps -a --filter "label=com.docker.compose.project=$project" -q | xargs -r podman rm -f > /dev/null 2>&1
+  podman volume ls -q --filter "label=com.docker.compose.project=$project" | xargs -r podman volume rm -f > /dev/null 2>&1
+  rm -rf "$work"
+  return 0
+}
+trap cleanup EXIT
+
+# --- a local debian:bookworm-slim stand-in ---
+base=docker.io/library/debian:bookworm-slim
+if ! podman image exists "$base"; then
+  step "making $base with mmdebstrap --variant=minbase"
+  mirror=$(sed -n 's/^URIs: *//p' /etc/apt/sources.list.d/debian.sources 2> /dev/null | head -n 1)
+  mirror=${mirror:-http://deb.debian.org/debian}
+  # Like Docker's slim images: no docs, man pages or apt lists. ($1 is
+  # mmdebstrap's, expanded by the hook, not here.)
+  # shellcheck disable=SC2016
+  timeout 900 mmdebstrap --quiet --variant=minbase \
+    --dpkgopt='path-exclude=/usr/share/man/*' --dpkgopt='path-exclude=/usr/share/doc/*' \
+    --dpkgopt='path-include=/usr/share/doc/*/copyright' --dpkgopt='path-exclude=/usr/share/locale/*' \
+    --customize-hook='rm -rf "$1"/var/lib/apt/lists/* "$1"/var/cache/apt/*.bin' \
+    bookworm "$work/base.tar" "deb $mirror bookworm main" "deb $mirror bookworm-updates main"
+  podman import --quiet "$work/base.tar" "$base" > /dev/null
+  rm -f "$work/base.tar"
+fi
+
+# --- the image ---
+step "building isostream:dev from deploy/Dockerfile"
+build_t0=$(date +%s)
+timeout 1800 podman build --quiet --pull=never --network host --format docker -f deploy/Dockerfile -t isostream:dev . > /dev/null
+step "image built in $(( $(date +%s) - build_t0 )) s: $(podman image inspect isostream:dev --format '{{.Size}}') bytes (base $(podman image inspect "$base" --format '{{.Size}}') bytes)"
+
+# --- the compose stack ---
+podman system service --time=0 "unix://$sock" > "$work/podman-service.log" 2>&1 &
+service_pid=$!
+for _ in $(seq 100); do [ -S "$sock" ] && break; sleep 0.1; done
+[ -S "$sock" ] || fail "podman's API socket did not appear"
+
+daemon_container() { podman ps -q --filter "label=com.docker.compose.project=$project" --filter "label=com.docker.compose.service=isostreamd" | head -n 1; }
+# Without systemd podman never runs healthchecks itself: run every running
+# container's (the daemon's, which compose waits for, and the dashboard's;
+# containers without one just refuse) every 2 s.
+healthchecks() {
+  while :; do
+    for c in $(podman ps -q --filter "label=com.docker.compose.project=$project" --filter status=running); do
+      podman healthcheck run "$c" > /dev/null 2>&1 || true
+    done
+    sleep 2
+  done
+}
+healthchecks &
+health_pid=$!
+trap 'kill "$health_pid" 2> /dev/null || true; cleanup' EXIT
+
+# The watcher's volume made beforehand the way Docker makes a fresh named
+# volume: empty and owned by root. The image's /data/out (owned by the
+# runtime user) is copied up into it on first mount, owner included.
+podman volume create --label "com.docker.compose.project=$project" --label com.docker.compose.volume=surfaces \
+  "${project}_surfaces" > /dev/null
+step "fresh volume ${project}_surfaces, owner $(stat -c %u:%g "$(podman volume inspect "${project}_surfaces" --format '{{.Mountpoint}}')")"
+
+# Our services only: prometheus and grafana come from their official images
+# on docker.io, which this machine cannot reach (deploy/prometheus.yml,
+# alerts.yml and the Grafana dashboard are tested by tests/monitoring_test.sh
+# against Debian's prometheus instead).
+services=(isostreamd gateway-1 gateway-2 watch dashboard)
+step "docker-compose up ${services[*]}"
+timeout 300 "${compose[@]}" up -d --no-build "${services[@]}" > "$work/up.log" 2>&1 || { cat "$work/up.log"; fail "compose up"; }
+
+metrics() { curl -sf --max-time 3 http://127.0.0.1:9100/metrics; }
+series() { metrics | awk -v n="$1" '$1 == n { print $2 }'; }
+wait_for() {  # wait_for SECONDS DESCRIPTION COMMAND...
+  local until=$(( $(date +%s) + $1 )) what=$2
+  shift 2
+  until "$@"; do [ "$(date +%s)" -lt "$until" ] || fail "$what"; sleep 1; done
+}
+
+all_running() {
+  for s in "${services[@]}"; do
+    [ "$(podman ps -q --filter "label=com.docker.compose.service=$s" --filter "label=com.docker.compose.project=$project" --filter status=running | wc -l)" -ge 1 ] || return 1
+  done
+}
+wait_for 60 "every service running" all_running
+step "all ${#services[@]} services running"
+healthy() { [ "$(podman inspect "$(daemon_container)" --format '{{.State.Health.Status}}')" = healthy ]; }
+wait_for 60 "daemon healthy" healthy
+step "daemon healthy"
+
+accepted_grows() {
+  local a b
+  a=$(series isostream_frames_accepted_total); sleep 2; b=$(series isostream_frames_accepted_total)
+  [ -n "$a" ] && [ -n "$b" ] && [ "$b" -gt "$a" ] && [ "$a" -gt 0 ]
+}
+wait_for 60 "frames accepted growing in /metrics" accepted_grows
+step "frames accepted growing: $(series isostream_frames_accepted_total)"
+
+watch_container=$(podman ps -q --filter "label=com.docker.compose.service=watch" --filter "label=com.docker.compose.project=$project" | head -n 1)
+files_written() { podman exec "$watch_container" test -s /data/out/surface.ply -a -s /data/out/surface.png; }
+wait_for 90 "the watcher's files in the surfaces volume" files_written
+volume=$(podman volume ls -q --filter "label=com.docker.compose.project=$project" | grep surfaces | head -n 1)
+step "watcher wrote surface.ply and surface.png into volume $volume (owner of its root: $(stat -c %u:%g "$(podman volume inspect "$volume" --format '{{.Mountpoint}}')"))"
+
+# The browser dashboard: its page, three.js from the image's libjs-three,
+# and the surface over its WebSocket (the first message is the JSON state).
+page_served() {
+  curl -sf --max-time 3 http://127.0.0.1:8080/ | grep -q 'isostream dashboard' &&
+    curl -sf --max-time 3 -o /dev/null http://127.0.0.1:8080/three/three.min.js
+}
+wait_for 60 "the dashboard page on port 8080" page_served
+dashboard_healthy() { [ "$(podman inspect "$(podman ps -q --filter "label=com.docker.compose.project=$project" --filter "label=com.docker.compose.service=dashboard" | head -n 1)" --format '{{.State.Health.Status}}')" = healthy ]; }
+wait_for 60 "dashboard healthy" dashboard_healthy
+state=$(curl -s --max-time 3 --http1.1 -H 'Connection: Upgrade' -H 'Upgrade: websocket' -H 'Sec-WebSocket-Version: 13' \
+  -H 'Sec-WebSocket-Key: aXNvc3RyZWFtLXRlc3Q9PQ==' http://127.0.0.1:8080/ws --output - 2>/dev/null | head -c 4000 | tr -c '[:print:]' '.' || true)
+case "$state" in *'"type":"state"'*) ;; *) fail "no surface state on the dashboard's WebSocket: $state" ;; esac
+step "dashboard serves its page, three.js and the surface over WebSocket"
+
+# CURVE is on in compose: every service above got in with its key from the
+# keygen volume; a client without one is refused and counted.
+podman logs "$(daemon_container)" 2>&1 | grep -q '"CURVE on: ' || fail "the daemon did not log CURVE on"
+if podman exec "$watch_container" isostream control --snapshot tcp://isostreamd:5556 --iso 1 > "$work/nokey.log" 2>&1; then
+  fail "a Control without a CURVE key was answered"
+fi
+keyless_counted() { [ "$(series 'isostream_auth_failures_total{socket="snapshot",reason="handshake"}')" -ge 1 ]; }
+wait_for 30 "the keyless client counted in isostream_auth_failures_total" keyless_counted
+step "CURVE on: every service admitted by key; a client without one refused ($(series 'isostream_auth_failures_total{socket="snapshot",reason="handshake"}') handshakes counted)"
+
+# --- kill -9 the daemon: the restart policy brings it back with its state ---
+epoch=$(series isostream_epoch)
+[ -n "$epoch" ] || fail "no epoch in /metrics"
+# A crash, not a stop: SIGKILL the isostreamd process itself (the child of
+# the container's init) from the host. `podman kill` would count as stopped
+# by the user, which unless-stopped does not restart.
+old=$(daemon_container)
+init_pid=$(podman inspect "$old" --format '{{.State.Pid}}')
+daemon_pid=$(pgrep -P "$init_pid" -x isostreamd || true)
+[ -n "$daemon_pid" ] || fail "no isostreamd process under the daemon container's init ($init_pid)"
+kill -KILL "$daemon_pid"
+step "isostreamd (pid $daemon_pid) SIGKILLed (epoch $epoch)"
+restarted() {
+  local c now
+  c=$(daemon_container)
+  [ -n "$c" ] || return 1
+  now=$(series isostream_epoch)
+  [ -n "$now" ] && [ "$(series isostream_ready)" = 1 ]
+}
+wait_for 90 "the daemon restarted by its restart policy" restarted
+[ "$(series isostream_epoch)" = "$epoch" ] || fail "epoch changed across the restart: state lost"
+[ "$(series isostream_gateway_streams)" -ge 1 ] || fail "no gateway streams restored"
+wait_for 60 "frames accepted again after the restart" accepted_grows
+step "daemon back with epoch $(series isostream_epoch) and $(series isostream_gateway_streams) streams restored; frames flowing"
+
+# --- down: every service stops within the grace period, exit code 0 ---
+kill "$health_pid" 2> /dev/null || true
+step "docker-compose stop"
+stop_t0=$(date +%s)
+timeout 120 "${compose[@]}" stop --timeout 20 > "$work/stop.log" 2>&1 || { cat "$work/stop.log"; fail "compose stop"; }
+stop_s=$(( $(date +%s) - stop_t0 ))
+codes=""
+for s in "${services[@]}"; do
+  c=$(podman ps -a -q --filter "label=com.docker.compose.project=$project" --filter "label=com.docker.compose.service=$s" | head -n 1)
+  codes+="$s=$(podman inspect "$c" --format '{{.State.ExitCode}}') "
+done
+step "stopped in $stop_s s; exit codes: $codes"
+[ "$stop_s" -le 25 ] || fail "stop took longer than the 20 s grace period"
+for s in "${services[@]}"; do
+  echo "$codes" | grep -qw "$s=0" || fail "$s did not exit 0 ($codes)"
+done
+timeout 120 "${compose[@]}" down -v --timeout 20 > /dev/null 2>&1 || fail "compose down"
+left=$(podman ps -a -q --filter "label=com.docker.compose.project=$project" | wc -l)
+[ "$left" -eq 0 ] || fail "$left containers left after down"
+step "down: no containers left. PASSED in $(( $(date +%s) - t0 )) s"

@@ -1,0 +1,9 @@
+# Grafana datasource provisioning: the compose file's prometheus service.
+apiVersion: 1
+datasources:
+  - name: Prometheus
+    uid: prometheus
+    type: prometheus
+    access: proxy
+    url: http://prometheus:9090
+    isDefault: true

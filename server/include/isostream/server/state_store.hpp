@@ -1,0 +1,90 @@
+// state_store.hpp: the daemon's durable state in an LMDB environment
+// (`--state-dir`): one memory-mapped B+tree file, one writer, atomic commits
+// that survive kill -9 (and, with SyncMode::Full, power loss).
+//
+// It stores bytes under keys and knows nothing of meshes; sample_blocks.hpp
+// says what a block of samples looks like. Named databases:
+//   meta     "format" u32, "info" the GridInfo (settings + epoch, protobuf),
+//            "seq" u64: the last seq published, as of the last commit
+//   blocks   u32 block index -> encoded samples and their states
+//   streams  gateway_id '\0' u32 array -> u64 last applied frame_seq, u64 frames applied
+//   versions u32 brick index -> u64 version of its last published mesh
+// One commit per publish tick, before the tick's deltas are sent. A commit
+// either lands whole or not at all; a failing one (disk full, I/O error,
+// the map's --state-max-bytes reached) throws StoreError and leaves the store
+// as it was, so the caller can try the same commit again later.
+#pragma once
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace iso::server {
+
+class StoreError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+enum class SyncMode { Full, Periodic };
+
+struct StoreOptions {
+  std::string dir;
+  SyncMode sync = SyncMode::Full;      // Periodic: flushed every sync_interval_ms by the caller's sync()
+  std::uint64_t max_bytes = 64ull << 30;  // LMDB map size: the largest the store may grow
+  bool reset = false;                  // discard what is there and start fresh
+};
+
+struct StreamRecord {
+  std::uint64_t last_seq = 0;
+  std::uint64_t applied = 0;  // frames applied over the stream's life
+};
+using StreamKey = std::pair<std::string, std::uint32_t>;  // (gateway_id, array_id)
+
+struct StoredState {
+  std::string info;  // encoded GridInfo
+  std::uint64_t seq = 0;
+  std::map<std::uint32_t, std::string> blocks;
+  std::map<StreamKey, StreamRecord> streams;
+  std::map<std::uint32_t, std::uint64_t> versions;
+};
+
+struct StoreCommit {
+  std::optional<std::string> info;  // when the settings or the epoch changed
+  std::uint64_t seq = 0;
+  std::vector<std::pair<std::uint32_t, std::string>> blocks;
+  std::vector<std::pair<StreamKey, StreamRecord>> streams;
+  std::vector<StreamKey> forget_streams;  // expired from the daemon's table
+  std::vector<std::pair<std::uint32_t, std::uint64_t>> versions;
+};
+
+class StateStore {
+ public:
+  static constexpr std::uint32_t kFormat = 1;
+  // Opens (creating if needed) DIR. Throws StoreError naming the file when it
+  // cannot be opened, is not an LMDB file, is of another format version, or
+  // another daemon holds it.
+  explicit StateStore(StoreOptions options);
+  ~StateStore();
+  StateStore(const StateStore&) = delete;
+  StateStore& operator=(const StateStore&) = delete;
+
+  // What a previous run committed; empty for a fresh store.
+  std::optional<StoredState> load();
+  void commit(const StoreCommit& c);
+  void sync();  // SyncMode::Periodic: flush to disk now
+  std::string data_file() const;
+  std::uint64_t bytes() const;  // size of the data file
+  const StoreOptions& options() const { return options_; }
+
+ private:
+  struct Env;
+  StoreOptions options_;
+  Env* env_ = nullptr;
+  int lock_fd_ = -1;
+};
+
+}  // namespace iso::server
