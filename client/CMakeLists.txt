@@ -41,3 +41,6 @@ add_executable(isostream
   src/cmd_eval.cpp
 )
 target_link_libraries(isostream PRIVATE isostream_client isostream_dashboard isostream_eval isostream_cli)
+# CLI11 is header-only and most of every subcommand's compile time: parse it
+# once for all of them (a fresh CI build compiles this target three times).
+target_precompile_headers(isostream PRIVATE <CLI/CLI.hpp>)
