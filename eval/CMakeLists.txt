@@ -3,6 +3,7 @@
 add_library(isostream_eval
   src/accuracy.cpp
   src/experiments.cpp
+  src/prediction_floor.cpp
   src/report.cpp
   src/run_all.cpp
   src/streaming.cpp

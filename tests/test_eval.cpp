@@ -7,8 +7,12 @@
 #include <fstream>
 
 #include "isostream/eval/experiments.hpp"
+#include "isostream/eval/prediction_floor.hpp"
 #include "isostream/eval/report.hpp"
 #include "isostream/io/volume_io.hpp"
+#include "isostream/missing.hpp"
+#include "isostream/random.hpp"
+#include "isostream/sparse.hpp"
 #include "support/test_util.hpp"
 
 namespace iso::eval {
@@ -122,6 +126,41 @@ TEST(Eval, QuickRunWritesReportTablesAndPictures) {
   for (const char* h : {"Table 1", "Table 3", "Table 5", "Per-base-topology", "dropout-d1", "Ablations"})
     EXPECT_NE(md.find(h), std::string::npos) << h;
   std::filesystem::remove_all(out);
+}
+
+// The prediction floor the streaming section reports: on a smooth field the
+// oracle predicts a dropped sample almost exactly, and our fill is close to
+// it; add independent noise of sigma to every sample and neither can get
+// below sigma, since the noise of the dropped sample is in none of its
+// neighbours. That is the claim the report's floor table rests on.
+TEST(Eval, NoEstimateFromNeighboursBeatsTheNoiseOfTheMissingSample) {
+  Grid smooth;
+  smooth.dims = {40, 36, 32};
+  smooth.values.resize(smooth.size());
+  smooth.valid = BitMask(smooth.size(), true);
+  for (int z = 0; z < 32; ++z)
+    for (int y = 0; y < 36; ++y)
+      for (int x = 0; x < 40; ++x)
+        smooth.values[smooth.index(x, y, z)] = float(50 * std::sin(0.15 * x) * std::cos(0.11 * y) + 0.2 * z * z);
+  for (const double sigma : {0.0, 4.0}) {
+    Grid complete = smooth;
+    for (std::size_t p = 0; p < complete.size(); ++p) complete.values[p] += float(sigma * gaussian(11, 3, p));
+    const Grid dropped = dropout_d2(complete, 0.05, 7);
+    const Grid ours = fill_missing(dropped, kDefaultEstimateRadius);
+    const LinearPredictor lp = fit_linear_predictor(complete);
+    EXPECT_EQ(lp.weights.size(), lp.taps.size() + 1);
+    EXPECT_GT(lp.samples, 10000u);
+    const double r_ours = estimate_residual(complete, dropped, ours);
+    const double r_oracle = estimate_residual(complete, dropped, apply_linear_predictor(lp, complete, dropped, ours));
+    if (sigma == 0) {
+      EXPECT_LT(r_oracle, 0.1) << "a smooth field is predictable";
+      EXPECT_LT(r_ours, 0.1);
+    } else {
+      EXPECT_GT(r_oracle, 0.95 * sigma) << "the oracle cannot know the dropped sample's noise";
+      EXPECT_GT(r_ours, 0.95 * sigma);
+      EXPECT_LT(r_oracle, 1.6 * sigma) << "but it does not add much to it";
+    }
+  }
 }
 
 }  // namespace

@@ -12,6 +12,7 @@
 #include <tuple>
 #include <unordered_map>
 
+#include "isostream/eval/prediction_floor.hpp"
 #include "isostream/eval/report.hpp"
 #include "isostream/fields.hpp"
 #include "isostream/io/render.hpp"
@@ -54,23 +55,25 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
   const double ref_area = surface_area(ref);
   const Grid dropped = dropout_d2(complete, c.p, c.seed);
 
-  for (const auto& [policy, est] : methods) {
-    const std::string method = std::string(missing_policy_name(policy)) + "/" + std::string(estimator_name(est));
-    SurfaceOptions so;
-    so.missing = policy;
-    so.normals.method = est;
-    SurfaceStats st;
-    const Mesh m = extract_surface(dropped, c.iso, so, &st);
+  // Our fill of the dropped grid, for the residual of the estimated samples
+  // (extract_surface below fills it again, the same way).
+  const Grid ours_filled = fill_missing(dropped, SurfaceOptions{}.estimate_radius);
+  const double ours_residual = estimate_residual(complete, dropped, ours_filled);
 
+  auto record = [&](const std::string& method, const Mesh& m, const SurfaceStats& st, double residual) {
     std::size_t common = 0, inferred = 0;
     double disp = 0;
-    ErrorStats vs_cd, vs_cd_inferred, vs_exact;
+    // vs_exact_where_cd: auto against the exact gradient at the vertices where
+    // CD on the complete grid is defined, the set cd_exact is taken over (CD
+    // has no value on the volume's boundary layer, where auto is one-sided).
+    ErrorStats vs_cd, vs_cd_inferred, vs_exact, vs_exact_where_cd;
     for (std::size_t i = 0; i < m.vertex_count(); ++i) {
       const Vec3 n = to_d(m.normals[i]);
       const bool flagged = m.flagged(i, kVertexInferred);
       inferred += flagged;
+      Vec3 g{};
       if (c.field >= 0) {
-        const Vec3 g = field_gradient(Field(c.field), to_d(m.positions[i]));
+        g = field_gradient(Field(c.field), to_d(m.positions[i]));
         if (norm(g) > 0) {
           if (norm(n) > 0) vs_exact.add(angle_between(n, g));
           else { ++vs_exact.vertices; ++vs_exact.undefined; }
@@ -93,6 +96,7 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
       }
       vs_cd.add(angle_between(n, r));
       if (flagged) vs_cd_inferred.add(angle_between(n, r));
+      if (c.field >= 0 && norm(g) > 0) vs_exact_where_cd.add(angle_between(n, g));
     }
     auto add = [&](const char* metric, double v) { out.add({"streaming", c.dataset, param, method, metric, v}); };
     add("area_kept", ref_area > 0 ? surface_area(m) / ref_area : std::nan(""));
@@ -107,10 +111,36 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
     add("estimated_samples", double(st.estimated));
     add("missing_samples", double(st.missing));
     add("hole_cells", double(st.extract.hole_cells));
+    if (!std::isnan(residual)) add("estimate_residual", residual);
     if (c.field >= 0) {
       add("rms_vs_exact", vs_exact.rms());
+      add("rms_vs_exact_where_cd", vs_exact_where_cd.rms());
       add("cd_complete_rms_vs_exact", cd_exact.rms());
     }
+  };
+
+  for (const auto& [policy, est] : methods) {
+    const std::string method = std::string(missing_policy_name(policy)) + "/" + std::string(estimator_name(est));
+    SurfaceOptions so;
+    so.missing = policy;
+    so.normals.method = est;
+    SurfaceStats st;
+    const Mesh m = extract_surface(dropped, c.iso, so, &st);
+    record(method, m, st, policy == MissingPolicy::Hole ? std::nan("") : ours_residual);
+  }
+
+  // The prediction floor (prediction_floor.hpp): the oracle linear predictor,
+  // reading the true neighbours, in place of our fill; shaded with auto.
+  if (c.oracle) {
+    const Grid g = apply_linear_predictor(fit_linear_predictor(complete), complete, dropped, ours_filled);
+    SurfaceStats st;
+    const Classes cls = classify(g, c.iso);
+    Mesh m = extract(g, cls, c.iso, 1, &st.extract);
+    NormalOptions no;
+    no.method = Estimator::Auto;
+    estimate_mesh_normals(g, cls, c.iso, m, no);
+    st.missing = g.size() - g.valid.count();
+    record(kOracleMethod, m, st, estimate_residual(complete, dropped, g));
   }
 }
 
@@ -166,8 +196,15 @@ std::string streaming_report(const Results& r, const std::string& out_dir, Missi
        "`auto`. *Area* and *crossings* are the fractions of the complete surface's area and intersected edges kept "
        "(an estimate can also add crossings, so area can exceed 1); *disp.* is the mean displacement of the kept "
        "crossings along their edge, in voxels; *RMS* is the angle to central differences on the complete grid at "
-       "the kept crossings; *exact* (analytic fields) is auto's angle to the exact gradient beside CD's on the "
-       "complete grid. Each number is the mean over the dataset's isovalues (listed); `isostream eval` writes "
+       "the kept crossings; *exact* (analytic fields) is auto's angle to the exact gradient, over all its vertices "
+       "and over those where CD on the complete grid is defined (CD has no value in the volume's boundary layer, "
+       "where auto is one-sided, so only the second is a like-for-like comparison), beside CD's on the complete "
+       "grid. *Prediction floor*: the residual (RMS of estimate minus true value over the estimated samples, in "
+       "data units), crossings and auto RMS of our fill beside an oracle: the least-squares linear predictor from "
+       "32 neighbours, fitted on the complete volume itself and handed the neighbours' true values even where they "
+       "dropped out too. No linear rule reading any part of that neighbourhood has a smaller residual, so what the "
+       "oracle still loses is the part of the data a lost sample's neighbours do not predict, not the rule's. "
+       "Each number is the mean over the dataset's isovalues (listed); `isostream eval` writes "
        "every row to results.tsv.\n\n"
        "Targets: area and crossings kept >= 0.99 at p <= 5 %, >= 0.97 at 20 %; displacement <= 0.05 voxel at 5 %; "
        "auto RMS <= 0.05 rad at 5 %, <= 0.12 at 20 %; 0 undefined; on analytic fields auto vs exact <= 1.5 x CD's.\n\n";
@@ -178,8 +215,9 @@ std::string streaming_report(const Results& r, const std::string& out_dir, Missi
     o << "### " << d << "\n\nIsovalues:";
     for (const std::string& i : isos[d]) o << " " << i.substr(4);
     o << "\n\n| p | area hole | area est. | crossings hole | crossings est. | disp. est. | RMS hole/spline | "
-         "RMS est./spline | RMS est./auto | auto undefined |" << (field ? " auto vs exact | CD complete vs exact |" : "")
-      << "\n|---|---|---|---|---|---|---|---|---|---|" << (field ? "---|---|" : "") << "\n";
+         "RMS est./spline | RMS est./auto | auto undefined |"
+      << (field ? " auto vs exact | auto vs exact where CD is defined | CD complete vs exact |" : "")
+      << "\n|---|---|---|---|---|---|---|---|---|---|" << (field ? "---|---|---|" : "") << "\n";
     for (double p : ps) {
       if (std::isnan(get(d, p, est_auto, "area_kept"))) continue;
       o << "| " << num(100 * p) << " % | " << num(get(d, p, "hole/spline", "area_kept")) << " | "
@@ -191,8 +229,20 @@ std::string streaming_report(const Results& r, const std::string& out_dir, Missi
         << num(get(d, p, est_auto, "undefined")) << " |";
       if (field)
         o << " " << num(get(d, p, est_auto, "rms_vs_exact")) << " | "
+          << num(get(d, p, est_auto, "rms_vs_exact_where_cd")) << " | "
           << num(get(d, p, est_auto, "cd_complete_rms_vs_exact")) << " |";
       o << "\n";
+    }
+    if (!std::isnan(get(d, *ps.rbegin(), kOracleMethod, "crossings_kept"))) {
+      o << "\nPrediction floor:\n\n| p | residual ours | residual oracle | crossings ours | crossings oracle | "
+           "RMS auto ours | RMS auto oracle |\n|---|---|---|---|---|---|---|\n";
+      for (double p : ps) {
+        if (std::isnan(get(d, p, kOracleMethod, "crossings_kept"))) continue;
+        o << "| " << num(100 * p) << " % | " << num(get(d, p, est_auto, "estimate_residual")) << " | "
+          << num(get(d, p, kOracleMethod, "estimate_residual")) << " | " << num(get(d, p, est_auto, "crossings_kept"))
+          << " | " << num(get(d, p, kOracleMethod, "crossings_kept")) << " | "
+          << num(get(d, p, est_auto, "rms_vs_cd")) << " | " << num(get(d, p, kOracleMethod, "rms_vs_cd")) << " |\n";
+      }
     }
     // Plots against p: crossings kept and RMS vs CD.
     Results line;
@@ -203,11 +253,13 @@ std::string streaming_report(const Results& r, const std::string& out_dir, Missi
     std::string slug = d;
     for (char& ch : slug)
       if (!std::isalnum(static_cast<unsigned char>(ch))) ch = '-';
+    std::vector<std::string> plotted = methods;
+    plotted.push_back(kOracleMethod);  // the prediction floor, where measured
     const std::string f1 = "img/streaming-crossings-" + slug + ".svg", f2 = "img/streaming-rms-" + slug + ".svg";
     std::ofstream(fs::path(out_dir) / f1) << sweep_svg(line, "s", d, d + ": crossings kept", "dropout probability p",
-                                                       methods, "crossings_kept", "fraction kept");
+                                                       plotted, "crossings_kept", "fraction kept");
     std::ofstream(fs::path(out_dir) / f2) << sweep_svg(line, "s", d, d + ": RMS angle vs complete-data CD",
-                                                       "dropout probability p", methods, "rms_vs_cd",
+                                                       "dropout probability p", plotted, "rms_vs_cd",
                                                        "RMS angle (rad)");
     o << "\n![" << f1 << "](" << f1 << ") ![" << f2 << "](" << f2 << ")\n\n";
   }

@@ -20,7 +20,12 @@ struct StreamingCase {
   double p = 0.05;              // D2 dropout probability
   std::uint64_t seed = 7;
   int field = -1;               // an analytic Field, or -1 for a real volume
+  bool oracle = true;           // also measure the prediction floor (prediction_floor.hpp)
 };
+
+// The method name of the prediction-floor rows: the oracle linear predictor
+// in place of our fill, auto normals.
+inline constexpr const char* kOracleMethod = "oracle/auto";
 
 struct StreamingMethod {
   MissingPolicy policy;
@@ -28,8 +33,8 @@ struct StreamingMethod {
 };
 
 // Each (policy, estimator) on one case, sharing the complete-data mesh and
-// reference; rows under experiment "streaming", method "<policy>/<estimator>",
-// param "iso=..;p=..".
+// reference; rows under experiment "streaming", method "<policy>/<estimator>"
+// (and kOracleMethod when c.oracle), param "iso=..;p=..".
 void streaming_study(const Grid& complete, const StreamingCase& c, const std::vector<StreamingMethod>& methods,
                      Results& out);
 

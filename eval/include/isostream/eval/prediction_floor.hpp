@@ -1,0 +1,44 @@
+// prediction_floor.hpp: how well can any estimate of a missing sample from
+// its neighbours do on a given volume? The streaming section's targets are
+// only meaningful below that floor.
+//
+// The oracle: the least-squares linear predictor of a sample from its 32
+// neighbours (the 26 of its 3x3x3 block and the 6 at distance 2 on the
+// axes, the same reach as the fill's first round) plus a constant, fitted
+// on the *complete* volume, so it knows the answers it is asked for; no
+// linear rule on that neighbourhood can have a smaller mean squared error
+// over the volume. It is also handed the true values of its taps, even of
+// taps that dropped out too, so it bounds every linear rule that reads any
+// subset of that neighbourhood, estimated or not. Run in place of our fill,
+// it shows how much of the remaining loss (crossings, shading) is the
+// rule's and how much is the data's: the part of each sample its
+// neighbours do not predict (sensor noise, structure finer than the grid).
+#pragma once
+#include <array>
+#include <cstddef>
+#include <vector>
+
+#include "isostream/grid.hpp"
+
+namespace iso::eval {
+
+struct LinearPredictor {
+  std::vector<std::array<int, 3>> taps;  // neighbour offsets
+  std::vector<double> weights;           // one per tap, then the constant
+  std::size_t samples = 0;               // points the fit used
+};
+
+// Fits the predictor on the interior points of `complete` whose taps are all
+// valid, on a regular subset of at most `max_samples` of them.
+LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_samples = 200000);
+
+// `fallback` with every sample missing in `dropped` replaced by the
+// prediction from its taps' values in `complete` (the oracle's knowledge);
+// samples whose taps leave the grid keep `fallback`'s value.
+Grid apply_linear_predictor(const LinearPredictor& lp, const Grid& complete, const Grid& dropped, const Grid& fallback);
+
+// RMS of filled - complete over the samples missing in `dropped` that
+// `filled` has a value for (data units); NaN when there are none.
+double estimate_residual(const Grid& complete, const Grid& dropped, const Grid& filled);
+
+}  // namespace iso::eval
