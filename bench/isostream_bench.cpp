@@ -362,6 +362,7 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base, co
 
   // Two subscribers follow the stream; the first one timestamps arrivals.
   std::atomic<bool> done{false};
+  std::atomic<int> synced{0};
   std::atomic<std::uint64_t> seen_seq{0};
   std::vector<std::thread> subs;
   for (int s = 0; s < 2; ++s)
@@ -370,12 +371,17 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base, co
       co.curve = keys("sub");
       client::CloneClient c(ctx, co);
       c.sync();
+      ++synced;
       while (!done) {
         c.poll(std::chrono::milliseconds(5));
         if (s == 0) seen_seq = c.seq();
       }
     });
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  // Both snapshots received before the clock starts: at 256^3 they take
+  // longer than a fixed pause, and frames measured while the daemon still
+  // streams them (the first ~45 of 1000) made the p99.
+  while (synced < 2) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
 
   // Frames cover the 12^3 interior of a surface brick, so exactly that brick
   // is dirty and (with alternating offsets) its mesh changes every frame.
@@ -393,9 +399,13 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base, co
     proto::apply_curve(push, keys("lat"));
     push.connect(cfg.frames_endpoint);
     std::this_thread::sleep_for(std::chrono::milliseconds(100));  // the handshake done before the clock starts
+    // The schedule starts now, after the handshake: started before it, the
+    // first 100 ms of frames went out back to back, each emptying the
+    // publish bucket, and the catch-up made the p99.
+    const auto start = Clock::now();
     const int frames = o.quick ? 200 : 1000;
     for (int i = 0; i < frames; ++i) {
-      std::this_thread::sleep_until(t0 + std::chrono::microseconds(10000 * i));  // 100 frames/s
+      std::this_thread::sleep_until(start + std::chrono::microseconds(10000 * i));  // 100 frames/s
       const std::string p = frame_payload(g, "lat", std::uint64_t(i + 1), lo, 12, (i % 2) ? 0.02f : -0.02f);
       // What the subscriber holds now: the daemon's publish_seq gauge is
       // set after a tick's publishes, so a subscriber can be past it.

@@ -155,23 +155,50 @@ TEST(FrameSequencer, AnInOrderStreamWithNoRecordStartsAtOne) {
   EXPECT_EQ(s.record("h", 0).applied, 2u);
 }
 
-TEST(PublishPacer, BurstsOfTwoThenOnePerTick) {
+TEST(PublishPacer, BurstsOfTwoThenAboutOnePerTick) {
   using C = server::PublishPacer::Clock;
   const auto t = C::now();
   server::PublishPacer p(10ms, 2, t);
   EXPECT_TRUE(p.try_take(t));
   EXPECT_TRUE(p.try_take(t));
   EXPECT_FALSE(p.try_take(t));
-  EXPECT_EQ(p.wait(t), std::chrono::duration_cast<C::duration>(10ms));
+  EXPECT_EQ(p.wait(t), std::chrono::duration_cast<C::duration>(8ms));  // a tick / kHeadroom
   EXPECT_FALSE(p.try_take(t + 5ms));
-  EXPECT_TRUE(p.try_take(t + 10ms));
-  EXPECT_FALSE(p.try_take(t + 10ms));
+  EXPECT_TRUE(p.try_take(t + p.wait(t + 5ms) + 5ms));
+  EXPECT_FALSE(p.try_take(t + 8ms));
   // A long pause refills to the burst, not beyond.
   EXPECT_TRUE(p.try_take(t + 1s));
   EXPECT_TRUE(p.try_take(t + 1s));
   EXPECT_FALSE(p.try_take(t + 1s));
+  // A flood gets at most kHeadroom publishes per tick.
+  int taken = 0;
+  for (auto now = t + 1s; now < t + 2s; now += 100us) taken += p.try_take(now);
+  EXPECT_LE(taken, int(100 * server::PublishPacer::kHeadroom) + 1);
+  EXPECT_GE(taken, 100);
   server::PublishPacer unpaced(0ms, 2, t);
   for (int i = 0; i < 10; ++i) EXPECT_TRUE(unpaced.try_take(t));
+}
+
+// A stream of exactly one frame per tick whose bucket was emptied at the
+// start (the bench saw three publishes in 3 ms before its first frame) is
+// published late at first, then on arrival: it catches up. A bucket
+// refilled at exactly one per tick kept it a whole tick late for ever (the
+// 10 ms median of `isostream-bench --sections e2e` at --tick-ms 10).
+TEST(PublishPacer, AStreamAtOneFramePerTickCatchesUpAfterABurst) {
+  using C = server::PublishPacer::Clock;
+  const auto t = C::now();
+  server::PublishPacer p(10ms, 2, t);
+  while (p.try_take(t)) {
+  }
+  std::vector<C::duration> late;
+  for (int k = 0; k < 20; ++k) {
+    const auto arrival = t + k * 10ms + 100us;
+    const auto published = arrival + p.wait(arrival);
+    ASSERT_TRUE(p.try_take(published));
+    late.push_back(published - arrival);
+  }
+  EXPECT_GT(late[0], 5ms) << "the empty bucket makes the first frame wait";
+  for (int k = 6; k < 20; ++k) EXPECT_EQ(late[std::size_t(k)], C::duration::zero()) << "frame " << k;
 }
 
 }  // namespace

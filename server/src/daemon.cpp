@@ -667,7 +667,9 @@ int Daemon::run(int stop_fd, int reload_fd) {
     if (const std::int64_t hold = surface_.next_hold_expiry(); hold >= 0)
       wake = std::min(wake, Clock::time_point(std::chrono::milliseconds(hold)));
     if (intake && now < intake_from) wake = std::min(wake, intake_from);
-    const long timeout = std::max<long>(0, std::chrono::duration_cast<std::chrono::milliseconds>(wake - now).count());
+    // Rounded up: a wait of 0.6 ms truncated to 0 would spin the loop on a
+    // core until the token is there.
+    const long timeout = std::max<long>(0, std::chrono::ceil<std::chrono::milliseconds>(wake - now).count());
     std::vector<zmq::pollitem_t> items = {
         {router_.handle(), 0, ZMQ_POLLIN, 0},
         {nullptr, stop_fd, ZMQ_POLLIN, 0},

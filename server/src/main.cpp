@@ -169,7 +169,7 @@ int main(int argc, char** argv) {
   app.add_option("--http-max-connections", a.http.max_connections, "open HTTP connections at once; when full the oldest idle one is closed")->capture_default_str()->check(CLI::Range(1, 65536));
   app.add_option("--http-timeout-ms", a.http.request_ms, "an HTTP request must arrive whole (and an idle keep-alive connection is closed) within this")->capture_default_str()->check(CLI::Range(10, 600000));
   app.add_option("--brick", a.brick, "cells per brick edge")->capture_default_str()->check(CLI::Range(1, 1024));
-  app.add_option("--tick-ms", a.cfg.tick_ms, "publish pacing: floods are coalesced to one publish per tick (bursts of 2)")->capture_default_str()->check(CLI::Range(0, 60000));
+  app.add_option("--tick-ms", a.cfg.tick_ms, "publish pacing: floods are coalesced to at most 1.25 publishes per tick (bursts of 2)")->capture_default_str()->check(CLI::Range(0, 60000));
   app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256));
   app.add_option("--pub-hwm", a.cfg.pub_hwm, "PUB send queue per subscriber, messages (a full queue drops: the subscriber resyncs)")->capture_default_str()->check(CLI::Range(1, 100000000));
   app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str()

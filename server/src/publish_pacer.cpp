@@ -12,7 +12,7 @@ void PublishPacer::refill(Clock::time_point now) {
   if (tick_.count() <= 0) {
     tokens_ = burst_;
   } else if (now > refilled_) {
-    tokens_ = std::min(burst_, tokens_ + std::chrono::duration<double>(now - refilled_) / tick_);
+    tokens_ = std::min(burst_, tokens_ + kHeadroom * (std::chrono::duration<double>(now - refilled_) / tick_));
   }
   refilled_ = std::max(refilled_, now);
 }
@@ -27,7 +27,8 @@ bool PublishPacer::try_take(Clock::time_point now) {
 PublishPacer::Clock::duration PublishPacer::wait(Clock::time_point now) {
   refill(now);
   if (tokens_ >= 1) return Clock::duration::zero();
-  return std::chrono::duration_cast<Clock::duration>((1 - tokens_) * std::chrono::duration<double, std::nano>(tick_));
+  // Rounded up: at the returned time the token is there.
+  return std::chrono::ceil<Clock::duration>((1 - tokens_) / kHeadroom * std::chrono::duration<double, std::nano>(tick_));
 }
 
 }  // namespace iso::server

@@ -34,7 +34,7 @@ struct DaemonConfig {
   std::string frames_endpoint = "tcp://*:5558";
   std::string publish_endpoint = "tcp://*:5557";
   std::string snapshot_endpoint = "tcp://*:5556";
-  int tick_ms = 10;             // publish pacing: one per tick on average, bursts of 2
+  int tick_ms = 10;             // publish pacing (PublishPacer): at most 1.25 per tick on average, bursts of 2
   int threads = 2;              // remesh workers
   int heartbeat_ms = 1000;
   std::size_t max_frame_bytes = 64u << 20;
