@@ -277,7 +277,24 @@ TEST(DashboardServer, BrowsersBeyondTheLimitAreRefusedWith503) {
     if (std::string(target) != "/nope") {
       EXPECT_GT(res.body().size(), 100u) << target;
     }
+    // HEAD: the same status and Content-Length, no body (the connection stays usable).
+    req.method(beast::http::verb::head);
+    beast::http::write(s, req);
+    beast::http::response_parser<beast::http::string_body> head;
+    head.skip(true);
+    beast::http::read(s, buf, head);
+    EXPECT_EQ(head.get().result_int(), res.result_int()) << target;
+    EXPECT_EQ(head.get()[beast::http::field::content_length], std::to_string(res.body().size())) << target;
+    EXPECT_TRUE(head.get().body().empty()) << target;
   }
+  beast::http::request<beast::http::empty_body> del{beast::http::verb::delete_, "/", 11};
+  del.set(beast::http::field::host, "x");
+  beast::http::write(s, del);
+  beast::flat_buffer buf;
+  beast::http::response<beast::http::string_body> refused;
+  beast::http::read(s, buf, refused);
+  EXPECT_EQ(refused.result_int(), 405);
+  EXPECT_EQ(refused[beast::http::field::allow], "GET, HEAD");
 }
 
 TEST(DashboardServer, AMissingThreeJsOrBadAddressIsAClearStartUpError) {

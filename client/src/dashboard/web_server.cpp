@@ -269,7 +269,7 @@ struct WebServer::Impl::HttpSession : std::enable_shared_from_this<HttpSession> 
       return;
     }
     if (req.method() != bhttp::verb::get && req.method() != bhttp::verb::head)
-      return send(req, bhttp::status::method_not_allowed, "only GET\n", "text/plain");
+      return send(req, bhttp::status::method_not_allowed, "only GET and HEAD\n", "text/plain");
     if (target == "/" || target == "/index.html") {
       const auto a = web_asset("index.html");
       return send(req, bhttp::status::ok, std::string(*a), "text/html; charset=utf-8");
@@ -290,9 +290,14 @@ struct WebServer::Impl::HttpSession : std::enable_shared_from_this<HttpSession> 
     res.set(bhttp::field::server, "isostream-dashboard");
     res.set(bhttp::field::content_type, type);
     res.set(bhttp::field::cache_control, "no-cache");
-    res.body() = req.method() == bhttp::verb::head ? std::string() : std::move(body);
+    if (status == bhttp::status::method_not_allowed) res.set(bhttp::field::allow, "GET, HEAD");
     res.keep_alive(req.keep_alive());
-    res.prepare_payload();
+    if (req.method() == bhttp::verb::head) {
+      res.content_length(body.size());  // the headers a GET would get (as the daemon's HTTP side), no body
+    } else {
+      res.body() = std::move(body);
+      res.prepare_payload();
+    }
     stream.expires_after(std::chrono::seconds(10));
     bhttp::async_write(stream, res, [self = shared_from_this()](beast::error_code ec, std::size_t) {
       if (ec || !self->res.keep_alive()) return self->close();
