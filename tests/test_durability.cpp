@@ -23,6 +23,7 @@
 #include "support/daemon_harness.hpp"
 #include "support/process.hpp"
 #include "support/same_ply.hpp"
+#include "support/scratch_test.hpp"
 
 namespace iso {
 namespace {
@@ -32,20 +33,11 @@ namespace fs = std::filesystem;
 using test::Process;
 using test::same_ply;
 
-class Durability : public ::testing::Test {
+class Durability : public test::ScratchTest {
  protected:
-  fs::path dir = fs::temp_directory_path() / ("isostream_durable_" + std::to_string(::getpid()) + "_" +
-                                              ::testing::UnitTest::GetInstance()->current_test_info()->name());
+  Durability() : ScratchTest("isostream_durable_") {}
   std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
   std::string state = (dir / "state").string();
-  void SetUp() override {
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  void TearDown() override {
-    if (!HasFailure() && !std::getenv("ISOSTREAM_KEEP_TEST_FILES")) fs::remove_all(dir);
-  }
-  std::string path(const std::string& name) const { return (dir / name).string(); }
 
   Process daemon(const std::string& tag, std::vector<std::string> extra = {}, int n = 40) {
     std::vector<std::string> argv = {test::bin("server/isostreamd"), "--field", "six-peaks", "--n", std::to_string(n),

@@ -21,6 +21,7 @@
 #include "support/daemon_harness.hpp"
 #include "support/process.hpp"
 #include "support/same_ply.hpp"
+#include "support/scratch_test.hpp"
 
 namespace iso {
 namespace {
@@ -31,16 +32,10 @@ using test::Process;
 
 using test::same_ply;
 
-class EndToEnd : public ::testing::Test {
+class EndToEnd : public test::ScratchTest {
  protected:
-  fs::path dir = fs::temp_directory_path() / ("isostream_e2e_" + std::to_string(::getpid()) + "_" +
-                                              ::testing::UnitTest::GetInstance()->current_test_info()->name());
+  EndToEnd() : ScratchTest("isostream_e2e_") {}
   std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
-  void SetUp() override { fs::create_directories(dir); }
-  void TearDown() override {
-    if (!HasFailure() && !std::getenv("ISOSTREAM_KEEP_TEST_FILES")) fs::remove_all(dir);
-  }
-  std::string path(const std::string& name) const { return (dir / name).string(); }
   Process daemon(const std::string& tag) {
     return Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--iso", "0",
                            "--brick", "8", "--tick-ms", "5", "--frames", frames, "--publish", pub, "--snapshot", snap,
