@@ -35,6 +35,7 @@
 #include "isostream/server/sample_blocks.hpp"
 #include <filesystem>
 #include "isostream/fields.hpp"
+#include "isostream/io/volume_io.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
 #include "isostream/parallel.hpp"
@@ -57,6 +58,7 @@ struct Options {
   std::set<std::string> sections{"extract", "orient", "incremental", "e2e"};
   int memory_n = 0;
   int tick_ms = 10;
+  std::string data = "../shared/data";  // real volumes (the extract section's mri_head case)
 };
 
 // Medians (ns) reported by Google Benchmark, by benchmark name.
@@ -75,10 +77,14 @@ class Collector : public benchmark::ConsoleReporter {
   }
 };
 
+// A grid to extract from: an analytic field sampled at n^3, or a volume file
+// (then `file` names it inside --data and `iso` is its isovalue).
 struct Case {
   std::string name;
   Field field;
   int n;
+  std::string file;
+  float iso = 0;
 };
 
 std::map<std::string, std::shared_ptr<const Grid>>& grid_cache() {
@@ -89,7 +95,8 @@ std::map<std::string, std::shared_ptr<const Grid>>& grid_cache() {
 std::shared_ptr<const Grid> grid_for(const Case& c) {
   auto& cache = grid_cache();
   const std::string key = c.name;
-  if (!cache.count(key)) cache[key] = std::make_shared<const Grid>(sample_field(c.field, c.n));
+  if (!cache.count(key))
+    cache[key] = std::make_shared<const Grid>(c.file.empty() ? sample_field(c.field, c.n) : load_volume(c.file).grid);
   return cache[key];
 }
 
@@ -98,9 +105,13 @@ void register_extract(const Options& o) {
   if (!o.quick) {
     cases.push_back({"marschner-lobb-256", Field::MarschnerLobb, 256});
     cases.push_back({"sphere-256", Field::Sphere, 256});
+    // A real volume: T1 MRI head at its skin isovalue (eval's mri-head case).
+    const auto mri = std::filesystem::path(o.data) / "mri_head_vispy_256x256x256_uint8.nhdr";
+    if (std::filesystem::exists(mri)) cases.push_back({"mri-head-256", Field::Sphere, 256, mri.string(), 40});
+    else std::printf("extract: %s not found (--data DIR), the real-volume case is skipped\n", mri.string().c_str());
   }
   for (const Case& c : cases) {
-    for (const char* est : {"central", "lsn", "spline", "auto"})
+    for (const char* est : {"central", "lsn", "spline", "edge-trilinear", "auto"})
       for (bool fresh : {false, true}) {
         const std::string name = "extract/" + c.name + "/" + est + (fresh ? "/fresh" : "/warm");
         benchmark::RegisterBenchmark(name.c_str(), [c, est = std::string(est), fresh, o](benchmark::State& st) {
@@ -120,9 +131,9 @@ void register_extract(const Options& o) {
               malloc_trim(0);  // give pages back so the next run touches fresh memory
               st.ResumeTiming();
             }
-            classify(*g, 0, *cls, o.threads);
-            extract(*g, *cls, 0, o.threads, *mesh, *buf);
-            estimate_mesh_normals(*g, *cls, 0, *mesh, opt, o.threads);
+            classify(*g, c.iso, *cls, o.threads);
+            extract(*g, *cls, c.iso, o.threads, *mesh, *buf);
+            estimate_mesh_normals(*g, *cls, c.iso, *mesh, opt, o.threads);
             tris = mesh->triangle_count();
             benchmark::DoNotOptimize(mesh->normals.data());
           }
@@ -136,11 +147,11 @@ void register_extract(const Options& o) {
         benchmark::RegisterBenchmark(name.c_str(), [c, fresh](benchmark::State& st) {
           auto g = grid_for(c);
           bench::VtkFlyingEdges fe(*g);
-          fe.run(0, false);
+          fe.run(c.iso, false);
           std::size_t tris = 0;
           for (auto _ : st) {
             if (fresh) { st.PauseTiming(); malloc_trim(0); st.ResumeTiming(); }
-            tris = fe.run(0, fresh);
+            tris = fe.run(c.iso, fresh);
           }
           st.counters["triangles"] = double(tris);
         })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(o.quick ? 3 : 5)->ReportAggregatesOnly(true)->MinTime(0.2);
@@ -672,13 +683,14 @@ int main(int argc, char** argv) {
     if (a == "--threads" && i + 1 < argc) o.threads = std::stoi(argv[++i]);
     else if (a == "--quick") o.quick = true;
     else if (a == "--tick-ms" && i + 1 < argc) o.tick_ms = std::stoi(argv[++i]);
+    else if (a == "--data" && i + 1 < argc) o.data = argv[++i];
     else if (a == "--sections" && i + 1 < argc) {
       o.sections.clear();
       std::stringstream ss(argv[++i]);
       for (std::string s; std::getline(ss, s, ',');) o.sections.insert(s);
     } else if (a == "--memory" && i + 1 < argc) o.memory_n = std::stoi(argv[++i]);
     else if (a == "--help" || a == "-h") {
-      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages,durable,curve] [--memory N]\n"
+      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages,durable,curve] [--memory N] [--data DIR]\n"
                   "  [Google Benchmark flags, e.g. --benchmark_filter=REGEX]\n"
                   "Example: isostream-bench --threads 2 --sections extract\n");
       return 0;

@@ -3,11 +3,14 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstring>
 #include <set>
+#include <unordered_map>
 
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/io/volume_io.hpp"
+#include "isostream/random.hpp"
 #include "support/test_util.hpp"
 
 namespace iso {
@@ -26,6 +29,112 @@ std::set<std::uint64_t> intersected_edges(const Grid& g, const Classes& c) {
             out.insert(vertex_key(p, a));
       }
   return out;
+}
+
+// The definition extract_box implements, written the plain way: cells of
+// the box in z, y, x order; each cell's triangles in table order; a vertex
+// created when a triangle first uses its edge, placed by edge_vertex(). The
+// fast sweep must reproduce it exactly (order, bits and counts).
+Mesh reference_extract(const Grid& g, const Classes& c, float iso, CellBox box, ExtractStats& st) {
+  Mesh m;
+  std::unordered_map<std::uint64_t, std::uint32_t> id;
+  const McTable& table = mc_table();
+  box = clamp_cells(g, box);
+  for (int k = box.lo[2]; k < box.hi[2]; ++k)
+    for (int j = box.lo[1]; j < box.hi[1]; ++j)
+      for (int i = box.lo[0]; i < box.hi[0]; ++i) {
+        const int cs = cell_case(g, c, i, j, k);
+        if (cs < 0) {
+          bool below = false, above = false;
+          for (const auto& o : kCorner) {
+            const std::size_t p = g.index(i + o[0], j + o[1], k + o[2]);
+            if (c.known.get(p)) (c.below.get(p) ? below : above) = true;
+          }
+          st.hole_cells += below && above;
+          continue;
+        }
+        if (cs == 0 || cs == 255) continue;
+        ++st.active_cells;
+        const McCase& mc = table.cases[std::size_t(cs)];
+        for (int t = 0; t < 3 * mc.ntri; ++t) {
+          const int e = mc.tri[std::size_t(t)];
+          const auto o = edge_origin(e);
+          const std::size_t p0 = g.index(i + o[0], j + o[1], k + o[2]);
+          const std::uint64_t key = vertex_key(p0, edge_axis(e));
+          auto [it, fresh] = id.emplace(key, std::uint32_t(m.keys.size()));
+          if (fresh) {
+            m.keys.push_back(key);
+            m.positions.push_back(to_f(edge_vertex(g, p0, edge_axis(e), iso)));
+          }
+          m.triangles.push_back(it->second);
+        }
+      }
+  return m;
+}
+
+void expect_identical(const Mesh& a, const Mesh& b, const std::string& what) {
+  ASSERT_EQ(a.keys, b.keys) << what;
+  ASSERT_EQ(a.triangles, b.triangles) << what;
+  ASSERT_EQ(a.positions.size(), b.positions.size()) << what;
+  if (!a.positions.empty())  // memcmp on an empty vector's null data() is undefined
+    EXPECT_EQ(std::memcmp(a.positions.data(), b.positions.data(), a.positions.size() * sizeof(Vec3f)), 0) << what;
+}
+
+TEST(Extract, MatchesThePlainDefinitionOnRandomFullSparseAndDropoutGrids) {
+  // Widths around the 64-point word size, boxes at unaligned x offsets,
+  // samples on the isovalue, removed samples with and without a recorded class.
+  std::uint64_t seed = 0;
+  for (int nx : {2, 5, 63, 64, 65, 66, 130}) {
+    for (int kind = 0; kind < 3; ++kind) {
+      ++seed;
+      const int ny = 3 + int(seed % 7), nz = 2 + int(seed % 5);
+      Grid g = make_grid({nx, ny, nz}, {0.5, 1.25, 2.0}, {-3, 1, 7});
+      for (std::size_t p = 0; p < g.size(); ++p) {
+        const double u = uniform01(seed, 1, p);
+        g.values[p] = u < 0.1 ? 0.0f : float(u - 0.5);  // 10 % exactly on the isovalue
+      }
+      Classes c;
+      const std::string what = "nx=" + std::to_string(nx) + " kind=" + std::to_string(kind);
+      if (kind == 0) {
+        c = classify(g, 0);
+      } else if (kind == 1) {  // sparse: removed samples keep their class
+        for (std::size_t p = 0; p < g.size(); ++p)
+          if (uniform01(seed, 2, p) < 0.3) { g.valid.set(p, false); g.values[p] = std::nanf(""); }
+        c = classify(g, 0);
+        for (std::size_t p = 0; p < g.size(); ++p)
+          if (!g.valid.get(p)) { c.known.set(p, true); c.below.set(p, uniform01(seed, 3, p) < 0.5); }
+      } else {  // dropouts: removed samples are unknown, plus NaN and infinity as data
+        for (std::size_t p = 0; p < g.size(); ++p) {
+          const double u = uniform01(seed, 2, p);
+          if (u < 0.05) g.valid.set(p, false);
+          else if (u < 0.07) g.values[p] = u < 0.06 ? std::nanf("") : -INFINITY;
+        }
+        c = classify(g, 0);
+      }
+      for (int threads : {1, 2, 3}) {
+        ExtractStats got, want;
+        const Mesh fast = extract(g, c, 0, threads, &got);
+        const Mesh ref = reference_extract(g, c, 0, all_cells(g), want);
+        expect_identical(fast, ref, what + " threads=" + std::to_string(threads));
+        EXPECT_EQ(got.active_cells, want.active_cells) << what;
+        EXPECT_EQ(got.hole_cells, want.hole_cells) << what;
+      }
+      ExtractWorkspace ws;  // reused across boxes of different shapes, as the daemon does
+      for (int b = 0; b < 6; ++b) {
+        CellBox box;
+        for (int a = 0; a < 3; ++a) {
+          box.lo[a] = int(hash3(seed, 10 + b, a) % std::uint64_t(g.dims[a]));
+          box.hi[a] = box.lo[a] + 1 + int(hash3(seed, 20 + b, a) % std::uint64_t(g.dims[a]));
+        }
+        Mesh fast;
+        ExtractStats got, want;
+        extract_box(g, c, 0, box, fast, ws, &got);
+        const Mesh ref = reference_extract(g, c, 0, box, want);
+        expect_identical(fast, ref, what + " box " + std::to_string(b));
+        EXPECT_EQ(got.hole_cells, want.hole_cells) << what;
+      }
+    }
+  }
 }
 
 TEST(Extract, VertexSetEqualsIntersectedEdgesOnRealVolumes) {

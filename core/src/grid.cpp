@@ -7,6 +7,10 @@
 #include <stdexcept>
 #include <string>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include "isostream/mc_table.hpp"
 #include "isostream/parallel.hpp"
 
@@ -40,6 +44,38 @@ Grid make_grid(Index3 dims, std::array<double, 3> spacing, std::array<double, 3>
   return g;
 }
 
+namespace {
+
+// Known and below bits of the samples v[0..count) (count <= 64) for one word.
+// Known = finite (x - x == 0 holds exactly for finite x, NaN/inf give NaN);
+// below = finite and x < iso. SSE2 is the x86-64 baseline, so the vector
+// path needs no -march flag; other targets take the scalar loop.
+inline void classify_word(const float* v, std::size_t count, float iso, std::uint64_t& known,
+                          std::uint64_t& below) {
+  std::uint64_t k = 0, b = 0;
+  std::size_t i = 0;
+#if defined(__SSE2__)
+  const __m128 level = _mm_set1_ps(iso), zero = _mm_setzero_ps();
+  for (; i + 4 <= count; i += 4) {
+    const __m128 x = _mm_loadu_ps(v + i);
+    const __m128 fin = _mm_cmpeq_ps(_mm_sub_ps(x, x), zero);
+    const __m128 lt = _mm_and_ps(fin, _mm_cmplt_ps(x, level));
+    k |= std::uint64_t(unsigned(_mm_movemask_ps(fin))) << i;
+    b |= std::uint64_t(unsigned(_mm_movemask_ps(lt))) << i;
+  }
+#endif
+  for (; i < count; ++i) {
+    const float x = v[i];
+    const std::uint64_t ok = std::uint64_t(std::isfinite(x));
+    k |= ok << i;
+    b |= (ok & std::uint64_t(x < iso)) << i;
+  }
+  known = k;
+  below = b;
+}
+
+}  // namespace
+
 void classify(const Grid& grid, float iso, Classes& c, int threads) {
   const std::size_t n = grid.size();
   c.known.assign(n, false);
@@ -50,19 +86,14 @@ void classify(const Grid& grid, float iso, Classes& c, int threads) {
   const float* v = grid.values.data();
   const std::size_t words = known.size(), chunk = 4096;
   parallel_for((words + chunk - 1) / chunk, threads, [&](std::size_t ch, int) {
-  for (std::size_t w = ch * chunk; w < std::min(words, (ch + 1) * chunk); ++w) {
-    const std::size_t base = w * 64, count = std::min<std::size_t>(64, n - base);
-    std::uint64_t k = 0, b = 0;
-    for (std::size_t i = 0; i < count; ++i) {
-      const float x = v[base + i];
-      const std::uint64_t ok = std::uint64_t(std::isfinite(x));
-      k |= ok << i;
-      b |= (ok & std::uint64_t(x < iso)) << i;
+    for (std::size_t w = ch * chunk; w < std::min(words, (ch + 1) * chunk); ++w) {
+      const std::size_t base = w * 64;
+      std::uint64_t k, b;
+      classify_word(v + base, std::min<std::size_t>(64, n - base), iso, k, b);
+      k &= valid[w];
+      known[w] = k;
+      below[w] = b & k;
     }
-    k &= valid[w];
-    known[w] = k;
-    below[w] = b & k;
-  }
   });
 }
 

@@ -9,11 +9,16 @@
 // share vertices exactly. A cell with a corner of unknown class is skipped:
 // a hole, counted when its known corners disagree.
 //
-// extract_box sweeps cell layers in z with rolling per-layer edge tables:
-// each layer reads two point layers of classification codes; the vertex ids
-// of the x/y edges of both point layers and of the z edges between them live
-// in flat arrays reused across layers, so no per-vertex allocation happens;
-// rows whose cells are all inside or all outside are skipped by word tests.
+// extract_box sweeps cell layers in z with rolling per-layer edge tables.
+// Classes are read as bit words, one word per 64 points of a row: for the
+// four point rows around a cell row, word operations give every cell's
+// "all corners known", "some corner below" and "some corner above" bits at
+// once (the next corner along x is the word shifted by one), so rows and
+// runs of 64 cells without a surface cost a few instructions, and only the
+// cells with a surface are visited (in x order, by their set bits). The
+// vertex ids of the x/y edges of both point layers and of the z edges
+// between them live in flat arrays reused across layers; only the rows a
+// layer wrote are reset, so no per-vertex allocation or full clear happens.
 //
 // extract (whole grid) runs in three passes on `threads` workers: z slabs
 // extracted independently, the vertices two slabs share on their common
@@ -48,29 +53,40 @@ void ExtractStats::add(const ExtractStats& o) {
 
 namespace {
 
-constexpr std::uint8_t kBelow = 1, kUnknown = 2, kMixed = 0xff;
+// Bits [p0, p0 + n) of a bit mask as words: out[w] holds bits p0 + 64w ..
+// p0 + 64w + 63 (zero past n), and out[nw] = 0 so a cell's "next point" bit
+// can always be shifted in from the following word.
+void load_row_bits(const std::vector<std::uint64_t>& mask, std::size_t p0, int n, std::uint64_t* out) {
+  const int nw = (n + 63) / 64;
+  const std::size_t w0 = p0 >> 6;
+  const unsigned s = unsigned(p0 & 63);
+  const std::uint64_t* W = mask.data();
+  const std::size_t words = mask.size();
+  for (int w = 0; w < nw; ++w) {
+    const std::size_t at = w0 + std::size_t(w);
+    std::uint64_t x = W[at] >> s;
+    if (s && at + 1 < words) x |= W[at + 1] << (64 - s);
+    out[w] = x;
+  }
+  if (n % 64) out[nw - 1] &= (std::uint64_t{1} << (n % 64)) - 1;
+  out[nw] = 0;
+}
 
-// Codes of one point layer of the box, and per row the code every point of
-// the row shares (kMixed if they differ), so uniform rows can be skipped.
-void fill_codes(const Grid& grid, const Classes& cls, const CellBox& b, int z, std::vector<std::uint8_t>& code,
-                std::vector<std::uint8_t>& row_code) {
+// Known and below bits of every point row of one point layer of the box.
+void load_layer_bits(const Grid& grid, const Classes& cls, const CellBox& b, int z, int row_words,
+                     std::vector<std::uint64_t>& known, std::vector<std::uint64_t>& below) {
   const int px = b.hi[0] - b.lo[0] + 1, py = b.hi[1] - b.lo[1] + 1;
-  const std::uint64_t* K = cls.known.words().data();
-  const std::uint64_t* B = cls.below.words().data();
   for (int j = 0; j < py; ++j) {
     const std::size_t p0 = grid.index(b.lo[0], b.lo[1] + j, z);
-    std::uint8_t* row = code.data() + std::size_t(j) * px;
-    std::uint8_t first = 0, diff = 0;
-    for (int i = 0; i < px; ++i) {
-      const std::size_t p = p0 + std::size_t(i);
-      const std::uint64_t k = (K[p >> 6] >> (p & 63)) & 1u, bl = (B[p >> 6] >> (p & 63)) & 1u;
-      const std::uint8_t c = k ? std::uint8_t(bl) : kUnknown;
-      row[i] = c;
-      if (i == 0) first = c;
-      diff |= std::uint8_t(c ^ first);
-    }
-    row_code[std::size_t(j)] = diff ? kMixed : first;
+    load_row_bits(cls.known.words(), p0, px, known.data() + std::size_t(j) * row_words);
+    load_row_bits(cls.below.words(), p0, px, below.data() + std::size_t(j) * row_words);
   }
+}
+
+// Clears the rows of an id table marked dirty (rows of `width` entries).
+void clear_dirty_rows(std::vector<std::int32_t>& table, int width, int rows, std::vector<std::uint8_t>& dirty) {
+  for (int r = 0; r < rows; ++r)
+    if (dirty[std::size_t(r)]) std::fill_n(table.begin() + std::ptrdiff_t(r) * width, width, -1);
 }
 
 }  // namespace
@@ -82,16 +98,20 @@ void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   const McTable& table = mc_table();
   const int cx = box.hi[0] - box.lo[0], cy = box.hi[1] - box.lo[1];
   const int px = cx + 1, py = cy + 1;
+  // Point rows as bit words (+1 zero word each); cells of a row as words.
+  const int row_words = (px + 63) / 64 + 1, cell_words = (cx + 63) / 64;
+  const std::uint64_t last_cells =
+      cx % 64 ? (std::uint64_t{1} << (cx % 64)) - 1 : ~std::uint64_t{0};
   for (int l = 0; l < 2; ++l) {
-    ws.code[l].resize(std::size_t(px) * py);
-    ws.row[l].resize(std::size_t(py));
-    ws.xe[l].resize(std::size_t(cx) * py);
-    ws.ye[l].resize(std::size_t(px) * cy);
+    ws.known[l].resize(std::size_t(row_words) * py);
+    ws.below[l].resize(std::size_t(row_words) * py);
+    ws.xe[l].assign(std::size_t(cx) * py, -1);
+    ws.ye[l].assign(std::size_t(px) * cy, -1);
+    ws.dirty[l].assign(std::size_t(py), 0);
   }
-  ws.ze.resize(std::size_t(px) * py);
-  fill_codes(grid, cls, box, box.lo[2], ws.code[0], ws.row[0]);
-  std::fill(ws.xe[0].begin(), ws.xe[0].end(), -1);
-  std::fill(ws.ye[0].begin(), ws.ye[0].end(), -1);
+  ws.ze.assign(std::size_t(px) * py, -1);
+  ws.zdirty.assign(std::size_t(py), 0);
+  load_layer_bits(grid, cls, box, box.lo[2], row_words, ws.known[0], ws.below[0]);
 
   // Per local edge: which id table it lives in (0 x-bottom, 1 x-top, 2
   // y-bottom, 3 y-top, 4 z), and its offset from the cell's entry there.
@@ -109,59 +129,79 @@ void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   ExtractStats local;
   for (int k = box.lo[2]; k < box.hi[2]; ++k) {
     const int bot = (k - box.lo[2]) & 1, top = bot ^ 1;
-    fill_codes(grid, cls, box, k + 1, ws.code[top], ws.row[top]);
-    std::fill(ws.xe[top].begin(), ws.xe[top].end(), -1);
-    std::fill(ws.ye[top].begin(), ws.ye[top].end(), -1);
-    std::fill(ws.ze.begin(), ws.ze.end(), -1);
-    const std::uint8_t* cb = ws.code[bot].data();
-    const std::uint8_t* ct = ws.code[top].data();
-    const std::uint8_t* rb = ws.row[bot].data();
-    const std::uint8_t* rt = ws.row[top].data();
+    load_layer_bits(grid, cls, box, k + 1, row_words, ws.known[top], ws.below[top]);
+    // The top tables still hold the ids of two layers ago: clear what was written.
+    clear_dirty_rows(ws.xe[top], cx, py, ws.dirty[top]);
+    clear_dirty_rows(ws.ye[top], px, cy, ws.dirty[top]);
+    std::fill(ws.dirty[top].begin(), ws.dirty[top].end(), 0);
+    clear_dirty_rows(ws.ze, px, py, ws.zdirty);
+    std::fill(ws.zdirty.begin(), ws.zdirty.end(), 0);
     std::int32_t* tables[5] = {ws.xe[bot].data(), ws.xe[top].data(), ws.ye[bot].data(), ws.ye[top].data(),
                                ws.ze.data()};
 
     for (int j = 0; j < cy; ++j) {
-      // Four uniform rows with one code: no cell of this row has a surface.
-      const std::uint8_t r = rb[j];
-      if (r != kMixed && rb[j + 1] == r && rt[j] == r && rt[j + 1] == r) continue;
-      const std::uint8_t* b0 = cb + std::size_t(j) * px;
-      const std::uint8_t* b1 = b0 + px;
-      const std::uint8_t* t0 = ct + std::size_t(j) * px;
-      const std::uint8_t* t1 = t0 + px;
-      for (int i = 0; i < cx; ++i) {
-        const std::uint8_t c0 = b0[i], c1 = b0[i + 1], c2 = b1[i + 1], c3 = b1[i];
-        const std::uint8_t c4 = t0[i], c5 = t0[i + 1], c6 = t1[i + 1], c7 = t1[i];
-        if ((c0 | c1 | c2 | c3 | c4 | c5 | c6 | c7) & kUnknown) {
-          const std::uint8_t cs8[8] = {c0, c1, c2, c3, c4, c5, c6, c7};
-          bool any_below = false, any_above = false;
-          for (std::uint8_t c : cs8) { any_below |= c == kBelow; any_above |= c == 0; }
-          if (any_below && any_above) ++local.hole_cells;
-          continue;
+      // The four point rows around cell row j: bottom j, j+1, top j, j+1.
+      const std::uint64_t* K[4] = {&ws.known[bot][std::size_t(j) * row_words],
+                                   &ws.known[bot][std::size_t(j + 1) * row_words],
+                                   &ws.known[top][std::size_t(j) * row_words],
+                                   &ws.known[top][std::size_t(j + 1) * row_words]};
+      const std::uint64_t* Bl[4] = {&ws.below[bot][std::size_t(j) * row_words],
+                                    &ws.below[bot][std::size_t(j + 1) * row_words],
+                                    &ws.below[top][std::size_t(j) * row_words],
+                                    &ws.below[top][std::size_t(j + 1) * row_words]};
+      bool row_touched = false;
+      for (int w = 0; w < cell_words; ++w) {
+        // Bit i of a word is cell 64w + i; its corners are points i and i+1
+        // of the four rows ("0" and "1" below).
+        std::uint64_t b0[4], b1[4], all_known = ~std::uint64_t{0}, any_below = 0, any_above = 0;
+        for (int r = 0; r < 4; ++r) {
+          const std::uint64_t k0 = K[r][w], k1 = (K[r][w] >> 1) | (K[r][w + 1] << 63);
+          b0[r] = Bl[r][w] & k0;
+          b1[r] = ((Bl[r][w] >> 1) | (Bl[r][w + 1] << 63)) & k1;
+          all_known &= k0 & k1;
+          any_below |= b0[r] | b1[r];
+          any_above |= (k0 & ~b0[r]) | (k1 & ~b1[r]);
         }
-        const int cs = c0 | c1 << 1 | c2 << 2 | c3 << 3 | c4 << 4 | c5 << 5 | c6 << 6 | c7 << 7;
-        if (cs == 0 || cs == 255) continue;
-        const McCase& mc = table.cases[std::size_t(cs)];
-        ++local.active_cells;
-        const int gi = box.lo[0] + i, gj = box.lo[1] + j;
-        const int entry[5] = {j * cx + i, j * cx + i, j * px + i, j * px + i, j * px + i};
-        for (int t = 0; t < 3 * mc.ntri; ++t) {
-          const int e = mc.tri[std::size_t(t)];
-          std::int32_t* slot = tables[edge_table[e]] + entry[edge_table[e]] + edge_delta[e];
-          if (*slot < 0) {
-            const int axis = edge_axis(e);
-            const auto o = edge_origin(e);
-            const int X = gi + o[0], Y = gj + o[1], Z = k + o[2];
-            const std::size_t p0 = grid.index(X, Y, Z);
-            // edge_vertex() without recovering coordinates from the index.
-            const double tt = edge_t(values[p0], values[p0 + strides[axis]], iso);
-            Vec3 x = grid.position(X, Y, Z);
-            x[axis] += tt * grid.spacing[axis];
-            *slot = std::int32_t(out.keys.size());
-            out.keys.push_back(vertex_key(p0, axis));
-            out.positions.push_back(to_f(x));
+        std::uint64_t mixed = any_below & any_above;
+        if (w == cell_words - 1) mixed &= last_cells;
+        if (!mixed) continue;
+        // An unknown corner while the known corners disagree: a hole.
+        local.hole_cells += std::size_t(__builtin_popcountll(mixed & ~all_known));
+        std::uint64_t active = mixed & all_known;
+        if (active) row_touched = true;
+        for (; active; active &= active - 1) {
+          const int bit = __builtin_ctzll(active), i = w * 64 + bit;
+          auto at = [bit](const std::uint64_t* x, int r) { return int((x[r] >> bit) & 1u); };
+          const int cs = at(b0, 0) | at(b1, 0) << 1 | at(b1, 1) << 2 | at(b0, 1) << 3 | at(b0, 2) << 4 |
+                         at(b1, 2) << 5 | at(b1, 3) << 6 | at(b0, 3) << 7;
+          const McCase& mc = table.cases[std::size_t(cs)];
+          ++local.active_cells;
+          const int gi = box.lo[0] + i, gj = box.lo[1] + j;
+          const int entry[5] = {j * cx + i, j * cx + i, j * px + i, j * px + i, j * px + i};
+          for (int t = 0; t < 3 * mc.ntri; ++t) {
+            const int e = mc.tri[std::size_t(t)];
+            std::int32_t* slot = tables[edge_table[e]] + entry[edge_table[e]] + edge_delta[e];
+            if (*slot < 0) {
+              const int axis = edge_axis(e);
+              const auto o = edge_origin(e);
+              const int X = gi + o[0], Y = gj + o[1], Z = k + o[2];
+              const std::size_t p0 = grid.index(X, Y, Z);
+              // edge_vertex() without recovering coordinates from the index.
+              const double tt = edge_t(values[p0], values[p0 + strides[axis]], iso);
+              Vec3 x = grid.position(X, Y, Z);
+              x[axis] += tt * grid.spacing[axis];
+              *slot = std::int32_t(out.keys.size());
+              out.keys.push_back(vertex_key(p0, axis));
+              out.positions.push_back(to_f(x));
+            }
+            out.triangles.push_back(std::uint32_t(*slot));
           }
-          out.triangles.push_back(std::uint32_t(*slot));
         }
+      }
+      if (row_touched) {
+        // Cell row j writes id rows j and j+1 of the x and z tables, row j of the y tables.
+        for (int l = 0; l < 2; ++l) ws.dirty[l][std::size_t(j)] = ws.dirty[l][std::size_t(j + 1)] = 1;
+        ws.zdirty[std::size_t(j)] = ws.zdirty[std::size_t(j + 1)] = 1;
       }
     }
   }
@@ -208,11 +248,18 @@ void find_shared_plane_vertices(const Grid& grid, int threads, int slabs, Extrac
         if (key_axis(q.keys[v]) != 2 && key_point(q.keys[v]) / layer == plane) prev.emplace(q.keys[v], std::uint32_t(v));
       }
     }
+    // Only the slab's first cell layer creates vertices on its bottom plane,
+    // and it creates none beyond point layer plane + 1: the search stops at
+    // the first vertex of layer plane + 2, after about one layer of vertices.
     std::int64_t n = 0;
-    for (std::size_t v = 0; v < p.keys.size(); ++v) {
-      auto it = prev.empty() || key_point(p.keys[v]) / layer != plane ? prev.end() : prev.find(p.keys[v]);
+    std::size_t v = 0;
+    for (; v < p.keys.size() && !prev.empty(); ++v) {
+      const std::size_t z = key_point(p.keys[v]) / layer;
+      if (z >= plane + 2) break;
+      auto it = z != plane ? prev.end() : prev.find(p.keys[v]);
       own[v] = it == prev.end() ? n++ : ~std::int64_t(it->second);
     }
+    for (; v < p.keys.size(); ++v) own[v] = n++;
   });
 }
 
@@ -221,8 +268,11 @@ void find_shared_plane_vertices(const Grid& grid, int threads, int slabs, Extrac
 void stitch_slabs(int threads, int slabs, const ExtractBuffers& buf, Mesh& result) {
   std::vector<std::size_t> vbase(std::size_t(slabs) + 1, 0), tbase(std::size_t(slabs) + 1, 0);
   for (int s = 0; s < slabs; ++s) {
+    // Own indices run 0, 1, ... in vertex order: the last one gives the count.
+    const auto& loc = buf.local[std::size_t(s)];
     std::size_t own = 0;
-    for (std::int64_t x : buf.local[std::size_t(s)]) own += x >= 0;
+    for (std::size_t v = loc.size(); v-- > 0;)
+      if (loc[v] >= 0) { own = std::size_t(loc[v]) + 1; break; }
     vbase[std::size_t(s) + 1] = vbase[std::size_t(s)] + own;
     tbase[std::size_t(s) + 1] = tbase[std::size_t(s)] + buf.parts[std::size_t(s)].triangles.size();
   }

@@ -33,6 +33,7 @@
 #include <array>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <vector>
 
 #include "isostream/mc_table.hpp"
@@ -94,12 +95,22 @@ struct CoordDecoder {
   }
 };
 
-// `classes`: load class bits at all; `corners`: also for the 8 block points
-// off both axes b and c (only the spline's cell cases need them). A template
-// on the edge axis so every offset below is a compile-time constant.
-template <int A>
-bool load_edge_axis(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::size_t p, float iso,
-                    bool classes, bool corners, Edge& e) {
+// Bit 0 of the result: x is finite (exponent not all ones), from its bits
+// so the gather below has no data-dependent branch.
+inline std::uint32_t finite_bit(float x) {
+  std::uint32_t u;
+  std::memcpy(&u, &x, sizeof u);
+  return std::uint32_t((u & 0x7f800000u) != 0x7f800000u);
+}
+
+// `Classes`: load class bits at all; `Corners`: also for the 8 block points
+// off both axes b and c (only the spline's cell cases need them). Templates
+// on the edge axis and both switches, so every offset and choice below is a
+// compile-time constant. Class and validity bits near a surface are close to
+// random, so they are combined arithmetically, never branched on: a branch
+// per sample mispredicted about half the time and cost more than the loads.
+template <int A, bool Classes_, bool Corners>
+bool load_edge_axis(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::size_t p, float iso, Edge& e) {
   constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
   e.p = p;
   e.a = A;
@@ -116,34 +127,37 @@ bool load_edge_axis(const Grid& g, const Classes& cls, const CoordDecoder& dec, 
   const std::uint64_t* Vd = g.valid.words().data();
   const bool inb[3] = {e.P[B] > 0, true, e.P[B] + 1 < g.dims[B]};
   const bool inc[3] = {e.P[C] > 0, true, e.P[C] + 1 < g.dims[C]};
-  e.inside_bits = e.known_bits = e.below_bits = 0;
+  std::uint32_t inside = 0, known = 0, below = 0;
   for (int ib = 0; ib < 3; ++ib)
     for (int ic = 0; ic < 3; ++ic) {
-      const bool in = inb[ib] && inc[ic];
       const bool corner = ib != 1 && ic != 1;
-      const bool want_class = classes && (corners || !corner);
+      const bool want_class = Classes_ && (Corners || !corner);
+      if (!(inb[ib] && inc[ic])) {  // off the grid: rare, and the same for the whole row
+        e.flag[0][ib][ic] = e.flag[1][ib][ic] = 0;
+        continue;
+      }
       const std::ptrdiff_t off = (ib - 1) * e.sb + (ic - 1) * e.sc;
       for (int ia = 0; ia < 2; ++ia) {
         const int bit = ia * 9 + ib * 3 + ic;
-        std::uint8_t f = 0;
-        if (in) {
-          const std::size_t q = std::size_t(std::ptrdiff_t(p) + ia * e.sa + off);
-          const std::size_t w = q >> 6, sh = q & 63;
-          f = kInside;
-          e.inside_bits |= 1u << bit;
-          if (want_class && ((K[w] >> sh) & 1u)) {
-            f |= kKnown;
-            e.known_bits |= 1u << bit;
-            if ((Bl[w] >> sh) & 1u) { f |= kBelow; e.below_bits |= 1u << bit; }
-          }
-          if (!corner && ((Vd[w] >> sh) & 1u) && std::isfinite(v[q])) {
-            f |= kValid;
-            e.value[ia][ib][ic] = v[q];
-          }
+        const std::size_t q = std::size_t(std::ptrdiff_t(p) + ia * e.sa + off);
+        const std::size_t w = q >> 6, sh = q & 63;
+        const std::uint32_t kb = want_class ? std::uint32_t((K[w] >> sh) & 1u) : 0u;
+        const std::uint32_t bb = kb & std::uint32_t((Bl[w] >> sh) & 1u);
+        std::uint32_t vb = 0;
+        if (!corner) {
+          const float x = v[q];
+          vb = std::uint32_t((Vd[w] >> sh) & 1u) & finite_bit(x);
+          e.value[ia][ib][ic] = x;  // meaningful only where kValid is set
         }
-        e.flag[ia][ib][ic] = f;
+        e.flag[ia][ib][ic] = std::uint8_t(kInside | kb * kKnown | bb * kBelow | vb * kValid);
+        inside |= 1u << bit;
+        known |= kb << bit;
+        below |= bb << bit;
       }
     }
+  e.inside_bits = inside;
+  e.known_bits = known;
+  e.below_bits = below;
   if (!(e.flag[0][1][1] & kValid) || !(e.flag[1][1][1] & kValid)) return false;
   e.fP = e.value[0][1][1];
   e.fQ = e.value[1][1][1];
@@ -152,14 +166,22 @@ bool load_edge_axis(const Grid& g, const Classes& cls, const CoordDecoder& dec, 
   return true;
 }
 
+template <int A>
+bool load_edge_for(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::size_t p, float iso,
+                   bool classes, bool corners, Edge& e) {
+  if (!classes) return load_edge_axis<A, false, false>(g, cls, dec, p, iso, e);
+  if (!corners) return load_edge_axis<A, true, false>(g, cls, dec, p, iso, e);
+  return load_edge_axis<A, true, true>(g, cls, dec, p, iso, e);
+}
+
 bool load_edge(const Grid& g, const Classes& cls, const CoordDecoder& dec, std::uint64_t key, float iso,
                bool classes, bool corners, Edge& e) {
   const std::size_t p = key_point(key);
   if (p >= g.size()) return false;
   switch (key_axis(key)) {
-    case 0: return load_edge_axis<0>(g, cls, dec, p, iso, classes, corners, e);
-    case 1: return load_edge_axis<1>(g, cls, dec, p, iso, classes, corners, e);
-    default: return load_edge_axis<2>(g, cls, dec, p, iso, classes, corners, e);
+    case 0: return load_edge_for<0>(g, cls, dec, p, iso, classes, corners, e);
+    case 1: return load_edge_for<1>(g, cls, dec, p, iso, classes, corners, e);
+    default: return load_edge_for<2>(g, cls, dec, p, iso, classes, corners, e);
   }
 }
 
@@ -284,7 +306,10 @@ Vec3 central(const Grid& g, const Edge& e, const NormalOptions& opt) {
 // Gradient of the linear interpolant on corner tetrahedron T_A (A = P for
 // ia = 0, Q for ia = 1) of the cell that extends from the edge by (sb, sc);
 // a transverse term whose sample is removed comes from the other apex (§6.6).
-Vec3 tet_gradient(const Grid& g, const Edge& e, int ia, int sb, int sc, NormalStats* st, bool& fell_back) {
+// Inlined: called up to eight times per vertex with a Vec3 result, and an
+// out-of-line call spent more on passing that through memory than on the math.
+[[gnu::always_inline]] inline Vec3 tet_gradient(const Grid& g, const Edge& e, int ia, int sb, int sc,
+                                                NormalStats* st, bool& fell_back) {
   Vec3 r{};
   r[e.a] = (e.fQ - e.fP) / g.spacing[e.a];
   const double fA = ia ? e.fQ : e.fP, fB = ia ? e.fP : e.fQ;
