@@ -25,3 +25,5 @@ endif()
 
 add_executable(isostream-stage-times stage_times.cpp)
 target_link_libraries(isostream-stage-times PRIVATE isostream_core)
+add_executable(isostream-normals-dump normals_dump.cpp)
+target_link_libraries(isostream-normals-dump PRIVATE isostream_core)

@@ -46,6 +46,66 @@ TEST(Central, ReproducesTheGradientOfAQuadraticOnAFullGrid) {
   EXPECT_GT(checked, int(m.vertex_count() / 2));
 }
 
+// Central differences written the plain way (spec §4): at both ends of the
+// vertex's edge, (f(x + h e_d) - f(x - h e_d)) / 2h per axis, undefined when
+// a needed sample is missing or off the grid; blended (1 - t, t).
+Vec3 plain_central(const Grid& g, std::uint64_t key, float iso) {
+  const std::size_t p = key_point(key);
+  const int a = key_axis(key);
+  const std::size_t q = p + g.stride(a);
+  auto value = [&](Index3 x, double& f) {
+    for (int d = 0; d < 3; ++d)
+      if (x[d] < 0 || x[d] >= g.dims[d]) return false;
+    const std::size_t i = g.index(x[0], x[1], x[2]);
+    f = g.values[i];
+    return g.valid.get(i) && std::isfinite(g.values[i]);
+  };
+  auto grad = [&](std::size_t at, Vec3& out) {
+    const Index3 c = g.coords(at);
+    for (int d = 0; d < 3; ++d) {
+      Index3 lo = c, hi = c;
+      --lo[d];
+      ++hi[d];
+      double flo, fhi;
+      if (!value(lo, flo) || !value(hi, fhi)) return false;
+      out[d] = (fhi - flo) / (2 * g.spacing[d]);
+    }
+    return true;
+  };
+  const double t = edge_t(g.values[p], g.values[q], iso);
+  Vec3 n{}, gp{}, gq{};
+  if (t < 1) { if (!grad(p, gp)) return {}; n += (1 - t) * gp; }
+  if (t > 0) { if (!grad(q, gq)) return {}; n += t * gq; }
+  return n;
+}
+
+TEST(Central, EveryVertexMatchesThePlainFormulaOnDropoutGrids) {
+  // The batch pass over a whole mesh (threads, the gathered neighbourhood)
+  // against the formula, at every vertex of full and dropout grids.
+  for (double p : {0.0, 0.05, 0.2}) {
+    Grid g = sample_field(Field::Flower, 33);
+    g.spacing = {0.5, 0.75, 1.25};
+    for (std::size_t i = 0; i < g.size(); ++i)
+      if (uniform01(11, 1, i) < p) g.valid.set(i, false);
+    const Classes cls = classify(g, 0);
+    Mesh m = extract(g, cls, 0, 2);
+    estimate_mesh_normals(g, cls, 0, m, with(Estimator::Central), 2);
+    ASSERT_GT(m.vertex_count(), 1000u);
+    std::size_t defined = 0;
+    for (std::size_t v = 0; v < m.vertex_count(); ++v) {
+      const Vec3 want = plain_central(g, m.keys[v], 0);
+      const Vec3 got = to_d(m.normals[v]);
+      if (norm(want) == 0) {
+        EXPECT_EQ(norm(got), 0) << "p=" << p << " vertex " << v;
+        continue;
+      }
+      ++defined;
+      EXPECT_LT(angle_between(got, want), 1e-6) << "p=" << p << " vertex " << v;
+    }
+    EXPECT_GT(defined, 150u) << p;  // at 20 % dropouts most vertices lack one of their 12 samples
+  }
+}
+
 TEST(Central, UndefinedNextToAMissingSample) {
   Grid g = sample_field(Field::Sphere, 16);
   const Classes full = classify(g, 0);

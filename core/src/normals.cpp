@@ -375,14 +375,20 @@ Vec3 spline(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats*
 }
 
 // ---- auto: central / one-sided / spline per endpoint and axis ----
-Vec3 auto_normal(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st) {
+// `e` is gathered without the class bits of the block's eight corner points:
+// only the spline term needs them, and where every sample has a value
+// (most vertices) it is never asked for; `with_corners` gathers them then.
+template <class GatherCorners>
+Vec3 auto_normal(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st,
+                 GatherCorners&& with_corners) {
   bool have_spline = false;
   Vec3 sp{};
   auto spline_vec = [&]() -> const Vec3& {
     if (!have_spline) {
       NormalOptions so = opt;
       so.method = Estimator::Spline;
-      sp = spline(g, e, so, nullptr);
+      Edge full;
+      sp = with_corners(full) ? spline(g, full, so, nullptr) : Vec3{};
       have_spline = true;
     }
     return sp;
@@ -491,15 +497,17 @@ Vec3 estimate_one(const Grid& grid, const Classes& cls, const CoordDecoder& dec,
                   const NormalOptions& opt, NormalStats* st) {
   Edge e;
   Vec3 n{};
-  const bool spline_like =
-      opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear || opt.method == Estimator::Auto;
+  const bool spline_like = opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear;
   if (load_edge(grid, cls, dec, key, iso, opt.method != Estimator::Central, spline_like, e)) {
     switch (opt.method) {
       case Estimator::Central: n = central(grid, e, opt); break;
       case Estimator::Lsn: n = lsn(grid, e, iso, opt, st); break;
       case Estimator::Spline:
       case Estimator::EdgeTrilinear: n = spline(grid, e, opt, st); break;
-      case Estimator::Auto: n = auto_normal(grid, e, opt, st); break;
+      case Estimator::Auto:
+        n = auto_normal(grid, e, opt, st,
+                        [&](Edge& full) { return load_edge(grid, cls, dec, key, iso, true, true, full); });
+        break;
     }
   }
   if (st) {
