@@ -34,6 +34,7 @@
 #include "isostream/client/gateway_link.hpp"
 #include "isostream/server/sample_blocks.hpp"
 #include <filesystem>
+#include "isostream/extract_normals.hpp"
 #include "isostream/fields.hpp"
 #include "isostream/io/volume_io.hpp"
 #include "isostream/marching_cubes.hpp"
@@ -120,20 +121,19 @@ void register_extract(const Options& o) {
           opt.method = *parse_estimator(est);
           auto cls = std::make_unique<Classes>();
           auto mesh = std::make_unique<Mesh>();
-          auto buf = std::make_unique<ExtractBuffers>();
+          auto buf = std::make_unique<ExtractNormalsBuffers>();
           std::size_t tris = 0;
           for (auto _ : st) {
             if (fresh) {
               st.PauseTiming();
               cls = std::make_unique<Classes>();
               mesh = std::make_unique<Mesh>();
-              buf = std::make_unique<ExtractBuffers>();
+              buf = std::make_unique<ExtractNormalsBuffers>();
               malloc_trim(0);  // give pages back so the next run touches fresh memory
               st.ResumeTiming();
             }
             classify(*g, c.iso, *cls, o.threads);
-            extract(*g, *cls, c.iso, o.threads, *mesh, *buf);
-            estimate_mesh_normals(*g, *cls, c.iso, *mesh, opt, o.threads);
+            extract_with_normals(*g, *cls, c.iso, opt, o.threads, *mesh, *buf);
             tris = mesh->triangle_count();
             benchmark::DoNotOptimize(mesh->normals.data());
           }
@@ -598,9 +598,10 @@ void run_stages(const Options& o) {
   using ms = std::chrono::duration<double, std::milli>;
   const Grid g = sample_field(Field::MarschnerLobb, o.quick ? 128 : 256);
   Classes c;
-  Mesh m;
+  Mesh m, fused;
   ExtractBuffers b;
-  double best[4] = {1e9, 1e9, 1e9, 1e9};
+  ExtractNormalsBuffers fb;
+  double best[5] = {1e9, 1e9, 1e9, 1e9, 1e9};
   for (int r = 0; r < 5; ++r) {
     const auto t0 = Clock::now();
     classify(g, 0, c, o.threads);
@@ -613,14 +614,17 @@ void run_stages(const Options& o) {
     central.method = Estimator::Central;
     estimate_mesh_normals(g, c, 0, m, central, o.threads);
     const auto t4 = Clock::now();
+    extract_with_normals(g, c, 0, NormalOptions{}, o.threads, fused, fb);
+    const auto t5 = Clock::now();
+    best[4] = std::min(best[4], ms(t5 - t4).count());
     best[0] = std::min(best[0], ms(t1 - t0).count());
     best[1] = std::min(best[1], ms(t2 - t1).count());
     best[2] = std::min(best[2], ms(t3 - t2).count());
     best[3] = std::min(best[3], ms(t4 - t3).count());
   }
   std::printf("stages (threads=%d, %d^3 Marschner-Lobb, warm, min of 5): classify %.1f ms, extract %.1f ms, "
-              "spline normals %.1f ms, central normals %.1f ms\n",
-              o.threads, g.dims[0], best[0], best[1], best[2], best[3]);
+              "spline normals %.1f ms, central normals %.1f ms; extract + spline normals in one sweep %.1f ms\n",
+              o.threads, g.dims[0], best[0], best[1], best[2], best[3], best[4]);
   double compute = 1e9, memory = 1e9;
   std::vector<float> big(std::size_t(1) << 26, 1.0f);
   for (int r = 0; r < 5; ++r) {

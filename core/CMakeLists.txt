@@ -6,6 +6,7 @@ add_library(isostream_core
   src/mesh.cpp
   src/mc_table.cpp
   src/marching_cubes.cpp
+  src/extract_normals.cpp
   src/normals.cpp
   src/sparse.cpp
   src/missing.cpp

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "isostream/extract_normals.hpp"
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
@@ -103,6 +104,85 @@ TEST(Central, EveryVertexMatchesThePlainFormulaOnDropoutGrids) {
       EXPECT_LT(angle_between(got, want), 1e-6) << "p=" << p << " vertex " << v;
     }
     EXPECT_GT(defined, 150u) << p;  // at 20 % dropouts most vertices lack one of their 12 samples
+  }
+}
+
+// The spline-type estimators computed in the extraction sweep against the
+// per-vertex path, on full, sparse (removed samples keep their class) and
+// dropout grids (removed samples unknown, plus NaN data), every option
+// variant, 1-3 threads: the same mesh, the same zero set, the same stats,
+// directions equal to float rounding, and bit-identical across thread counts.
+TEST(ExtractWithNormals, SweepSplineMatchesThePerVertexEstimatorOnEveryGridAndOption) {
+  std::vector<NormalOptions> variants;
+  for (Estimator e : {Estimator::Spline, Estimator::EdgeTrilinear})
+    for (int v = 0; v < 6; ++v) {
+      NormalOptions o = with(e);
+      o.tet_tie = v == 1 ? TetTie::Average : v == 2 ? TetTie::Lower : TetTie::Nearest;
+      o.tet_derivative = v == 3 ? TetDerivative::Eq8 : TetDerivative::Exact;
+      o.tet_unit_average = v == 4;
+      variants.push_back(o);
+    }
+  for (int kind = 0; kind < 3; ++kind) {
+    const Grid full = sample_field(kind == 1 ? Field::Flower : Field::MarschnerLobb, 37);
+    Grid g;
+    Classes c;
+    if (kind == 0) {
+      g = add_noise(full, 0.02, 5);  // a rough surface: ties and many case types
+      c = classify(g, 0);
+    } else if (kind == 1) {
+      SparseGrid sp = sparse_convert(full, 0);
+      g = sp.grid;
+      c = sp.classes;
+    } else {
+      SparseGrid sp = dropout_d1(full, 0, 0.1, 3);
+      g = sp.grid;
+      for (std::size_t p = 0; p < g.size(); p += 997) g.values[p] = std::nanf("");
+      c = classify(g, 0);
+      for (std::size_t p = 0; p < g.size(); ++p)
+        if (!g.valid.get(p) && sp.classes.known.get(p) && p % 3 == 0) {  // some removed samples keep a class
+          c.known.set(p, true);
+          c.below.set(p, sp.classes.below.get(p));
+        }
+    }
+    g.spacing = {0.5, 0.8, 1.3};
+    const Mesh plain = extract(g, c, 0, 1);
+    ASSERT_GT(plain.vertex_count(), 2000u);
+    for (const NormalOptions& o : variants) {
+      const std::string what = "kind " + std::to_string(kind) + " " + std::string(estimator_name(o.method)) +
+                               " tie " + std::to_string(int(o.tet_tie)) + " eq8 " +
+                               std::to_string(int(o.tet_derivative)) + " unit " + std::to_string(o.tet_unit_average);
+      Mesh ref = plain;
+      NormalStats want;
+      estimate_mesh_normals(g, c, 0, ref, o, 1, &want);
+      Mesh first;
+      for (int threads : {1, 2, 3}) {
+        Mesh m;
+        ExtractNormalsBuffers buf;
+        NormalStats got;
+        ExtractStats es;
+        extract_with_normals(g, c, 0, o, threads, m, buf, &es, &got);
+        ASSERT_EQ(m.keys, plain.keys) << what;
+        ASSERT_EQ(m.triangles, plain.triangles) << what;
+        ASSERT_EQ(m.normals.size(), ref.normals.size()) << what;
+        for (std::size_t v = 0; v < m.normals.size(); ++v) {
+          const Vec3 a = to_d(m.normals[v]), b = to_d(ref.normals[v]);
+          if (norm(b) == 0) {
+            ASSERT_EQ(norm(a), 0) << what << " vertex " << v;
+            continue;
+          }
+          ASSERT_LE(norm(a - b), 1e-6 * norm(b)) << what << " vertex " << v;
+        }
+        EXPECT_EQ(got.vertices, want.vertices) << what;
+        EXPECT_EQ(got.undefined, want.undefined) << what;
+        EXPECT_EQ(got.cell_incidences, want.cell_incidences) << what;
+        EXPECT_EQ(got.ties, want.ties) << what;
+        EXPECT_EQ(got.apex_fallbacks, want.apex_fallbacks) << what;
+        EXPECT_EQ(got.axis_fallbacks, want.axis_fallbacks) << what;
+        if (threads == 1) first = m;
+        else if (!m.normals.empty())
+          EXPECT_EQ(std::memcmp(m.normals.data(), first.normals.data(), m.normals.size() * sizeof(Vec3f)), 0) << what;
+      }
+    }
   }
 }
 

@@ -9,6 +9,7 @@
 #include "isostream/cli/estimator_options.hpp"
 #include "isostream/cli/missing_options.hpp"
 #include "isostream/cli/source_options.hpp"
+#include "isostream/extract_normals.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/parallel.hpp"
@@ -48,8 +49,8 @@ void run(const ExtractArgs& a) {
     // with their classes recorded; nothing is estimated.
     SparseGrid sp = sparse_convert(grid, a.iso);
     grid = std::move(sp.grid);
-    mesh = extract(grid, sp.classes, a.iso, a.threads, &st.extract);
-    estimate_mesh_normals(grid, sp.classes, a.iso, mesh, opt, a.threads, &st.normals);
+    ExtractNormalsBuffers buffers;
+    extract_with_normals(grid, sp.classes, a.iso, opt, a.threads, mesh, buffers, &st.extract, &st.normals);
   } else {
     SurfaceOptions so;
     so.missing = policy;

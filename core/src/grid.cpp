@@ -113,10 +113,6 @@ int cell_case(const Grid& grid, const Classes& cls, int i, int j, int k) {
   return cs;
 }
 
-double edge_t(float f0, float f1, float iso) {
-  return (double(iso) - double(f0)) / (double(f1) - double(f0));
-}
-
 Vec3 edge_vertex(const Grid& grid, std::size_t p0, int axis, float iso) {
   const Index3 c = grid.coords(p0);
   const double t = edge_t(grid.values[p0], grid.values[p0 + grid.stride(axis)], iso);

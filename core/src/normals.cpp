@@ -264,123 +264,150 @@ Across across(const Edge& e, int ia, int k) {
 }
 
 // ---- central differences (§4) ----
-bool grad_at(const Grid& g, const Edge& e, int ia, bool one_sided, Vec3& out) {
+// Central, auto and the spline are templates on the edge axis A (= e.a) and
+// keep gradients in plain arrays indexed by constants: a Vec3 written through
+// a run-time axis index and then read whole stalls on store forwarding.
+using D3 = std::array<double, 3>;
+
+template <int A>
+bool grad_at(const Grid& g, const Edge& e, int ia, bool one_sided, D3& out) {
+  constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
   {
-    const double h = g.spacing[e.a];
+    const double h = g.spacing[A];
     const double self = ia ? e.fQ : e.fP, other = ia ? e.fP : e.fQ;
     const Beyond far = beyond_end(g, e, ia);
     const double lo = ia ? other : far.f, hi = ia ? far.f : other;
-    if (far.valid) out[e.a] = (hi - lo) / (2 * h);
-    else if (one_sided && !far.inside) out[e.a] = ia ? (self - other) / h : (other - self) / h;
+    if (far.valid) out[A] = (hi - lo) / (2 * h);
+    else if (one_sided && !far.inside) out[A] = ia ? (self - other) / h : (other - self) / h;
     else return false;
   }
   const double self = ia ? e.fQ : e.fP;
-  for (int k = 0; k < 2; ++k) {
-    const Across n = across(e, ia, k);
-    const double h = g.spacing[n.axis];
-    if ((n.lo & kValid) && (n.hi & kValid)) out[n.axis] = (n.vhi - n.vlo) / (2 * h);
+  auto term = [&](const Across& n, double& o) {
+    const double h = g.spacing[std::size_t(n.axis)];
+    if ((n.lo & kValid) && (n.hi & kValid)) o = (n.vhi - n.vlo) / (2 * h);
     else if (!one_sided) return false;
-    else if ((n.hi & kValid) && !(n.lo & kInside)) out[n.axis] = (n.vhi - self) / h;
-    else if ((n.lo & kValid) && !(n.hi & kInside)) out[n.axis] = (self - n.vlo) / h;
+    else if ((n.hi & kValid) && !(n.lo & kInside)) o = (n.vhi - self) / h;
+    else if ((n.lo & kValid) && !(n.hi & kInside)) o = (self - n.vlo) / h;
     else return false;
+    return true;
+  };
+  return term(across(e, ia, 0), out[B]) && term(across(e, ia, 1), out[C]);
+}
+
+template <int A>
+Vec3 central_axis(const Grid& g, const Edge& e, const NormalOptions& opt) {
+  Vec3 n{};
+  if (e.t < 1) {
+    D3 gr;
+    if (!grad_at<A>(g, e, 0, opt.central_one_sided, gr)) return {};
+    n += (1 - e.t) * Vec3{gr[0], gr[1], gr[2]};
   }
-  return true;
+  if (e.t > 0) {
+    D3 gr;
+    if (!grad_at<A>(g, e, 1, opt.central_one_sided, gr)) return {};
+    n += e.t * Vec3{gr[0], gr[1], gr[2]};
+  }
+  return n;
 }
 
 Vec3 central(const Grid& g, const Edge& e, const NormalOptions& opt) {
-  Vec3 n{};
-  if (e.t < 1) {
-    Vec3 gr;
-    if (!grad_at(g, e, 0, opt.central_one_sided, gr)) return {};
-    n += (1 - e.t) * gr;
+  switch (e.a) {
+    case 0: return central_axis<0>(g, e, opt);
+    case 1: return central_axis<1>(g, e, opt);
+    default: return central_axis<2>(g, e, opt);
   }
-  if (e.t > 0) {
-    Vec3 gr;
-    if (!grad_at(g, e, 1, opt.central_one_sided, gr)) return {};
-    n += e.t * gr;
-  }
-  return n;
 }
 
 // ---- tetrahedral spline (§6) ----
 // Gradient of the linear interpolant on corner tetrahedron T_A (A = P for
 // ia = 0, Q for ia = 1) of the cell that extends from the edge by (sb, sc);
 // a transverse term whose sample is removed comes from the other apex (§6.6).
-// Inlined: called up to eight times per vertex with a Vec3 result, and an
-// out-of-line call spent more on passing that through memory than on the math.
-[[gnu::always_inline]] inline Vec3 tet_gradient(const Grid& g, const Edge& e, int ia, int sb, int sc,
-                                                NormalStats* st, bool& fell_back) {
-  Vec3 r{};
-  r[e.a] = (e.fQ - e.fP) / g.spacing[e.a];
+// A template on the edge axis A (= e.a), with the result in a plain array:
+// a Vec3 written through a run-time axis index and then read whole stalls on
+// store forwarding, which cost more than the arithmetic.
+template <int A>
+[[gnu::always_inline]] inline std::array<double, 3> tet_gradient(const Grid& g, const Edge& e, int ia, int sb, int sc,
+                                                                 NormalStats* st, bool& fell_back) {
+  constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
+  std::array<double, 3> r{0, 0, 0};
+  r[A] = (e.fQ - e.fP) / g.spacing[A];
   const double fA = ia ? e.fQ : e.fP, fB = ia ? e.fP : e.fQ;
-  for (int k = 0; k < 2; ++k) {
-    const int d = k == 0 ? e.b : e.c, s = k == 0 ? sb : sc;
-    const int ib = k == 0 ? 1 + s : 1, ic = k == 0 ? 1 : 1 + s;
-    if (e.flag[ia][ib][ic] & kValid) {
-      r[d] = s * (e.value[ia][ib][ic] - fA) / g.spacing[d];
-      continue;
-    }
+  auto across = [&](int s, int ib, int ic, double h) {
+    if (e.flag[ia][ib][ic] & kValid) return s * (e.value[ia][ib][ic] - fA) / h;
     fell_back = true;
     if (st) ++st->axis_fallbacks;
-    if (e.flag[1 - ia][ib][ic] & kValid) r[d] = s * (e.value[1 - ia][ib][ic] - fB) / g.spacing[d];
-  }
+    return (e.flag[1 - ia][ib][ic] & kValid) ? s * (e.value[1 - ia][ib][ic] - fB) / h : 0.0;
+  };
+  r[B] = across(sb, 1 + sb, 1, g.spacing[B]);
+  r[C] = across(sc, 1, 1 + sc, g.spacing[C]);
   return r;
 }
 
-Vec3 spline(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st) {
+template <int A>
+Vec3 spline_axis(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st) {
+  constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
   const McTable& table = mc_table();
   const CellTables& ct = cell_tables();
   Vec3 sum{};
   int cells = 0;
   for (int u = 0; u < 2; ++u)
     for (int v = 0; v < 2; ++v) {
-      const std::uint32_t m = ct.mask[e.a][u][v];
+      const std::uint32_t m = ct.mask[A][u][v];
       if ((e.inside_bits & e.known_bits & m) != m) continue;  // cell outside or with an unknown corner
       int cs = 0;
-      const std::uint8_t* bits = ct.bit[e.a][u][v];
+      const std::uint8_t* bits = ct.bit[A][u][v];
       for (int k = 0; k < 8; ++k) cs |= int((e.below_bits >> bits[k]) & 1u) << k;
-      TetChoice ch = table.cases[std::size_t(cs)].tet[std::size_t(ct.edge[e.a][u][v])];
+      TetChoice ch = table.cases[std::size_t(cs)].tet[std::size_t(ct.edge[A][u][v])];
       if (ch == TetChoice::None) continue;
       const int sb = u ? -1 : 1, sc = v ? -1 : 1;
       bool fell_back = false;
-      Vec3 gr;
+      std::array<double, 3> gr;
       const bool both = opt.method == Estimator::EdgeTrilinear ||
                         (ch == TetChoice::Tie && opt.tet_tie == TetTie::Average);
       if (ch == TetChoice::Tie && st) ++st->ties;
       if (both) {
-        const Vec3 gP = tet_gradient(g, e, 0, sb, sc, st, fell_back);
-        const Vec3 gQ = tet_gradient(g, e, 1, sb, sc, st, fell_back);
+        const auto gP = tet_gradient<A>(g, e, 0, sb, sc, st, fell_back);
+        const auto gQ = tet_gradient<A>(g, e, 1, sb, sc, st, fell_back);
         const double wq = opt.method == Estimator::EdgeTrilinear ? e.t : 0.5;
-        gr = (1 - wq) * gP + wq * gQ;
+        for (int k = 0; k < 3; ++k) gr[std::size_t(k)] = (1 - wq) * gP[std::size_t(k)] + wq * gQ[std::size_t(k)];
       } else {
         if (ch == TetChoice::Tie)
           ch = (opt.tet_tie == TetTie::Lower || e.t <= 0.5) ? TetChoice::P : TetChoice::Q;
         const bool atP = ch == TetChoice::P;
-        gr = tet_gradient(g, e, atP ? 0 : 1, sb, sc, st, fell_back);
+        gr = tet_gradient<A>(g, e, atP ? 0 : 1, sb, sc, st, fell_back);
         if (opt.tet_derivative == TetDerivative::Eq8 && opt.method == Estimator::Spline) {
           // Literal Eq. 8: transverse terms damped by (1 - t_apex), factor 1/2.
           const double damp = 1 - (atP ? e.t : 1 - e.t);
-          gr[e.b] *= damp;
-          gr[e.c] *= damp;
-          gr = 0.5 * gr;
+          gr[B] *= damp;
+          gr[C] *= damp;
+          for (double& y : gr) y = 0.5 * y;
         }
       }
       if (fell_back && st) ++st->apex_fallbacks;
-      if (opt.tet_unit_average) gr = normalized(gr);
-      sum += gr;
+      Vec3 term{gr[0], gr[1], gr[2]};
+      if (opt.tet_unit_average) term = normalized(term);
+      sum += term;
       ++cells;
     }
   if (st) st->cell_incidences += std::size_t(cells);
   return cells ? (1.0 / cells) * sum : Vec3{};
 }
 
+Vec3 spline(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st) {
+  switch (e.a) {
+    case 0: return spline_axis<0>(g, e, opt, st);
+    case 1: return spline_axis<1>(g, e, opt, st);
+    default: return spline_axis<2>(g, e, opt, st);
+  }
+}
+
 // ---- auto: central / one-sided / spline per endpoint and axis ----
 // `e` is gathered without the class bits of the block's eight corner points:
 // only the spline term needs them, and where every sample has a value
 // (most vertices) it is never asked for; `with_corners` gathers them then.
-template <class GatherCorners>
-Vec3 auto_normal(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st,
-                 GatherCorners&& with_corners) {
+template <int A, class GatherCorners>
+Vec3 auto_axis(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st, GatherCorners& with_corners) {
+  constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
   bool have_spline = false;
   Vec3 sp{};
   auto spline_vec = [&]() -> const Vec3& {
@@ -397,33 +424,44 @@ Vec3 auto_normal(const Grid& g, const Edge& e, const NormalOptions& opt, NormalS
   for (int ia = 0; ia < 2; ++ia) {
     const double w = ia ? e.t : 1 - e.t;
     if (w <= 0) continue;
-    Vec3 gr{};
+    D3 gr{0, 0, 0};
     {  // along the edge: P and Q always have values
-      const double h = g.spacing[e.a];
+      const double h = g.spacing[A];
       const Beyond far = beyond_end(g, e, ia);
-      if (far.valid) gr[e.a] = ia ? (far.f - e.fP) / (2 * h) : (e.fQ - far.f) / (2 * h);
-      else gr[e.a] = (e.fQ - e.fP) / h;
+      if (far.valid) gr[A] = ia ? (far.f - e.fP) / (2 * h) : (e.fQ - far.f) / (2 * h);
+      else gr[A] = (e.fQ - e.fP) / h;
     }
     const double self = ia ? e.fQ : e.fP;
-    for (int k = 0; k < 2; ++k) {
-      const Across n = across(e, ia, k);
-      const double h = g.spacing[n.axis];
-      if ((n.lo & kValid) && (n.hi & kValid)) gr[n.axis] = (n.vhi - n.vlo) / (2 * h);
-      else if (n.hi & kValid) gr[n.axis] = (n.vhi - self) / h;
-      else if (n.lo & kValid) gr[n.axis] = (self - n.vlo) / h;
+    auto term = [&](const Across& n, int axis, double& o) {
+      const double h = g.spacing[std::size_t(axis)];
+      if ((n.lo & kValid) && (n.hi & kValid)) o = (n.vhi - n.vlo) / (2 * h);
+      else if (n.hi & kValid) o = (n.vhi - self) / h;
+      else if (n.lo & kValid) o = (self - n.vlo) / h;
       else {
-        gr[n.axis] = spline_vec()[n.axis];
+        o = spline_vec()[axis];
         if (st) ++st->spline_terms;
       }
-    }
-    n += w * gr;
+    };
+    term(across(e, ia, 0), B, gr[B]);
+    term(across(e, ia, 1), C, gr[C]);
+    n += w * Vec3{gr[0], gr[1], gr[2]};
   }
   if (norm(n) > 0 && std::isfinite(n.x + n.y + n.z)) return n;
   const Vec3& s = spline_vec();
   if (norm(s) > 0 && std::isfinite(s.x + s.y + s.z)) return s;
   Vec3 dir{};
-  dir[e.a] = e.fQ > e.fP ? 1 : -1;
+  dir[A] = e.fQ > e.fP ? 1 : -1;
   return dir;
+}
+
+template <class GatherCorners>
+Vec3 auto_normal(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st,
+                 GatherCorners&& with_corners) {
+  switch (e.a) {
+    case 0: return auto_axis<0>(g, e, opt, st, with_corners);
+    case 1: return auto_axis<1>(g, e, opt, st, with_corners);
+    default: return auto_axis<2>(g, e, opt, st, with_corners);
+  }
 }
 
 // ---- Locally Supported Normals (§5.2) ----

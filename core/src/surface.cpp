@@ -1,6 +1,8 @@
 // surface.cpp: see surface.hpp.
 #include "isostream/surface.hpp"
 
+#include "isostream/extract_normals.hpp"
+
 namespace iso {
 
 void flag_inferred_vertices(Mesh& mesh, const Grid& grid, const BitMask& inferred, const BitMask* also) {
@@ -27,8 +29,9 @@ Mesh extract_surface(const Grid& data, float iso, const SurfaceOptions& o, Surfa
   if (fill) filled = fill_missing(data, o.estimate_radius, &estimated);
   const Grid& g = fill ? filled : data;
   const Classes cls = classify(g, iso);
-  Mesh mesh = extract(g, cls, iso, o.threads, &st.extract);
-  estimate_mesh_normals(g, cls, iso, mesh, o.normals, o.threads, &st.normals);
+  Mesh mesh;
+  ExtractNormalsBuffers buffers;
+  extract_with_normals(g, cls, iso, o.normals, o.threads, mesh, buffers, &st.extract, &st.normals);
   if (o.unit_normals)
     for (Vec3f& n : mesh.normals) n = to_f(normalized(to_d(n)));
   if (fill) {

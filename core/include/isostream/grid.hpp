@@ -77,7 +77,10 @@ int cell_case(const Grid& grid, const Classes& cls, int i, int j, int k);
 // World position of the vertex on grid edge (p0, p0 + e_axis), p0 the lower
 // endpoint: standard linear interpolation, t computed in double (§1.2).
 Vec3 edge_vertex(const Grid& grid, std::size_t p0, int axis, float iso);
-double edge_t(float f0, float f1, float iso);
+// Inline: the extraction sweep and the estimators call it per vertex.
+inline double edge_t(float f0, float f1, float iso) {
+  return (double(iso) - double(f0)) / (double(f1) - double(f0));
+}
 
 // Vertex key: one vertex per intersected grid edge, (linear index of p0, axis).
 inline std::uint64_t vertex_key(std::size_t p0, int axis) { return std::uint64_t(p0) * 3 + axis; }

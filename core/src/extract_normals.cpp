@@ -1,0 +1,341 @@
+// extract_normals.cpp: Marching Cubes with the spline-type normals computed in
+// the extraction sweep (see extract_normals.hpp).
+//
+// The per-cell term (Wood & Newman, spec algorithms.md §6.2-6.6), for a
+// vertex on the cut edge P -> Q = P + e_a of a cell that extends from the
+// edge by sb e_b and sc e_c: the MC table names the corner tetrahedron
+// (apex P or Q, ties by the tie rule) its triangles lie in; the gradient of
+// the linear interpolant on that tetrahedron is (fQ - fP)/h_a along a and
+// s (f(A + s e_d) - f(A))/h_d across (d = b, c), every sample a corner of the
+// cell; a transverse sample without a value is taken from the other apex
+// (§6.6), else that term is 0. edge-trilinear blends both apexes by t. The
+// vertex's normal is the mean of its cells' terms, as normals.cpp's spline().
+// This file evaluates exactly the same expressions (tests compare the two).
+#include "isostream/extract_normals.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstring>
+
+#include "isostream/mc_table.hpp"
+#include "isostream/mesh.hpp"
+#include "isostream/parallel.hpp"
+#include "mc_sweep.hpp"
+
+namespace iso {
+
+void CellTermSums::resize(std::size_t n) {
+  below.resize(n);
+  above.resize(n);
+  n_below.resize(n);
+  n_above.resize(n);
+  undefined.resize(n);
+}
+
+bool estimated_in_sweep(const NormalOptions& opt) {
+  return opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear;
+}
+
+namespace {
+
+// Per local edge: its axes, the corners at P and Q and their neighbours
+// across b and c inside the cell, and the side the cell lies on.
+struct EdgeCorners {
+  int a, b, c;
+  int P, Q, Pb, Pc, Qb, Qc;
+  int sb, sc;
+};
+
+const std::array<EdgeCorners, 12>& edge_corners() {
+  static const std::array<EdgeCorners, 12> table = [] {
+    auto corner = [](std::array<int, 3> o) {
+      for (int k = 0; k < 8; ++k)
+        if (kCorner[std::size_t(k)][0] == o[0] && kCorner[std::size_t(k)][1] == o[1] && kCorner[std::size_t(k)][2] == o[2])
+          return k;
+      return -1;
+    };
+    std::array<EdgeCorners, 12> t{};
+    for (int e = 0; e < 12; ++e) {
+      EdgeCorners& x = t[std::size_t(e)];
+      x.a = edge_axis(e);
+      x.b = (x.a + 1) % 3;
+      x.c = (x.a + 2) % 3;
+      const std::array<int, 3> p = edge_origin(e);
+      std::array<int, 3> q = p;
+      q[std::size_t(x.a)] = 1;
+      auto flip = [](std::array<int, 3> o, int d) { o[std::size_t(d)] ^= 1; return o; };
+      x.P = corner(p);
+      x.Q = corner(q);
+      x.Pb = corner(flip(p, x.b));
+      x.Pc = corner(flip(p, x.c));
+      x.Qb = corner(flip(q, x.b));
+      x.Qc = corner(flip(q, x.c));
+      x.sb = p[std::size_t(x.b)] == 0 ? 1 : -1;
+      x.sc = p[std::size_t(x.c)] == 0 ? 1 : -1;
+    }
+    return t;
+  }();
+  return table;
+}
+
+inline unsigned finite_bit(float x) {
+  std::uint32_t u;
+  std::memcpy(&u, &x, sizeof u);
+  return unsigned((u & 0x7f800000u) != 0x7f800000u);
+}
+
+// The sweep's visitor: adds each active cell's term to the vertices on its cut edges.
+struct SplineCellTerms {
+  const Grid& g;
+  float iso;
+  const NormalOptions& opt;
+  const Mesh& out;  // the mesh the sweep appends to (for its vertex count)
+  CellTermSums& sums;
+  bool count;       // fill sums.stats
+
+  // One cell's term at the vertex on local edge x (axis A): the tetrahedron
+  // gradient(s) and the options' combination, exactly as normals.cpp's
+  // spline(). A is a template parameter: a Vec3 written through a run-time
+  // axis index and then read whole stalls on store forwarding, which cost
+  // more than the arithmetic.
+  //
+  // Scaled = false (every option but tet_unit_average): the divisions by the
+  // spacing are left out and applied once per vertex in mean_term(), since
+  // every term of a vertex divides component d by the same h_d.
+  template <int A, bool Scaled>
+  [[gnu::always_inline]] std::array<double, 3> term(const EdgeCorners& x, const double* f, unsigned ok, double fP, double fQ, double t,
+                             TetChoice ch, NormalStats* st, bool& fell_back) const {
+    constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
+    using D3 = std::array<double, 3>;
+    // Always inlined (as term() and edges()): returned out of line, the
+    // array goes through memory and stalls on store forwarding.
+    auto tet = [&](int ia) __attribute__((always_inline)) {
+      D3 r{0, 0, 0};
+      auto per_h = [&](double v, int d) __attribute__((always_inline)) { return Scaled ? v / g.spacing[std::size_t(d)] : v; };
+      r[A] = per_h(fQ - fP, A);
+      const double fA = ia ? fQ : fP, fB = ia ? fP : fQ;
+      auto across = [&](int s, int nA, int nB, int d) __attribute__((always_inline)) {
+        if ((ok >> nA) & 1u) return per_h(s * (f[nA] - fA), d);
+        fell_back = true;
+        if (st) ++st->axis_fallbacks;
+        return ((ok >> nB) & 1u) ? per_h(s * (f[nB] - fB), d) : 0.0;
+      };
+      r[B] = across(x.sb, ia ? x.Qb : x.Pb, ia ? x.Pb : x.Qb, B);
+      r[C] = across(x.sc, ia ? x.Qc : x.Pc, ia ? x.Pc : x.Qc, C);
+      return r;
+    };
+    D3 gr;
+    const bool both = opt.method == Estimator::EdgeTrilinear || (ch == TetChoice::Tie && opt.tet_tie == TetTie::Average);
+    if (ch == TetChoice::Tie && st) ++st->ties;
+    if (both) {
+      const D3 gP = tet(0);
+      const D3 gQ = tet(1);
+      const double wq = opt.method == Estimator::EdgeTrilinear ? t : 0.5;
+      for (int k = 0; k < 3; ++k) gr[std::size_t(k)] = (1 - wq) * gP[std::size_t(k)] + wq * gQ[std::size_t(k)];
+    } else {
+      if (ch == TetChoice::Tie) ch = (opt.tet_tie == TetTie::Lower || t <= 0.5) ? TetChoice::P : TetChoice::Q;
+      const bool atP = ch == TetChoice::P;
+      gr = tet(atP ? 0 : 1);
+      if (opt.tet_derivative == TetDerivative::Eq8 && opt.method == Estimator::Spline) {
+        const double damp = 1 - (atP ? t : 1 - t);
+        gr[B] *= damp;
+        gr[C] *= damp;
+        for (double& y : gr) y = 0.5 * y;
+      }
+    }
+    return gr;
+  }
+
+  void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {
+    // Grown geometrically ahead of the vertex count: one resize per new
+    // vertex would cost five calls and five single-element fills per cell.
+    if (sums.below.size() < out.keys.size()) sums.resize(std::max<std::size_t>({out.keys.size(), 2 * sums.below.size(), 4096}));
+    const std::size_t s1 = g.stride(1), s2 = g.stride(2);
+    const std::size_t p0 = g.index(X, Y, Z);
+    const std::size_t q[8] = {p0, p0 + 1, p0 + s1 + 1, p0 + s1, p0 + s2, p0 + s2 + 1, p0 + s2 + s1 + 1, p0 + s2 + s1};
+    const float* v = g.values.data();
+    const std::uint64_t* valid = g.valid.words().data();
+    double f[8];
+    unsigned ok = 0;
+    for (int k = 0; k < 8; ++k) {
+      const float x = v[q[k]];
+      f[k] = x;
+      ok |= (unsigned((valid[q[k] >> 6] >> (q[k] & 63)) & 1u) & finite_bit(x)) << k;
+    }
+    const McCase& mc = mc_table().cases[std::size_t(cs)];
+    // Cut edges in groups of one axis and one side (Bourke: x edges 0 2 4 6,
+    // y edges 1 3 5 7, z edges 8-11), so axis and side are constants in each
+    // loop: branching on them per edge mispredicted. A vertex gets one term
+    // per cell, so the order of the edges within a cell changes no sum.
+    if (opt.tet_unit_average) all_edges<true>(mc, f, ok, vid);
+    else all_edges<false>(mc, f, ok, vid);
+  }
+
+  // Bottom-face edges (0-3) lie below the cell (it is "above" their plane),
+  // top-face edges (4-7) above it; z edges (8-11) count as above.
+  template <bool Scaled>
+  [[gnu::always_inline]] void all_edges(const McCase& mc, const double* f, unsigned ok, const std::int32_t* vid) {
+    const unsigned m = mc.edge_mask;
+    edges<0, Scaled, true>(mc, m & 0x005u, f, ok, vid);
+    edges<1, Scaled, true>(mc, m & 0x00au, f, ok, vid);
+    edges<0, Scaled, false>(mc, m & 0x050u, f, ok, vid);
+    edges<1, Scaled, false>(mc, m & 0x0a0u, f, ok, vid);
+    edges<2, Scaled, true>(mc, m & 0xf00u, f, ok, vid);
+  }
+
+  template <int A, bool Scaled, bool Above>
+  [[gnu::always_inline]] void edges(const McCase& mc, unsigned mask, const double* f, unsigned ok, const std::int32_t* vid) {
+    const auto& ec = edge_corners();
+    NormalStats* st = count ? &sums.stats : nullptr;
+    for (unsigned m = mask; m; m &= m - 1) {
+      const int e = __builtin_ctz(m);
+      const EdgeCorners& x = ec[std::size_t(e)];
+      const std::size_t id = std::size_t(vid[e]);
+      if (!((ok >> x.P) & 1u) || !((ok >> x.Q) & 1u) || f[x.P] == f[x.Q]) {
+        sums.undefined[id] = 1;  // as normals.cpp: no estimate without both edge values
+        continue;
+      }
+      TetChoice ch = mc.tet[std::size_t(e)];
+      if (ch == TetChoice::None) continue;
+      const double fP = f[x.P], fQ = f[x.Q];
+      // t only matters to a tie, edge-trilinear and Eq. 8: a division saved per term otherwise.
+      const bool needs_t = ch == TetChoice::Tie || opt.method == Estimator::EdgeTrilinear ||
+                           opt.tet_derivative == TetDerivative::Eq8;
+      const double t = needs_t ? edge_t(float(fP), float(fQ), iso) : 0.0;
+      bool fell_back = false;
+      std::array<double, 3> gr = term<A, Scaled>(x, f, ok, fP, fQ, t, ch, st, fell_back);
+      if (fell_back && st) ++st->apex_fallbacks;
+      if constexpr (Scaled) {  // tet_unit_average
+        const Vec3 u = normalized({gr[0], gr[1], gr[2]});
+        gr = {u.x, u.y, u.z};
+      }
+      if (st) ++st->cell_incidences;
+      Vec3& into = Above ? sums.above[id] : sums.below[id];
+      into.x += gr[0];
+      into.y += gr[1];
+      into.z += gr[2];
+      ++(Above ? sums.n_above[id] : sums.n_below[id]);
+    }
+  }
+};
+
+// The mean of a vertex's cell terms, below-plane sum first, as one sweep adds them.
+// `h`: the spacing when the terms were summed unscaled, else null.
+Vec3 mean_term(const CellTermSums& s, std::size_t v, const double* h) {
+  if (s.undefined[v]) return {};
+  const int nb = s.n_below[v], na = s.n_above[v], n = nb + na;
+  if (n == 0) return {};
+  const Vec3 sum = nb && na ? s.below[v] + s.above[v] : (nb ? s.below[v] : s.above[v]);
+  const Vec3 m = (1.0 / n) * sum;
+  return h ? Vec3{m.x / h[0], m.y / h[1], m.z / h[2]} : m;
+}
+
+void clear_sums(CellTermSums& s) {
+  s.resize(0);
+  s.stats = NormalStats{};
+}
+
+// out.normals from per-vertex sums; vertices and undefined counted into st.
+void finish_normals(const CellTermSums& sums, const double* h, Mesh& out, int threads, NormalStats* st) {
+  const std::size_t n = out.keys.size(), chunk = 16384;
+  out.normals.resize(n);
+  const std::size_t chunks = (n + chunk - 1) / chunk;
+  std::vector<std::size_t> undefined(chunks, 0);
+  parallel_for(chunks, threads, [&](std::size_t c, int) {
+    for (std::size_t v = c * chunk; v < std::min(n, (c + 1) * chunk); ++v) {
+      const Vec3 m = mean_term(sums, v, h);
+      out.normals[v] = direction_to_f(m);
+      undefined[c] += !(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z);
+    }
+  });
+  if (st) {
+    st->vertices += n;
+    for (std::size_t u : undefined) st->undefined += u;
+  }
+}
+
+}  // namespace
+
+void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const NormalOptions& opt, int threads,
+                          Mesh& out, ExtractNormalsBuffers& buffers, ExtractStats* extract_stats,
+                          NormalStats* normal_stats) {
+  if (!estimated_in_sweep(opt)) {
+    extract(grid, cls, iso, threads, out, buffers.extract, extract_stats);
+    estimate_mesh_normals(grid, cls, iso, out, opt, threads, normal_stats);
+    return;
+  }
+  out.clear();
+  const CellBox all = all_cells(grid);
+  if (all.empty()) return;
+  ExtractBuffers& eb = buffers.extract;
+  const int slabs = detail::slab_count(threads, all.hi[2]);
+  eb.workspaces.resize(std::size_t(std::max(1, threads)));
+  buffers.parts.resize(std::size_t(slabs));
+  for (CellTermSums& s : buffers.parts) clear_sums(s);
+  const bool count = normal_stats != nullptr;
+  const double* h = opt.tet_unit_average ? nullptr : grid.spacing.data();  // see term()
+  if (slabs == 1) {
+    CellTermSums& sums = buffers.parts[0];
+    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats,
+                        SplineCellTerms{grid, iso, opt, out, sums, count});
+    sums.resize(out.keys.size());
+    finish_normals(sums, h, out, threads, normal_stats);
+    if (normal_stats) normal_stats->add(sums.stats);
+    return;
+  }
+  detail::extract_slabs(grid, cls, iso, threads, slabs, eb, [&](std::size_t s) {
+    return SplineCellTerms{grid, iso, opt, eb.parts[s], buffers.parts[s], count};
+  });
+  detail::find_shared_plane_vertices(grid, threads, slabs, eb);
+  const std::vector<std::size_t> vbase = detail::stitch_slabs(threads, slabs, eb, out);
+  if (extract_stats)
+    for (const ExtractStats& s : eb.stats) extract_stats->add(s);
+
+  // A vertex two slabs share is slab s-1's; it takes the terms slab s's cells
+  // (all above its plane) gave it. Slab s writes only into slab s-1's sums,
+  // at plane vertices slab s-1 no longer touches, so slabs run in parallel.
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+    buffers.parts[s].resize(eb.parts[s].keys.size());
+  });
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+    if (s == 0) return;
+    const CellTermSums& p = buffers.parts[s];
+    CellTermSums& prev = buffers.parts[s - 1];
+    auto add = [](Vec3& into, std::uint8_t& n_into, const Vec3& from, std::uint8_t n_from) {
+      if (!n_from) return;
+      into = n_into ? into + from : from;
+      n_into = std::uint8_t(n_into + n_from);
+    };
+    for (std::size_t v = 0; v < p.below.size(); ++v) {
+      const std::int64_t own = eb.local[s][v];
+      if (own >= 0) continue;
+      const std::size_t f = std::size_t(~own);
+      add(prev.below[f], prev.n_below[f], p.below[v], p.n_below[v]);
+      add(prev.above[f], prev.n_above[f], p.above[v], p.n_above[v]);
+      prev.undefined[f] |= p.undefined[v];
+    }
+  });
+  // Then every slab's own vertices, straight into place.
+  out.normals.resize(out.keys.size());
+  std::vector<std::size_t> undefined(std::size_t(slabs), 0);
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+    const CellTermSums& p = buffers.parts[s];
+    for (std::size_t v = 0; v < p.below.size(); ++v) {
+      const std::int64_t own = eb.local[s][v];
+      if (own < 0) continue;
+      const Vec3 m = mean_term(p, v, h);
+      out.normals[vbase[s] + std::size_t(own)] = direction_to_f(m);
+      undefined[s] += !(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z);
+    }
+  });
+  if (normal_stats) {
+    normal_stats->vertices += out.keys.size();
+    for (int s = 0; s < slabs; ++s) {
+      normal_stats->undefined += undefined[std::size_t(s)];
+      normal_stats->add(buffers.parts[std::size_t(s)].stats);
+    }
+  }
+}
+
+}  // namespace iso

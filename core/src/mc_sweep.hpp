@@ -1,0 +1,289 @@
+// mc_sweep.hpp (private to core/src): the Marching Cubes sweep and the z-slab
+// merge, shared by extract (marching_cubes.cpp) and extract_with_normals
+// (extract_normals.cpp), which runs the same sweep with a per-cell visitor.
+#pragma once
+#include <algorithm>
+#include <cstdint>
+#include <type_traits>
+#include <unordered_map>
+#include <vector>
+
+#include "isostream/marching_cubes.hpp"
+#include "isostream/parallel.hpp"
+
+namespace iso::detail {
+
+// Bits [p0, p0 + n) of a bit mask as words: out[w] holds bits p0 + 64w ..
+// p0 + 64w + 63 (zero past n), and out[nw] = 0 so a cell's "next point" bit
+// can always be shifted in from the following word.
+inline void load_row_bits(const std::vector<std::uint64_t>& mask, std::size_t p0, int n, std::uint64_t* out) {
+  const int nw = (n + 63) / 64;
+  const std::size_t w0 = p0 >> 6;
+  const unsigned s = unsigned(p0 & 63);
+  const std::uint64_t* W = mask.data();
+  const std::size_t words = mask.size();
+  for (int w = 0; w < nw; ++w) {
+    const std::size_t at = w0 + std::size_t(w);
+    std::uint64_t x = W[at] >> s;
+    if (s && at + 1 < words) x |= W[at + 1] << (64 - s);
+    out[w] = x;
+  }
+  if (n % 64) out[nw - 1] &= (std::uint64_t{1} << (n % 64)) - 1;
+  out[nw] = 0;
+}
+
+// Known and below bits of every point row of one point layer of the box.
+inline void load_layer_bits(const Grid& grid, const Classes& cls, const CellBox& b, int z, int row_words,
+                     std::vector<std::uint64_t>& known, std::vector<std::uint64_t>& below) {
+  const int px = b.hi[0] - b.lo[0] + 1, py = b.hi[1] - b.lo[1] + 1;
+  for (int j = 0; j < py; ++j) {
+    const std::size_t p0 = grid.index(b.lo[0], b.lo[1] + j, z);
+    load_row_bits(cls.known.words(), p0, px, known.data() + std::size_t(j) * row_words);
+    load_row_bits(cls.below.words(), p0, px, below.data() + std::size_t(j) * row_words);
+  }
+}
+
+// Clears the rows of an id table marked dirty (rows of `width` entries).
+inline void clear_dirty_rows(std::vector<std::int32_t>& table, int width, int rows, std::vector<std::uint8_t>& dirty) {
+  for (int r = 0; r < rows; ++r)
+    if (dirty[std::size_t(r)]) std::fill_n(table.begin() + std::ptrdiff_t(r) * width, width, -1);
+}
+
+// A visitor that wants nothing: plain extraction.
+struct NoCellVisitor {
+  void operator()(int, int, int, int, const std::int32_t*) const {}
+};
+
+// The sweep of extract_box (see marching_cubes.cpp's header comment). After
+// each cell with a surface has added its triangles, on_cell(X, Y, Z, case,
+// vid) is called with the cell's minimum corner, its case and vid[e] = the
+// vertex id on every cut local edge e (the others are not written), so a
+// caller can accumulate per-cell terms while the cell's samples are in cache.
+template <class OnCell>
+void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, Mesh& out, ExtractWorkspace& ws,
+                 ExtractStats* stats, OnCell&& on_cell) {
+  constexpr bool kVisit = !std::is_same_v<std::decay_t<OnCell>, NoCellVisitor>;
+  box = clamp_cells(grid, box);
+  if (box.empty()) return;
+  const McTable& table = mc_table();
+  const int cx = box.hi[0] - box.lo[0], cy = box.hi[1] - box.lo[1];
+  const int px = cx + 1, py = cy + 1;
+  // Point rows as bit words (+1 zero word each); cells of a row as words.
+  const int row_words = (px + 63) / 64 + 1, cell_words = (cx + 63) / 64;
+  const std::uint64_t last_cells =
+      cx % 64 ? (std::uint64_t{1} << (cx % 64)) - 1 : ~std::uint64_t{0};
+  for (int l = 0; l < 2; ++l) {
+    ws.known[l].resize(std::size_t(row_words) * py);
+    ws.below[l].resize(std::size_t(row_words) * py);
+    ws.xe[l].assign(std::size_t(cx) * py, -1);
+    ws.ye[l].assign(std::size_t(px) * cy, -1);
+    ws.dirty[l].assign(std::size_t(py), 0);
+  }
+  ws.ze.assign(std::size_t(px) * py, -1);
+  ws.zdirty.assign(std::size_t(py), 0);
+  load_layer_bits(grid, cls, box, box.lo[2], row_words, ws.known[0], ws.below[0]);
+
+  // Per local edge: which id table it lives in (0 x-bottom, 1 x-top, 2
+  // y-bottom, 3 y-top, 4 z), and its offset from the cell's entry there.
+  int edge_table[12], edge_delta[12];
+  for (int e = 0; e < 12; ++e) {
+    const auto o = edge_origin(e);
+    const int axis = edge_axis(e);
+    if (axis == 0) { edge_table[e] = o[2]; edge_delta[e] = o[1] * cx; }
+    else if (axis == 1) { edge_table[e] = 2 + o[2]; edge_delta[e] = o[0]; }
+    else { edge_table[e] = 4; edge_delta[e] = o[1] * px + o[0]; }
+  }
+  const float* values = grid.values.data();
+  const std::size_t strides[3] = {grid.stride(0), grid.stride(1), grid.stride(2)};
+
+  ExtractStats local;
+  for (int k = box.lo[2]; k < box.hi[2]; ++k) {
+    const int bot = (k - box.lo[2]) & 1, top = bot ^ 1;
+    load_layer_bits(grid, cls, box, k + 1, row_words, ws.known[top], ws.below[top]);
+    // The top tables still hold the ids of two layers ago: clear what was written.
+    clear_dirty_rows(ws.xe[top], cx, py, ws.dirty[top]);
+    clear_dirty_rows(ws.ye[top], px, cy, ws.dirty[top]);
+    std::fill(ws.dirty[top].begin(), ws.dirty[top].end(), 0);
+    clear_dirty_rows(ws.ze, px, py, ws.zdirty);
+    std::fill(ws.zdirty.begin(), ws.zdirty.end(), 0);
+    std::int32_t* tables[5] = {ws.xe[bot].data(), ws.xe[top].data(), ws.ye[bot].data(), ws.ye[top].data(),
+                               ws.ze.data()};
+
+    for (int j = 0; j < cy; ++j) {
+      // The four point rows around cell row j: bottom j, j+1, top j, j+1.
+      const std::uint64_t* K[4] = {&ws.known[bot][std::size_t(j) * row_words],
+                                   &ws.known[bot][std::size_t(j + 1) * row_words],
+                                   &ws.known[top][std::size_t(j) * row_words],
+                                   &ws.known[top][std::size_t(j + 1) * row_words]};
+      const std::uint64_t* Bl[4] = {&ws.below[bot][std::size_t(j) * row_words],
+                                    &ws.below[bot][std::size_t(j + 1) * row_words],
+                                    &ws.below[top][std::size_t(j) * row_words],
+                                    &ws.below[top][std::size_t(j + 1) * row_words]};
+      bool row_touched = false;
+      for (int w = 0; w < cell_words; ++w) {
+        // Bit i of a word is cell 64w + i; its corners are points i and i+1
+        // of the four rows ("0" and "1" below).
+        std::uint64_t b0[4], b1[4], all_known = ~std::uint64_t{0}, any_below = 0, any_above = 0;
+        for (int r = 0; r < 4; ++r) {
+          const std::uint64_t k0 = K[r][w], k1 = (K[r][w] >> 1) | (K[r][w + 1] << 63);
+          b0[r] = Bl[r][w] & k0;
+          b1[r] = ((Bl[r][w] >> 1) | (Bl[r][w + 1] << 63)) & k1;
+          all_known &= k0 & k1;
+          any_below |= b0[r] | b1[r];
+          any_above |= (k0 & ~b0[r]) | (k1 & ~b1[r]);
+        }
+        std::uint64_t mixed = any_below & any_above;
+        if (w == cell_words - 1) mixed &= last_cells;
+        if (!mixed) continue;
+        // An unknown corner while the known corners disagree: a hole.
+        local.hole_cells += std::size_t(__builtin_popcountll(mixed & ~all_known));
+        std::uint64_t active = mixed & all_known;
+        if (active) row_touched = true;
+        for (; active; active &= active - 1) {
+          const int bit = __builtin_ctzll(active), i = w * 64 + bit;
+          auto at = [bit](const std::uint64_t* x, int r) { return int((x[r] >> bit) & 1u); };
+          const int cs = at(b0, 0) | at(b1, 0) << 1 | at(b1, 1) << 2 | at(b0, 1) << 3 | at(b0, 2) << 4 |
+                         at(b1, 2) << 5 | at(b1, 3) << 6 | at(b0, 3) << 7;
+          const McCase& mc = table.cases[std::size_t(cs)];
+          ++local.active_cells;
+          const int gi = box.lo[0] + i, gj = box.lo[1] + j;
+          const int entry[5] = {j * cx + i, j * cx + i, j * px + i, j * px + i, j * px + i};
+          for (int t = 0; t < 3 * mc.ntri; ++t) {
+            const int e = mc.tri[std::size_t(t)];
+            std::int32_t* slot = tables[edge_table[e]] + entry[edge_table[e]] + edge_delta[e];
+            if (*slot < 0) {
+              const int axis = edge_axis(e);
+              const auto o = edge_origin(e);
+              const int X = gi + o[0], Y = gj + o[1], Z = k + o[2];
+              const std::size_t p0 = grid.index(X, Y, Z);
+              // edge_vertex() without recovering coordinates from the index,
+              // and with the axis chosen by selects: a Vec3 written through a
+              // run-time axis index and then read whole stalls on store
+              // forwarding. Same operations, so the same bits.
+              const double tt = edge_t(values[p0], values[p0 + strides[axis]], iso);
+              const Vec3 x = grid.position(X, Y, Z);
+              const double d = tt * grid.spacing[std::size_t(axis)];
+              *slot = std::int32_t(out.keys.size());
+              out.keys.push_back(vertex_key(p0, axis));
+              out.positions.push_back({float(axis == 0 ? x.x + d : x.x), float(axis == 1 ? x.y + d : x.y),
+                                       float(axis == 2 ? x.z + d : x.z)});
+            }
+            out.triangles.push_back(std::uint32_t(*slot));
+          }
+          if constexpr (kVisit) {
+            std::int32_t vid[12];
+            for (unsigned m = mc.edge_mask; m; m &= m - 1) {
+              const int e = __builtin_ctz(m);
+              vid[e] = tables[edge_table[e]][entry[edge_table[e]] + edge_delta[e]];
+            }
+            on_cell(gi, gj, k, cs, vid);
+          }
+        }
+      }
+      if (row_touched) {
+        // Cell row j writes id rows j and j+1 of the x and z tables, row j of the y tables.
+        for (int l = 0; l < 2; ++l) ws.dirty[l][std::size_t(j)] = ws.dirty[l][std::size_t(j + 1)] = 1;
+        ws.zdirty[std::size_t(j)] = ws.zdirty[std::size_t(j + 1)] = 1;
+      }
+    }
+  }
+  if (stats) stats->add(local);
+}
+
+inline int slab_lo(int nz, int slabs, int s) { return int(std::int64_t(nz) * s / slabs); }
+
+// Pass 1: each z slab of cells extracted on its own, into buf.parts[s].
+// visitor_for(s) gives slab s its cell visitor.
+template <class VisitorFor>
+void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads, int slabs, ExtractBuffers& buf,
+                   VisitorFor&& visitor_for) {
+  const CellBox all = all_cells(grid);
+  buf.parts.resize(std::size_t(slabs));
+  buf.stats.assign(std::size_t(slabs), ExtractStats{});
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
+    CellBox b = all;
+    b.lo[2] = slab_lo(all.hi[2], slabs, int(s));
+    b.hi[2] = slab_lo(all.hi[2], slabs, int(s) + 1);
+    buf.parts[s].clear();
+    sweep_cells(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s], visitor_for(s));
+  });
+}
+
+// Pass 2: a vertex on an x/y edge of the plane between slabs s-1 and s may
+// have been created by both. For each vertex of slab s: its index among the
+// slab's own vertices, or (as ~local index) the vertex of slab s-1 it
+// repeats. Vertices are created cell layer by cell layer, so the previous
+// slab's plane vertices are found by scanning back from its end.
+inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs, ExtractBuffers& buf) {
+  const std::size_t layer = std::size_t(grid.dims[0]) * grid.dims[1];
+  const int nz = all_cells(grid).hi[2];
+  buf.local.resize(std::size_t(slabs));
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+    const Mesh& p = buf.parts[s];
+    std::vector<std::int64_t>& own = buf.local[s];
+    own.resize(p.keys.size());
+    const std::size_t plane = std::size_t(slab_lo(nz, slabs, int(s)));
+    std::unordered_map<std::uint64_t, std::uint32_t> prev;
+    if (s > 0) {
+      const Mesh& q = buf.parts[s - 1];
+      for (std::size_t v = q.keys.size(); v-- > 0;) {
+        if (key_point(q.keys[v]) / layer + 1 < plane) break;
+        if (key_axis(q.keys[v]) != 2 && key_point(q.keys[v]) / layer == plane) prev.emplace(q.keys[v], std::uint32_t(v));
+      }
+    }
+    // Only the slab's first cell layer creates vertices on its bottom plane,
+    // and it creates none beyond point layer plane + 1: the search stops at
+    // the first vertex of layer plane + 2, after about one layer of vertices.
+    std::int64_t n = 0;
+    std::size_t v = 0;
+    for (; v < p.keys.size() && !prev.empty(); ++v) {
+      const std::size_t z = key_point(p.keys[v]) / layer;
+      if (z >= plane + 2) break;
+      auto it = z != plane ? prev.end() : prev.find(p.keys[v]);
+      own[v] = it == prev.end() ? n++ : ~std::int64_t(it->second);
+    }
+    for (; v < p.keys.size(); ++v) own[v] = n++;
+  });
+}
+
+// Pass 3: prefix sums give each slab its output offsets; every slab copies
+// its own vertices and its triangles (indices remapped) into place in parallel.
+// Returns each slab's first output vertex (and the total, last).
+inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const ExtractBuffers& buf, Mesh& result) {
+  std::vector<std::size_t> vbase(std::size_t(slabs) + 1, 0), tbase(std::size_t(slabs) + 1, 0);
+  for (int s = 0; s < slabs; ++s) {
+    // Own indices run 0, 1, ... in vertex order: the last one gives the count.
+    const auto& loc = buf.local[std::size_t(s)];
+    std::size_t own = 0;
+    for (std::size_t v = loc.size(); v-- > 0;)
+      if (loc[v] >= 0) { own = std::size_t(loc[v]) + 1; break; }
+    vbase[std::size_t(s) + 1] = vbase[std::size_t(s)] + own;
+    tbase[std::size_t(s) + 1] = tbase[std::size_t(s)] + buf.parts[std::size_t(s)].triangles.size();
+  }
+  result.keys.resize(vbase.back());
+  result.positions.resize(vbase.back());
+  result.triangles.resize(tbase.back());
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+    const Mesh& p = buf.parts[s];
+    const auto& own = buf.local[s];
+    auto final_index = [&](std::size_t v) -> std::uint32_t {
+      const std::int64_t x = own[v];
+      if (x >= 0) return std::uint32_t(vbase[s] + std::size_t(x));
+      const std::size_t pv = std::size_t(~x);  // own vertex of slab s-1 (its top plane)
+      return std::uint32_t(vbase[s - 1] + std::size_t(buf.local[s - 1][pv]));
+    };
+    for (std::size_t v = 0; v < p.keys.size(); ++v)
+      if (own[v] >= 0) {
+        result.keys[vbase[s] + std::size_t(own[v])] = p.keys[v];
+        result.positions[vbase[s] + std::size_t(own[v])] = p.positions[v];
+      }
+    std::uint32_t* out = result.triangles.data() + tbase[s];
+    for (std::size_t t = 0; t < p.triangles.size(); ++t) out[t] = final_index(p.triangles[t]);
+  });
+  return vbase;
+}
+
+// Slabs for `threads` workers: several per worker so uneven surfaces balance.
+inline int slab_count(int threads, int nz) { return threads <= 1 ? 1 : std::min(nz, threads * 4); }
+
+}  // namespace iso::detail
