@@ -107,12 +107,13 @@ TEST(Central, EveryVertexMatchesThePlainFormulaOnDropoutGrids) {
   }
 }
 
-// The spline-type estimators computed in the extraction sweep against the
-// per-vertex path, on full, sparse (removed samples keep their class) and
-// dropout grids (removed samples unknown, plus NaN data), every option
-// variant, 1-3 threads: the same mesh, the same zero set, the same stats,
-// directions equal to float rounding, and bit-identical across thread counts.
-TEST(ExtractWithNormals, SweepSplineMatchesThePerVertexEstimatorOnEveryGridAndOption) {
+// extract_with_normals against extract + the per-vertex path, on full,
+// sparse (removed samples keep their class) and dropout grids (removed
+// samples unknown, plus NaN data), every estimator and option variant, 1-3
+// threads: the same mesh, the same zero set, the same stats; spline-type
+// directions equal to float rounding, the others bit for bit; and
+// bit-identical across thread counts.
+TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
   std::vector<NormalOptions> variants;
   for (Estimator e : {Estimator::Spline, Estimator::EdgeTrilinear})
     for (int v = 0; v < 6; ++v) {
@@ -120,6 +121,12 @@ TEST(ExtractWithNormals, SweepSplineMatchesThePerVertexEstimatorOnEveryGridAndOp
       o.tet_tie = v == 1 ? TetTie::Average : v == 2 ? TetTie::Lower : TetTie::Nearest;
       o.tet_derivative = v == 3 ? TetDerivative::Eq8 : TetDerivative::Exact;
       o.tet_unit_average = v == 4;
+      variants.push_back(o);
+    }
+  for (Estimator e : {Estimator::Central, Estimator::Auto, Estimator::Lsn})
+    for (bool one_sided : {false, true}) {
+      NormalOptions o = with(e);
+      o.central_one_sided = one_sided;
       variants.push_back(o);
     }
   for (int kind = 0; kind < 3; ++kind) {
@@ -172,13 +179,41 @@ TEST(ExtractWithNormals, SweepSplineMatchesThePerVertexEstimatorOnEveryGridAndOp
           }
           ASSERT_LE(norm(a - b), 1e-6 * norm(b)) << what << " vertex " << v;
         }
+        // Central, auto and LSN do the per-vertex arithmetic: the same bits.
+        if (!(o.method == Estimator::Spline || o.method == Estimator::EdgeTrilinear) && !m.normals.empty())
+          EXPECT_EQ(std::memcmp(m.normals.data(), ref.normals.data(), m.normals.size() * sizeof(Vec3f)), 0) << what;
+        EXPECT_EQ(got.spline_terms, want.spline_terms) << what;
+        EXPECT_EQ(got.zero_perps, want.zero_perps) << what;
         EXPECT_EQ(got.vertices, want.vertices) << what;
         EXPECT_EQ(got.undefined, want.undefined) << what;
         EXPECT_EQ(got.cell_incidences, want.cell_incidences) << what;
         EXPECT_EQ(got.ties, want.ties) << what;
         EXPECT_EQ(got.apex_fallbacks, want.apex_fallbacks) << what;
         EXPECT_EQ(got.axis_fallbacks, want.axis_fallbacks) << what;
-        if (threads == 1) first = m;
+        if (threads == 1) {
+          first = m;
+          // Boxes (the daemon's bricks), with one cache and workspace reused
+          // across boxes: bit for bit what estimating every vertex gives.
+          ExtractWorkspace ws;
+          PointGradientCache cache;
+          for (int b = 0; b < 5; ++b) {
+            CellBox box{{3 * b, 2 * b, b}, {3 * b + 11 + b, 2 * b + 9, b + 13}};
+            Mesh got_box, want_box;
+            NormalStats sb, wb;
+            extract_box_with_normals(g, c, 0, box, o, got_box, ws, cache, &sb);
+            extract_box(g, c, 0, box, want_box, ws);
+            want_box.normals.resize(want_box.keys.size());
+            estimate_normals(g, c, 0, want_box.keys, want_box.normals, o, &wb);
+            ASSERT_EQ(got_box.keys, want_box.keys) << what << " box " << b;
+            ASSERT_EQ(got_box.normals.size(), want_box.normals.size()) << what << " box " << b;
+            if (!got_box.normals.empty())
+              EXPECT_EQ(std::memcmp(got_box.normals.data(), want_box.normals.data(),
+                                    got_box.normals.size() * sizeof(Vec3f)), 0) << what << " box " << b;
+            EXPECT_EQ(sb.vertices, wb.vertices) << what;
+            EXPECT_EQ(sb.undefined, wb.undefined) << what;
+            EXPECT_EQ(sb.spline_terms, wb.spline_terms) << what;
+          }
+        }
         else if (!m.normals.empty())
           EXPECT_EQ(std::memcmp(m.normals.data(), first.normals.data(), m.normals.size() * sizeof(Vec3f)), 0) << what;
       }

@@ -33,9 +33,13 @@ void CellTermSums::resize(std::size_t n) {
   undefined.resize(n);
 }
 
-bool estimated_in_sweep(const NormalOptions& opt) {
+bool estimated_in_sweep(const NormalOptions& opt) { return opt.method != Estimator::Lsn; }
+
+namespace {
+bool cell_terms(const NormalOptions& opt) {
   return opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear;
 }
+}  // namespace
 
 namespace {
 
@@ -87,6 +91,8 @@ inline unsigned finite_bit(float x) {
 
 // The sweep's visitor: adds each active cell's term to the vertices on its cut edges.
 struct SplineCellTerms {
+  static constexpr bool kCells = true, kVertices = false;
+  void vertex(int, int, int, int, std::size_t, double) const {}
   const Grid& g;
   float iso;
   const NormalOptions& opt;
@@ -220,6 +226,111 @@ struct SplineCellTerms {
   }
 };
 
+// The sweep's visitor for central and auto: each vertex's normal as it is
+// created, (1 - t) g(P) + t g(Q) from per-point gradients. Per axis d at a
+// point, with lo/hi its neighbours along d (each with a value or not):
+//   auto:    (f(hi) - f(lo)) / 2h, else (f(hi) - f) / h, else (f - f(lo)) / h;
+//            along the edge this is exactly normals.cpp's rule, since the
+//            other endpoint always has a value; across it, no neighbour
+//            means the spline term, so such a vertex goes to the per-vertex
+//            path, as does one whose blend vanishes or is not finite.
+//   central: (f(hi) - f(lo)) / 2h, else (one-sided option) the one-sided
+//            difference where the missing neighbour is off the grid, else
+//            undefined, and the normal is zero.
+// The expressions are normals.cpp's, so the normals are bit-identical.
+struct PointGradientNormals {
+  static constexpr bool kCells = false, kVertices = true;
+  void operator()(int, int, int, int, const std::int32_t*) const {}
+
+  const Grid& g;
+  const Classes& cls;
+  float iso;
+  const NormalOptions& opt;
+  Mesh& out;
+  std::vector<PointGradient>& cache;  // 2 point layers of the box: px * py each
+  Index3 lo;                          // the box's first point
+  std::size_t px, py;
+  std::uint64_t sweep;                // this sweep's number, << 32
+  NormalStats* st;                    // null: no stats
+  std::vector<std::uint8_t>* marks;   // with st: per vertex, undefined | spline_terms << 1
+
+  bool has_value(std::size_t q) const {
+    return ((g.valid.words()[q >> 6] >> (q & 63)) & 1u) && finite_bit(g.values[q]);
+  }
+
+  const PointGradient& at(const Index3& X, std::size_t p) {
+    PointGradient& e = cache[(std::size_t(X[2] & 1) * py + std::size_t(X[1] - lo[1])) * px + std::size_t(X[0] - lo[0])];
+    const std::uint64_t stamp = sweep | std::uint64_t(std::uint32_t(X[2]));
+    if (e.stamp == stamp) return e;
+    e.stamp = stamp;
+    e.undefined = 0;
+    const double self = g.values[p];
+    const bool automatic = opt.method == Estimator::Auto;
+    for (int d = 0; d < 3; ++d) {
+      const std::size_t sd = g.stride(d);
+      const bool lo_in = X[std::size_t(d)] > 0, hi_in = X[std::size_t(d)] + 1 < g.dims[std::size_t(d)];
+      const bool lo = lo_in && has_value(p - sd), hi = hi_in && has_value(p + sd);
+      const double flo = lo ? double(g.values[p - sd]) : 0, fhi = hi ? double(g.values[p + sd]) : 0;
+      const double h = g.spacing[std::size_t(d)];
+      double v = 0;
+      if (lo && hi) v = (fhi - flo) / (2 * h);
+      else if (automatic ? hi : (opt.central_one_sided && hi && !lo_in)) v = (fhi - self) / h;
+      else if (automatic ? lo : (opt.central_one_sided && lo && !hi_in)) v = (self - flo) / h;
+      else e.undefined |= std::uint8_t(1u << d);
+      e.g[d] = v;
+    }
+    return e;
+  }
+
+  void vertex(int X, int Y, int Z, int axis, std::size_t p0, double t) {
+    const std::size_t q0 = p0 + g.stride(axis);
+    Vec3 n{};
+    bool per_vertex = false;
+    if (!has_value(p0) || !has_value(q0) || g.values[p0] == g.values[q0]) {
+      n = {};  // as normals.cpp: no estimate without two different edge values
+    } else {
+      const Index3 P{X, Y, Z};
+      Index3 Q = P;
+      ++Q[std::size_t(axis)];
+      bool undefined = false;
+      if (1 - t > 0) {
+        const PointGradient& a = at(P, p0);
+        undefined |= a.undefined != 0;
+        n += (1 - t) * Vec3{a.g[0], a.g[1], a.g[2]};
+      }
+      if (t > 0) {
+        const PointGradient& b = at(Q, q0);
+        undefined |= b.undefined != 0;
+        n += t * Vec3{b.g[0], b.g[1], b.g[2]};
+      }
+      if (opt.method == Estimator::Auto) per_vertex = undefined || !(norm(n) > 0) || !std::isfinite(n.x + n.y + n.z);
+      else if (undefined) n = {};
+    }
+    NormalStats one;
+    if (per_vertex) n = estimate_normal(g, cls, iso, vertex_key(p0, axis), opt, st ? &one : nullptr);
+    out.normals.push_back(direction_to_f(n));
+    if (st) {
+      if (!per_vertex) {
+        one.vertices = 1;
+        one.undefined = !(norm(n) > 0) || !std::isfinite(n.x + n.y + n.z);
+      }
+      st->add(one);
+      // What this vertex counted, so a copy made by two slabs can be taken back.
+      marks->push_back(std::uint8_t(one.undefined | one.spline_terms << 1));
+    }
+  }
+};
+
+// The visitor for one sweep over `box` with a worker's cache.
+PointGradientNormals point_gradient_visitor(const Grid& g, const Classes& cls, float iso, const NormalOptions& opt,
+                                            const CellBox& box, Mesh& out, PointGradientCache& cache,
+                                            NormalStats* st, std::vector<std::uint8_t>* marks) {
+  const std::size_t px = std::size_t(box.hi[0] - box.lo[0] + 1), py = std::size_t(box.hi[1] - box.lo[1] + 1);
+  if (cache.entries.size() < 2 * px * py) cache.entries.resize(2 * px * py, PointGradient{{0, 0, 0}, ~std::uint64_t{0}, 0});
+  const std::uint64_t sweep = ++cache.sweeps << 32;
+  return PointGradientNormals{g, cls, iso, opt, out, cache.entries, box.lo, px, py, sweep, st, marks};
+}
+
 // The mean of a vertex's cell terms, below-plane sum first, as one sweep adds them.
 // `h`: the spacing when the terms were summed unscaled, else null.
 Vec3 mean_term(const CellTermSums& s, std::size_t v, const double* h) {
@@ -257,12 +368,94 @@ void finish_normals(const CellTermSums& sums, const double* h, Mesh& out, int th
 
 }  // namespace
 
+namespace {
+
+// Central and auto: the sweep computes every vertex's normal as it creates
+// the vertex (PointGradientNormals); slabs are merged with their normals.
+void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, const NormalOptions& opt, int threads,
+                            Mesh& out, ExtractNormalsBuffers& buffers, ExtractStats* extract_stats,
+                            NormalStats* normal_stats) {
+  out.clear();
+  const CellBox all = all_cells(grid);
+  if (all.empty()) return;
+  ExtractBuffers& eb = buffers.extract;
+  const int slabs = detail::slab_count(threads, all.hi[2]);
+  const int workers = std::max(1, threads);
+  eb.workspaces.resize(std::size_t(workers));
+  buffers.point_gradients.resize(std::size_t(workers));
+  std::vector<NormalStats> part_stats(static_cast<std::size_t>(slabs));
+  std::vector<std::vector<std::uint8_t>> marks(normal_stats ? std::size_t(slabs) : 0);
+  auto visitor = [&](std::size_t s, int worker, const CellBox& box, Mesh& mesh) {
+    return point_gradient_visitor(grid, cls, iso, opt, box, mesh, buffers.point_gradients[std::size_t(worker)],
+                                  normal_stats ? &part_stats[s] : nullptr, normal_stats ? &marks[s] : nullptr);
+  };
+  if (slabs == 1) {
+    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, visitor(0, 0, all, out));
+  } else {
+    const CellBox box = all;
+    eb.parts.resize(std::size_t(slabs));
+    eb.stats.assign(std::size_t(slabs), ExtractStats{});
+    parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
+      CellBox b = box;
+      b.lo[2] = detail::slab_lo(box.hi[2], slabs, int(s));
+      b.hi[2] = detail::slab_lo(box.hi[2], slabs, int(s) + 1);
+      Mesh& part = eb.parts[s];
+      part.clear();
+      detail::sweep_cells(grid, cls, iso, b, part, eb.workspaces[std::size_t(worker)], &eb.stats[s],
+                          visitor(s, worker, b, part));
+    });
+    detail::find_shared_plane_vertices(grid, threads, slabs, eb);
+    detail::stitch_slabs(threads, slabs, eb, out);  // carries the normals
+    if (extract_stats)
+      for (const ExtractStats& s : eb.stats) extract_stats->add(s);
+  }
+  if (normal_stats) {
+    // A vertex two slabs share was estimated by both; count it once.
+    NormalStats total;
+    for (const NormalStats& s : part_stats) total.add(s);
+    if (slabs > 1)
+      for (std::size_t s = 1; s < std::size_t(slabs); ++s)
+        for (std::size_t v = 0; v < eb.parts[s].keys.size(); ++v)
+          if (eb.local[s][v] < 0) {
+            --total.vertices;
+            total.undefined -= marks[s][v] & 1u;
+            total.spline_terms -= marks[s][v] >> 1;
+          }
+    normal_stats->add(total);
+  }
+}
+
+}  // namespace
+
+bool estimated_in_box_sweep(const NormalOptions& opt) {
+  return opt.method == Estimator::Central || opt.method == Estimator::Auto;
+}
+
+void extract_box_with_normals(const Grid& grid, const Classes& cls, float iso, CellBox box, const NormalOptions& opt,
+                              Mesh& out, ExtractWorkspace& ws, PointGradientCache& cache, NormalStats* normal_stats) {
+  box = clamp_cells(grid, box);
+  if (!estimated_in_box_sweep(opt) || box.empty()) {
+    extract_box(grid, cls, iso, box, out, ws);
+    out.normals.resize(out.keys.size());
+    estimate_normals(grid, cls, iso, out.keys, out.normals, opt, normal_stats);
+    return;
+  }
+  std::vector<std::uint8_t> marks;
+  detail::sweep_cells(grid, cls, iso, box, out, ws, nullptr,
+                      point_gradient_visitor(grid, cls, iso, opt, box, out, cache, normal_stats,
+                                             normal_stats ? &marks : nullptr));
+}
+
 void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const NormalOptions& opt, int threads,
                           Mesh& out, ExtractNormalsBuffers& buffers, ExtractStats* extract_stats,
                           NormalStats* normal_stats) {
   if (!estimated_in_sweep(opt)) {
     extract(grid, cls, iso, threads, out, buffers.extract, extract_stats);
     estimate_mesh_normals(grid, cls, iso, out, opt, threads, normal_stats);
+    return;
+  }
+  if (!cell_terms(opt)) {
+    point_gradient_normals(grid, cls, iso, opt, threads, out, buffers, extract_stats, normal_stats);
     return;
   }
   out.clear();

@@ -51,18 +51,25 @@ inline void clear_dirty_rows(std::vector<std::int32_t>& table, int width, int ro
 
 // A visitor that wants nothing: plain extraction.
 struct NoCellVisitor {
+  static constexpr bool kCells = false, kVertices = false;
   void operator()(int, int, int, int, const std::int32_t*) const {}
+  void vertex(int, int, int, int, std::size_t, double) const {}
 };
 
-// The sweep of extract_box (see marching_cubes.cpp's header comment). After
-// each cell with a surface has added its triangles, on_cell(X, Y, Z, case,
-// vid) is called with the cell's minimum corner, its case and vid[e] = the
-// vertex id on every cut local edge e (the others are not written), so a
-// caller can accumulate per-cell terms while the cell's samples are in cache.
+// The sweep of extract_box (see marching_cubes.cpp's header comment), with a
+// visitor v. If V::kVertices, v.vertex(X, Y, Z, axis, p0, t) is called as
+// each vertex is created (its key and position already appended to `out`),
+// with the lower endpoint's coordinates and the interpolation parameter. If
+// V::kCells, after each cell with a surface has added its triangles,
+// v(X, Y, Z, case, vid) is called with the cell's minimum corner, its case
+// and vid[e] = the vertex id on every cut local edge e (the others are not
+// written), so per-cell terms can be accumulated while the cell's samples
+// are in cache.
 template <class OnCell>
 void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, Mesh& out, ExtractWorkspace& ws,
                  ExtractStats* stats, OnCell&& on_cell) {
-  constexpr bool kVisit = !std::is_same_v<std::decay_t<OnCell>, NoCellVisitor>;
+  constexpr bool kVisit = std::decay_t<OnCell>::kCells;
+  constexpr bool kVertices = std::decay_t<OnCell>::kVertices;
   box = clamp_cells(grid, box);
   if (box.empty()) return;
   const McTable& table = mc_table();
@@ -167,6 +174,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
               out.keys.push_back(vertex_key(p0, axis));
               out.positions.push_back({float(axis == 0 ? x.x + d : x.x), float(axis == 1 ? x.y + d : x.y),
                                        float(axis == 2 ? x.z + d : x.z)});
+              if constexpr (kVertices) on_cell.vertex(X, Y, Z, axis, p0, tt);
             }
             out.triangles.push_back(std::uint32_t(*slot));
           }
@@ -263,6 +271,10 @@ inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const Extra
   result.keys.resize(vbase.back());
   result.positions.resize(vbase.back());
   result.triangles.resize(tbase.back());
+  // Normals too when every slab computed them in its sweep.
+  bool normals = true;
+  for (const Mesh& p : buf.parts) normals &= p.normals.size() == p.keys.size();
+  if (normals) result.normals.resize(vbase.back());
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
     const Mesh& p = buf.parts[s];
     const auto& own = buf.local[s];
@@ -276,6 +288,7 @@ inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const Extra
       if (own[v] >= 0) {
         result.keys[vbase[s] + std::size_t(own[v])] = p.keys[v];
         result.positions[vbase[s] + std::size_t(own[v])] = p.positions[v];
+        if (normals) result.normals[vbase[s] + std::size_t(own[v])] = p.normals[v];
       }
     std::uint32_t* out = result.triangles.data() + tbase[s];
     for (std::size_t t = 0; t < p.triangles.size(); ++t) out[t] = final_index(p.triangles[t]);

@@ -1,6 +1,8 @@
 // live_surface.cpp: sample writes, dirty marking, and brick re-extraction.
 #include "isostream/server/live_surface.hpp"
 
+#include "isostream/extract_normals.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -336,18 +338,19 @@ std::vector<BrickChange> LiveSurface::remesh(int threads) {
   std::vector<std::array<std::uint64_t, 2>> hashes(n);
   const int workers = std::max(1, threads);
   std::vector<ExtractWorkspace> ws(static_cast<std::size_t>(workers));
+  std::vector<PointGradientCache> gradients(static_cast<std::size_t>(workers));
   parallel_for(n, workers, [&](std::size_t d, int w) {
     const Index3 bc = brick_coords(dirty_list_[d]);
     CellBox cells{{bc[0] * brick_, bc[1] * brick_, bc[2] * brick_},
                   {(bc[0] + 1) * brick_, (bc[1] + 1) * brick_, (bc[2] + 1) * brick_}};
     Mesh& m = meshes[d];
-    extract_box(g, classes_, iso_, cells, m, ws[std::size_t(w)]);
+    // Central and auto normals come out of the brick's sweep, the same bits
+    // as estimating every vertex afterwards (which the other estimators do).
+    extract_box_with_normals(g, classes_, iso_, cells, options_, m, ws[std::size_t(w)], gradients[std::size_t(w)]);
     if (m.triangles.empty()) {
       m.clear();
       return;
     }
-    m.normals.resize(m.keys.size());
-    estimate_normals(g, classes_, iso_, m.keys, m.normals, options_);
     if (flags) flag_inferred_vertices(m, g, estimated_, held);
     for (Vec3f& v : m.normals) v = direction_to_f(normalized(to_d(v)));
     hashes[d] = hash_mesh(m);

@@ -10,7 +10,14 @@
 // and rebuilds four cell cases for every vertex instead. Both give the same
 // normal up to the order in which the (up to four) cell terms are summed;
 // here that order is fixed by the grid, so the result does not depend on
-// `threads`. Other estimators run extract() then estimate_mesh_normals().
+// `threads`.
+//
+// Central and auto are evaluated as the sweep creates each vertex, from
+// per-point gradients computed once per grid point (see PointGradient): the
+// same arithmetic as the per-vertex path, so the same bits. A vertex whose
+// auto normal needs the spline term (no neighbour across some axis) or whose
+// blend vanishes is handed to the per-vertex path. LSN runs extract() then
+// estimate_mesh_normals().
 #pragma once
 #include <cstdint>
 #include <vector>
@@ -32,14 +39,45 @@ struct CellTermSums {
   void resize(std::size_t n);
 };
 
-// Scratch kept across calls (warm): the extraction's, and the sums per slab.
+// Central and auto are computed as each vertex is created, from gradients
+// at its two edge endpoints; a grid point's gradient is computed once and
+// kept for the other cut edges that end there (1.7-1.9 edges per point on
+// the benchmark surfaces). One entry per point of two point layers.
+struct PointGradient {
+  double g[3];
+  std::uint64_t stamp;     // (sweep number << 32) | z of the layer it holds
+  std::uint8_t undefined;  // bit d: the estimator's rule gives no term along d
+};
+// The entries of one worker (two point layers of the box it sweeps), and
+// the sweeps it has served, so that stale entries never match a stamp.
+struct PointGradientCache {
+  std::vector<PointGradient> entries;
+  std::uint64_t sweeps = 0;
+};
+
+// Scratch kept across calls (warm): the extraction's, the sums per slab, the
+// point gradients per worker.
 struct ExtractNormalsBuffers {
   ExtractBuffers extract;
   std::vector<CellTermSums> parts;
+  std::vector<PointGradientCache> point_gradients;
 };
 
-// True when `opt` selects an estimator computed inside the sweep.
+// True when `opt` selects an estimator computed inside the sweep (all but LSN).
 bool estimated_in_sweep(const NormalOptions& opt);
+
+// True when extract_box_with_normals computes `opt`'s normals in the sweep
+// (central and auto: a vertex's normal reads only samples around its edge,
+// so a box's sweep gives exactly the whole grid's values at its vertices).
+bool estimated_in_box_sweep(const NormalOptions& opt);
+
+// extract_box(grid, cls, iso, box, out, ws) with out.normals filled as
+// estimate_normals(..., out.keys, ..., opt) fills them, bit for bit: in the
+// sweep where estimated_in_box_sweep(opt), else per vertex afterwards. The
+// daemon's bricks use it. `out` must be empty.
+void extract_box_with_normals(const Grid& grid, const Classes& cls, float iso, CellBox box, const NormalOptions& opt,
+                              Mesh& out, ExtractWorkspace& ws, PointGradientCache& cache,
+                              NormalStats* normal_stats = nullptr);
 
 // out = extract(grid, cls, iso, threads) with out.normals filled as
 // estimate_mesh_normals(..., opt, ...) fills them.
