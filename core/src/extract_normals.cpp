@@ -33,6 +33,14 @@ void CellTermSums::resize(std::size_t n) {
   undefined.resize(n);
 }
 
+void CellTermSums::reserve(std::size_t n) {
+  below.reserve(n);
+  above.reserve(n);
+  n_below.reserve(n);
+  n_above.reserve(n);
+  undefined.reserve(n);
+}
+
 bool estimated_in_sweep(const NormalOptions& opt) { return opt.method != Estimator::Lsn; }
 
 namespace {
@@ -156,7 +164,11 @@ struct SplineCellTerms {
   void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {
     // Grown geometrically ahead of the vertex count: one resize per new
     // vertex would cost five calls and five single-element fills per cell.
-    if (sums.below.size() < out.keys.size()) sums.resize(std::max<std::size_t>({out.keys.size(), 2 * sums.below.size(), 4096}));
+    if (sums.below.size() < out.keys.size()) {
+      std::size_t n = std::max<std::size_t>({out.keys.size(), 2 * sums.below.size(), 4096});
+      if (sums.below.capacity() >= out.keys.size()) n = std::min(n, sums.below.capacity());  // stay in the reserve
+      sums.resize(n);
+    }
     const std::size_t s1 = g.stride(1), s2 = g.stride(2);
     const std::size_t p0 = g.index(X, Y, Z);
     const std::size_t q[8] = {p0, p0 + 1, p0 + s1 + 1, p0 + s1, p0 + s2, p0 + s2 + 1, p0 + s2 + s1 + 1, p0 + s2 + s1};
@@ -390,6 +402,7 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
                                   normal_stats ? &part_stats[s] : nullptr, normal_stats ? &marks[s] : nullptr);
   };
   if (slabs == 1) {
+    detail::reserve_for_sweep(grid, cls, all, out, true);
     detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, visitor(0, 0, all, out));
   } else {
     const CellBox box = all;
@@ -401,6 +414,7 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
       b.hi[2] = detail::slab_lo(box.hi[2], slabs, int(s) + 1);
       Mesh& part = eb.parts[s];
       part.clear();
+      detail::reserve_for_sweep(grid, cls, b, part, true);
       detail::sweep_cells(grid, cls, iso, b, part, eb.workspaces[std::size_t(worker)], &eb.stats[s],
                           visitor(s, worker, b, part));
     });
@@ -470,6 +484,7 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
   const double* h = opt.tet_unit_average ? nullptr : grid.spacing.data();  // see term()
   if (slabs == 1) {
     CellTermSums& sums = buffers.parts[0];
+    if (const std::size_t v = detail::reserve_for_sweep(grid, cls, all, out, false)) sums.reserve(v);
     detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats,
                         SplineCellTerms{grid, iso, opt, out, sums, count});
     sums.resize(out.keys.size());

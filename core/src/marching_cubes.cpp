@@ -64,6 +64,7 @@ void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh&
   const int slabs = detail::slab_count(threads, nz);
   buf.workspaces.resize(std::size_t(std::max(1, threads)));
   if (slabs == 1) {
+    detail::reserve_for_sweep(grid, cls, all, result, false);
     extract_box(grid, cls, iso, all, result, buf.workspaces[0], stats);
     return;
   }

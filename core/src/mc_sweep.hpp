@@ -43,6 +43,60 @@ inline void load_layer_bits(const Grid& grid, const Classes& cls, const CellBox&
   }
 }
 
+// Grid edges of the box's points whose ends are both known and of different
+// classes: an upper bound on the vertices a sweep of the box creates (every
+// cut edge not next to a cell with a surface is left out), from class words.
+inline std::size_t count_cut_edges(const Grid& grid, const Classes& cls, const CellBox& b) {
+  const int px = b.hi[0] - b.lo[0] + 1, py = b.hi[1] - b.lo[1] + 1, rw = (px + 63) / 64 + 1;
+  std::vector<std::uint64_t> k[2], bl[2];
+  for (int l = 0; l < 2; ++l) {
+    k[l].resize(std::size_t(rw) * py);
+    bl[l].resize(std::size_t(rw) * py);
+  }
+  std::size_t n = 0;
+  const std::uint64_t last = px % 64 ? (std::uint64_t{1} << (px % 64)) - 1 : ~std::uint64_t{0};
+  for (int z = b.lo[2]; z <= b.hi[2]; ++z) {
+    const int cur = (z - b.lo[2]) & 1, prev = cur ^ 1;
+    load_layer_bits(grid, cls, b, z, rw, k[cur], bl[cur]);
+    for (int j = 0; j < py; ++j) {
+      const std::uint64_t* K = &k[cur][std::size_t(j) * rw];
+      const std::uint64_t* B = &bl[cur][std::size_t(j) * rw];
+      for (int w = 0; w + 1 < rw; ++w) {
+        const std::uint64_t mask = w + 2 == rw ? last : ~std::uint64_t{0};
+        // x: point i and i + 1 of this row (the bit past the row's end is 0, so not known)
+        const std::uint64_t k1 = (K[w] >> 1) | (K[w + 1] << 63), b1 = (B[w] >> 1) | (B[w + 1] << 63);
+        n += std::size_t(__builtin_popcountll(K[w] & k1 & (B[w] ^ b1) & mask));
+        if (j + 1 < py) {  // y: this row and the next
+          const std::uint64_t* K2 = K + rw;
+          const std::uint64_t* B2 = B + rw;
+          n += std::size_t(__builtin_popcountll(K[w] & K2[w] & (B[w] ^ B2[w]) & mask));
+        }
+        if (z > b.lo[2]) {  // z: the layer below and this one
+          const std::uint64_t* K0 = &k[prev][std::size_t(j) * rw];
+          const std::uint64_t* B0 = &bl[prev][std::size_t(j) * rw];
+          n += std::size_t(__builtin_popcountll(K[w] & K0[w] & (B[w] ^ B0[w]) & mask));
+        }
+      }
+    }
+  }
+  return n;
+}
+
+// Before a sweep into an empty mesh with no capacity (fresh memory), its
+// arrays are reserved from the cut-edge count, so they are neither copied
+// on growth nor touched twice; a closed surface has about two triangles per
+// vertex. A warm mesh keeps the capacity of its last use.
+// Returns the count, or 0 when nothing was reserved.
+inline std::size_t reserve_for_sweep(const Grid& grid, const Classes& cls, const CellBox& b, Mesh& out, bool normals) {
+  if (out.keys.capacity() != 0) return 0;
+  const std::size_t v = count_cut_edges(grid, cls, b);
+  out.keys.reserve(v);
+  out.positions.reserve(v);
+  if (normals) out.normals.reserve(v);
+  out.triangles.reserve(6 * v + 64);
+  return v;
+}
+
 // Clears the rows of an id table marked dirty (rows of `width` entries).
 inline void clear_dirty_rows(std::vector<std::int32_t>& table, int width, int rows, std::vector<std::uint8_t>& dirty) {
   for (int r = 0; r < rows; ++r)
@@ -213,6 +267,7 @@ void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads,
     b.lo[2] = slab_lo(all.hi[2], slabs, int(s));
     b.hi[2] = slab_lo(all.hi[2], slabs, int(s) + 1);
     buf.parts[s].clear();
+    reserve_for_sweep(grid, cls, b, buf.parts[s], false);
     sweep_cells(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s], visitor_for(s));
   });
 }

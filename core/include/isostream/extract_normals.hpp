@@ -37,6 +37,7 @@ struct CellTermSums {
   std::vector<std::uint8_t> undefined;  // an edge endpoint has no value, or f(P) == f(Q)
   NormalStats stats;
   void resize(std::size_t n);
+  void reserve(std::size_t n);
 };
 
 // Central and auto are computed as each vertex is created, from gradients
