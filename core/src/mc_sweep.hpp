@@ -65,16 +65,16 @@ inline std::size_t count_cut_edges(const Grid& grid, const Classes& cls, const C
         const std::uint64_t mask = w + 2 == rw ? last : ~std::uint64_t{0};
         // x: point i and i + 1 of this row (the bit past the row's end is 0, so not known)
         const std::uint64_t k1 = (K[w] >> 1) | (K[w + 1] << 63), b1 = (B[w] >> 1) | (B[w + 1] << 63);
-        n += std::size_t(__builtin_popcountll(K[w] & k1 & (B[w] ^ b1) & mask));
+        if (const std::uint64_t x = K[w] & k1 & (B[w] ^ b1) & mask) n += std::size_t(__builtin_popcountll(x));
         if (j + 1 < py) {  // y: this row and the next
           const std::uint64_t* K2 = K + rw;
           const std::uint64_t* B2 = B + rw;
-          n += std::size_t(__builtin_popcountll(K[w] & K2[w] & (B[w] ^ B2[w]) & mask));
+          if (const std::uint64_t y = K[w] & K2[w] & (B[w] ^ B2[w]) & mask) n += std::size_t(__builtin_popcountll(y));
         }
         if (z > b.lo[2]) {  // z: the layer below and this one
           const std::uint64_t* K0 = &k[prev][std::size_t(j) * rw];
           const std::uint64_t* B0 = &bl[prev][std::size_t(j) * rw];
-          n += std::size_t(__builtin_popcountll(K[w] & K0[w] & (B[w] ^ B0[w]) & mask));
+          if (const std::uint64_t z2 = K[w] & K0[w] & (B[w] ^ B0[w]) & mask) n += std::size_t(__builtin_popcountll(z2));
         }
       }
     }
@@ -197,7 +197,9 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
         if (w == cell_words - 1) mixed &= last_cells;
         if (!mixed) continue;
         // An unknown corner while the known corners disagree: a hole.
-        local.hole_cells += std::size_t(__builtin_popcountll(mixed & ~all_known));
+        // (Tested first: without -mpopcnt, which the x86-64 baseline lacks,
+        // popcount is a library call, and most words have no hole.)
+        if (const std::uint64_t holes = mixed & ~all_known) local.hole_cells += std::size_t(__builtin_popcountll(holes));
         std::uint64_t active = mixed & all_known;
         if (active) row_touched = true;
         for (; active; active &= active - 1) {
