@@ -36,7 +36,9 @@ inline Vec3 to_d(Vec3f a) { return {a.x, a.y, a.z}; }
 // zero ("undefined"), one beyond float's range is scaled down first.
 inline Vec3f direction_to_f(Vec3 a) {
   if (!std::isfinite(a.x) || !std::isfinite(a.y) || !std::isfinite(a.z)) return {};
-  const double m = std::fmax(std::fabs(a.x), std::fmax(std::fabs(a.y), std::fabs(a.z)));
+  // Finite here, so plain comparisons give fmax's result (fmax is a library call per vertex).
+  const double ax = std::fabs(a.x), ay = std::fabs(a.y), az = std::fabs(a.z);
+  const double m = ax > ay ? (ax > az ? ax : az) : (ay > az ? ay : az);
   if (m > 1e30) a = (1e30 / m) * a;
   return to_f(a);
 }
