@@ -106,7 +106,13 @@ TEST_F(EndToEnd, AKilledWatcherRestartsAndResyncs) {
   Process w2 = watcher("w", 2.0);
   ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
   ASSERT_EQ(w2.wait(30s), 0) << w2.read_err();
-  EXPECT_EQ(test::json_field(w2.read_out(), "snapshots"), 1);
+  // One snapshot, or two: the SUB's subscription reaches the daemon
+  // asynchronously, and on a loaded machine a delta published after the
+  // snapshot but before that is lost, so the Clone client sees the gap and
+  // resyncs at once (seen in CI). More would mean it keeps falling behind.
+  const long snapshots = test::json_field(w2.read_out(), "snapshots");
+  EXPECT_GE(snapshots, 1);
+  EXPECT_LE(snapshots, 2);
   offline(path("final.nrrd"), path("offline.ply"));
   EXPECT_TRUE(same_ply(path("w.ply"), path("offline.ply")));
 }
