@@ -91,16 +91,9 @@ const std::array<EdgeCorners, 12>& edge_corners() {
   return table;
 }
 
-inline unsigned finite_bit(float x) {
-  std::uint32_t u;
-  std::memcpy(&u, &x, sizeof u);
-  return unsigned((u & 0x7f800000u) != 0x7f800000u);
-}
-
 // The sweep's visitor: adds each active cell's term to the vertices on its cut edges.
 struct SplineCellTerms {
   static constexpr bool kCells = true, kVertices = false;
-  void vertex(int, int, int, int, std::size_t, double) const {}
   const Grid& g;
   float iso;
   const NormalOptions& opt;
@@ -252,7 +245,6 @@ struct SplineCellTerms {
 // The expressions are normals.cpp's, so the normals are bit-identical.
 struct PointGradientNormals {
   static constexpr bool kCells = false, kVertices = true;
-  void operator()(int, int, int, int, const std::int32_t*) const {}
 
   const Grid& g;
   const Classes& cls;

@@ -106,8 +106,6 @@ inline void clear_dirty_rows(std::vector<std::int32_t>& table, int width, int ro
 // A visitor that wants nothing: plain extraction.
 struct NoCellVisitor {
   static constexpr bool kCells = false, kVertices = false;
-  void operator()(int, int, int, int, const std::int32_t*) const {}
-  void vertex(int, int, int, int, std::size_t, double) const {}
 };
 
 // The sweep of extract_box (see marching_cubes.cpp's header comment), with a

@@ -95,13 +95,6 @@ struct CoordDecoder {
   }
 };
 
-// Bit 0 of the result: x is finite (exponent not all ones), from its bits
-// so the gather below has no data-dependent branch.
-inline std::uint32_t finite_bit(float x) {
-  std::uint32_t u;
-  std::memcpy(&u, &x, sizeof u);
-  return std::uint32_t((u & 0x7f800000u) != 0x7f800000u);
-}
 
 // `Classes`: load class bits at all; `Corners`: also for the 8 block points
 // off both axes b and c (only the spline's cell cases need them). Templates

@@ -9,6 +9,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 #include "isostream/bitmask.hpp"
@@ -77,6 +78,14 @@ int cell_case(const Grid& grid, const Classes& cls, int i, int j, int k);
 // World position of the vertex on grid edge (p0, p0 + e_axis), p0 the lower
 // endpoint: standard linear interpolation, t computed in double (§1.2).
 Vec3 edge_vertex(const Grid& grid, std::size_t p0, int axis, float iso);
+// 1 when x is finite (exponent not all ones), from its bits: the gathers
+// combine it with validity bits arithmetically, with no data-dependent branch.
+inline unsigned finite_bit(float x) {
+  std::uint32_t u;
+  std::memcpy(&u, &x, sizeof u);
+  return unsigned((u & 0x7f800000u) != 0x7f800000u);
+}
+
 // Inline: the extraction sweep and the estimators call it per vertex.
 inline double edge_t(float f0, float f1, float iso) {
   return (double(iso) - double(f0)) / (double(f1) - double(f0));
