@@ -9,6 +9,7 @@ add_library(isostream_core
   src/extract_normals.cpp
   src/normals.cpp
   src/sparse.cpp
+  src/kriging.cpp
   src/missing.cpp
   src/surface.cpp
   src/fields.cpp

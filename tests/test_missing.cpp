@@ -1,13 +1,17 @@
-// Missing-sample estimation (core/missing.hpp): the rule on hand-made grids,
+// Missing-sample estimation (core/missing.hpp, core/kriging.hpp): the
+// kriging weights against a from-scratch solve, the rule on hand-made grids,
 // exactness on linear fields, how far the fill reaches, that a box
 // re-estimated on its own equals a whole-grid pass, and that `auto` normals
 // are always defined and exact where they should be.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <limits>
+#include <optional>
 
 #include "isostream/fields.hpp"
+#include "isostream/kriging.hpp"
 #include "isostream/missing.hpp"
 #include "isostream/random.hpp"
 #include "isostream/sparse.hpp"
@@ -32,36 +36,228 @@ void drop(Grid& g, std::size_t p) {
   g.values[p] = kNaN;
 }
 
-TEST(FillMissing, UsesTheBestStencilPerAxisAndFavoursTheTangent) {
-  // f = x^2: along x the data changes, along y and z it does not, so the
-  // estimate comes from the y/z stencils: exactly x^2.
-  Grid g = grid_of({9, 9, 9}, [](int x, int, int) { return double(x * x); });
-  const std::size_t p = g.index(4, 4, 4);
-  drop(g, p);
-  BitMask est;
-  Grid f = fill_missing(g, 1, &est);
-  EXPECT_TRUE(est.get(p));
-  EXPECT_FLOAT_EQ(f.values[p], 16.0f);
-  EXPECT_EQ(est.count(), 1u);
-  // Only x available, with all four neighbours: the cubic stencil,
-  // (-f(-2) + 4 f(-1) + 4 f(+1) - f(+2)) / 6, exact for a cubic.
-  Grid h = grid_of({9, 1, 1}, [](int x, int, int) { return 0.1 * x * x * x - x; });
-  h.dims = {9, 1, 1};
-  drop(h, 4);
-  const Grid hf = fill_missing(h, 1);
-  EXPECT_NEAR(hf.values[4], 0.1 * 64 - 4, 1e-5);
-  // Only the +x side: linear extrapolation 2 f(+1) - f(+2).
-  Grid e = grid_of({5, 1, 1}, [](int x, int, int) { return double(x * x); });
-  drop(e, 0);
-  EXPECT_FLOAT_EQ(fill_missing(e, 1).values[0], 2 * 1.0f - 4.0f);
-  // Only a nearest neighbour: its value.
+// An independent reference for the rule: the universal-kriging system of the
+// present taps built from its definition (kriging.hpp) and solved by plain
+// elimination; false when it is singular with the full linear drift.
+bool reference_weights(std::uint32_t present, const std::array<double, 3>& spacing,
+                       std::array<double, kKrigingTaps>& w) {
+  const auto& taps = kriging_taps();
+  std::vector<int> S;
+  for (int q = 0; q < kKrigingTaps; ++q)
+    if ((present >> q) & 1u) S.push_back(q);
+  const int ns = int(S.size()), n = ns + 4;
+  std::vector<double> A(std::size_t(n) * n, 0), b(std::size_t(n), 0);
+  for (int i = 0; i < ns; ++i) {
+    const auto& ti = taps[std::size_t(S[std::size_t(i)])];
+    for (int j = 0; j < ns; ++j) {
+      const auto& tj = taps[std::size_t(S[std::size_t(j)])];
+      double h2 = 0;
+      for (int a = 0; a < 3; ++a) h2 += std::pow((ti[a] - tj[a]) * spacing[a], 2);
+      A[std::size_t(i * n + j)] = std::pow(h2, kVariogramExponent / 2);
+    }
+    for (int k = 0; k < 4; ++k) {
+      const double f = k == 0 ? 1.0 : ti[std::size_t(k - 1)];
+      A[std::size_t(i * n + ns + k)] = A[std::size_t((ns + k) * n + i)] = f;
+    }
+    double h2 = 0;
+    for (int a = 0; a < 3; ++a) h2 += std::pow(ti[a] * spacing[a], 2);
+    b[std::size_t(i)] = std::pow(h2, kVariogramExponent / 2);
+  }
+  b[std::size_t(ns)] = 1;
+  for (int c = 0; c < n; ++c) {
+    int piv = c;
+    for (int r = c + 1; r < n; ++r)
+      if (std::abs(A[std::size_t(r * n + c)]) > std::abs(A[std::size_t(piv * n + c)])) piv = r;
+    if (std::abs(A[std::size_t(piv * n + c)]) < 1e-9) return false;
+    for (int k = 0; k < n; ++k) std::swap(A[std::size_t(c * n + k)], A[std::size_t(piv * n + k)]);
+    std::swap(b[std::size_t(c)], b[std::size_t(piv)]);
+    for (int r = 0; r < n; ++r) {
+      if (r == c) continue;
+      const double f = A[std::size_t(r * n + c)] / A[std::size_t(c * n + c)];
+      for (int k = 0; k < n; ++k) A[std::size_t(r * n + k)] -= f * A[std::size_t(c * n + k)];
+      b[std::size_t(r)] -= f * b[std::size_t(c)];
+    }
+  }
+  w.fill(0);
+  for (int i = 0; i < ns; ++i) w[std::size_t(S[std::size_t(i)])] = b[std::size_t(i)] / A[std::size_t(i * n + i)];
+  return true;
+}
+
+TEST(Kriging, WeightsAreTheSolutionOfThePresentTapsSystemForEveryMask) {
+  // The model's fast path (a Schur complement of the full system's inverse)
+  // against the system built and solved from scratch, on random masks from
+  // nearly full to sparse, isotropic and anisotropic spacing.
+  int compared = 0;
+  for (const std::array<double, 3>& spacing : {std::array<double, 3>{1, 1, 1}, std::array<double, 3>{0.5, 1, 2.5}}) {
+    const KrigingModel model(spacing);
+    for (std::uint64_t k = 0; k < 1500; ++k) {
+      const double keep = 0.3 + 0.7 * uniform01(21, 0, k);
+      std::uint32_t present = 0;
+      for (int q = 0; q < kKrigingTaps; ++q)
+        if (uniform01(21, std::uint64_t(q + 1), k) < keep) present |= 1u << q;
+      if (k == 0) present = 0xFFFFFFFFu;
+      std::array<double, kKrigingTaps> got{}, want{};
+      if (!reference_weights(present, spacing, want)) continue;  // degenerate: the next test
+      ASSERT_TRUE(model.weights(present, got));
+      double sum = 0;
+      for (int q = 0; q < kKrigingTaps; ++q) {
+        ASSERT_NEAR(got[std::size_t(q)], want[std::size_t(q)], 1e-7) << "mask " << present << " tap " << q;
+        if (!((present >> q) & 1u)) {
+          ASSERT_EQ(got[std::size_t(q)], 0.0);
+        }
+        sum += got[std::size_t(q)];
+      }
+      EXPECT_NEAR(sum, 1.0, 1e-9);
+      ++compared;
+    }
+  }
+  EXPECT_GT(compared, 2500);
+}
+
+TEST(Kriging, SymmetricTapsGetSymmetricWeightsAndSpacingWeighsTheNearAxes) {
+  std::array<double, kKrigingTaps> w{};
+  const auto& taps = kriging_taps();
+  auto weight_of = [&](std::array<int, 3> o) {
+    for (int q = 0; q < kKrigingTaps; ++q)
+      if (taps[std::size_t(q)] == o) return w[std::size_t(q)];
+    ADD_FAILURE();
+    return 0.0;
+  };
+  ASSERT_TRUE(KrigingModel({1, 1, 1}).weights(0xFFFFFFFFu, w));
+  EXPECT_NEAR(weight_of({1, 0, 0}), weight_of({-1, 0, 0}), 1e-12);
+  EXPECT_NEAR(weight_of({1, 0, 0}), weight_of({0, 0, 1}), 1e-12);
+  EXPECT_NEAR(weight_of({1, 1, 0}), weight_of({0, -1, -1}), 1e-12);
+  EXPECT_GT(weight_of({1, 0, 0}), weight_of({1, 1, 0}));  // nearer taps count more
+  // Samples 3x farther apart along z: the z neighbours count less.
+  ASSERT_TRUE(KrigingModel({1, 1, 3}).weights(0xFFFFFFFFu, w));
+  EXPECT_GT(weight_of({1, 0, 0}), 2 * weight_of({0, 0, 1}));
+}
+
+TEST(Kriging, AnySpacingAFileCanDeclareGivesARegularSystem) {
+  // Spacing comes from volume headers: degenerate or extreme values must
+  // neither throw nor give weights that do not reproduce a constant.
+  const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
+  for (const std::array<double, 3>& sp : {std::array<double, 3>{1e-30, 1, 1}, std::array<double, 3>{1, 1, 1e30},
+                                          std::array<double, 3>{0, nan, -1}, std::array<double, 3>{inf, 1, 1e-300}}) {
+    std::optional<KrigingModel> model;
+    ASSERT_NO_THROW(model.emplace(sp));
+    for (std::uint32_t present : {0xFFFFFFFFu, 0x0000FFFFu, 0x00000001u}) {
+      std::array<double, kKrigingTaps> w{};
+      ASSERT_TRUE(model->weights(present, w));
+      double sum = 0;
+      for (double x : w) {
+        ASSERT_TRUE(std::isfinite(x));
+        sum += x;
+      }
+      EXPECT_NEAR(sum, 1, 1e-6);
+    }
+  }
+}
+
+TEST(Kriging, TapsInOnePlaneOrLineStillGiveAnUnbiasedEstimate) {
+  // Only the taps of the plane z = 0 (a sample between two missing layers),
+  // and only the +x line: the drift keeps the axes the taps determine, so
+  // the weights sum to 1, reproduce the in-plane (in-line) linear terms, and
+  // a lone tap gives its own value.
+  const KrigingModel model({1, 1, 1});
+  const auto& taps = kriging_taps();
+  std::uint32_t plane = 0, line = 0;
+  for (int q = 0; q < kKrigingTaps; ++q) {
+    if (taps[std::size_t(q)][2] == 0) plane |= 1u << q;
+    if (taps[std::size_t(q)][1] == 0 && taps[std::size_t(q)][2] == 0 && taps[std::size_t(q)][0] > 0) line |= 1u << q;
+  }
+  for (std::uint32_t present : {plane, line}) {
+    std::array<double, kKrigingTaps> w{};
+    ASSERT_TRUE(model.weights(present, w));
+    double sum = 0, mx = 0, my = 0;
+    for (int q = 0; q < kKrigingTaps; ++q) {
+      sum += w[std::size_t(q)];
+      mx += w[std::size_t(q)] * taps[std::size_t(q)][0];
+      my += w[std::size_t(q)] * taps[std::size_t(q)][1];
+      if (!((present >> q) & 1u)) {
+        EXPECT_EQ(w[std::size_t(q)], 0.0);
+      }
+    }
+    EXPECT_NEAR(sum, 1, 1e-9);
+    EXPECT_NEAR(mx, 0, 1e-9);
+    EXPECT_NEAR(my, 0, 1e-9);
+  }
+  // Values: f = 3 + 2x on the +x line is extrapolated to f(0) = 3.
+  double values[kKrigingTaps] = {};
+  for (int q = 0; q < kKrigingTaps; ++q) values[q] = 3 + 2 * taps[std::size_t(q)][0];
+  double v = 0;
+  ASSERT_TRUE(model.estimate(line, values, v));
+  EXPECT_NEAR(v, 3, 1e-9);
+  EXPECT_FALSE(model.estimate(0, values, v));
   Grid n = grid_of({2, 1, 1}, [](int x, int, int) { return 5.0 + x; });
   drop(n, 0);
   EXPECT_FLOAT_EQ(fill_missing(n, 1).values[0], 6.0f);
 }
 
-// Samples missing in a pattern where each has two values in line on some
-// axis (isolated samples, pairs, and samples on the volume's faces).
+TEST(FillMissing, AnEstimateIsTheKrigingOfTheTapsThatHaveValues) {
+  // A hand-made grid: one sample and some of its taps missing. The fill's
+  // value is the reference system's weights applied to the taps with values.
+  Grid g = grid_of({7, 7, 7}, [](int x, int y, int z) { return std::sin(0.7 * x) + 0.3 * y * y - 0.2 * x * z; });
+  g.spacing = {1, 1, 1.5};
+  const Index3 c{3, 3, 3};
+  const auto& taps = kriging_taps();
+  std::uint32_t present = 0xFFFFFFFFu;
+  for (int q : {0, 4, 13, 29}) {  // corner, face, edge and an axis tap at distance 2
+    const auto& o = taps[std::size_t(q)];
+    drop(g, g.index(c[0] + o[0], c[1] + o[1], c[2] + o[2]));
+    present &= ~(1u << q);
+  }
+  drop(g, g.index(c[0], c[1], c[2]));
+  std::array<double, kKrigingTaps> w{};
+  ASSERT_TRUE(reference_weights(present, g.spacing, w));
+  double want = 0;
+  for (int q = 0; q < kKrigingTaps; ++q)
+    if ((present >> q) & 1u) {
+      const auto& o = taps[std::size_t(q)];
+      want += w[std::size_t(q)] * g.values[g.index(c[0] + o[0], c[1] + o[1], c[2] + o[2])];
+    }
+  BitMask est;
+  const Grid f = fill_missing(g, 1, &est);
+  EXPECT_TRUE(est.get(g.index(c[0], c[1], c[2])));
+  EXPECT_NEAR(f.values[g.index(c[0], c[1], c[2])], want, 1e-5 * (1 + std::abs(want)));
+  EXPECT_EQ(est.count(), 5u);
+}
+
+TEST(FillMissing, SmoothFieldsAreEstimatedFarBetterThanByTheMeanOfTheNeighbours) {
+  // What the rule is for: on a smooth field with 5 % and 20 % dropouts, the
+  // estimates' RMS error against the true values is a fraction of that of
+  // the plain mean of the 6-neighbours with values.
+  const Grid complete = sample_field(Field::SixPeaks, 48);
+  for (double p : {0.05, 0.2}) {
+    const Grid data = dropout_d2(complete, p, 3);
+    const Grid f = fill_missing(data, 1);
+    double ours = 0, mean6 = 0;
+    std::size_t n = 0;
+    for (std::size_t q = 0; q < data.size(); ++q) {
+      if (data.valid.get(q) || !f.valid.get(q)) continue;
+      const Index3 c = data.coords(q);
+      double s = 0;
+      int k = 0;
+      for (int a = 0; a < 3; ++a)
+        for (int off : {-1, 1}) {
+          Index3 d = c;
+          d[a] += off;
+          if (d[a] < 0 || d[a] >= data.dims[a]) continue;
+          const std::size_t r = data.index(d[0], d[1], d[2]);
+          if (data.valid.get(r)) s += data.values[r], ++k;
+        }
+      ASSERT_GT(k, 0);
+      ours += std::pow(f.values[q] - complete.values[q], 2);
+      mean6 += std::pow(s / k - complete.values[q], 2);
+      ++n;
+    }
+    ASSERT_GT(n, 1000u);
+    EXPECT_LT(std::sqrt(ours / double(n)), 0.1 * std::sqrt(mean6 / double(n))) << "p " << p;
+  }
+}
+
+// Samples missing in a pattern: isolated samples, pairs, and samples on the
+// volume's faces (whose taps are one-sided).
 Grid drop_pattern(Grid g) {
   for (std::size_t p = 0; p < g.size(); ++p) {
     const Index3 c = g.coords(p);
@@ -73,7 +269,7 @@ Grid drop_pattern(Grid g) {
   return g;
 }
 
-TEST(FillMissing, ExactOnLinearFieldsWhereTwoValuesLieInLine) {
+TEST(FillMissing, ExactOnLinearFields) {
   auto lin = [](int x, int y, int z) { return 2.0 * x - 3.0 * y + 0.5 * z + 7; };
   const Grid g = drop_pattern(grid_of({14, 12, 10}, lin));
   BitMask est;
@@ -128,7 +324,7 @@ TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
       box.lo[a] = std::max(0, c[a] - reach);
       box.size[a] = std::min(data.dims[a], c[a] + reach + 1) - box.lo[a];
     }
-    fill_missing(data, box, radius, filled, est);
+    fill_missing(data, box, radius, KrigingModel(data.spacing), filled, est);
     BitMask est_full;
     const Grid full = fill_missing(data, radius, &est_full);
     ASSERT_TRUE(full.valid == filled.valid) << "step " << k;

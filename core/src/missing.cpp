@@ -2,7 +2,6 @@
 #include "isostream/missing.hpp"
 
 #include <algorithm>
-#include <array>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -30,13 +29,6 @@ namespace {
 
 constexpr std::uint8_t kNone = 0xFF;
 
-// Stencils per axis, best last; only the best tier present at a point is used.
-enum Tier { kNearest, kExtrapolate, kMidpoint, kCubic, kTiers };
-// Inverse-difference weights 1 / (floor + d^2): among axes of one tier, the
-// one along which the data changes least (the surface's tangent) counts most.
-// The floor only keeps equal neighbours from dividing by zero.
-constexpr double kWeightFloor = 1e-12;
-
 // The working window: `box` grown by estimate_reach(radius) and clamped to the grid, with
 // a level per point (0 = data, r = estimated in round r, kNone = no value).
 struct Window {
@@ -50,8 +42,9 @@ struct Window {
 
 }  // namespace
 
-std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, Grid& filled, BitMask& estimated,
-                         std::vector<std::size_t>* changed_points) {
+std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
+                         BitMask& estimated, std::vector<std::size_t>* changed_points) {
+  const auto& taps = kriging_taps();
   radius = std::clamp(radius, 0, kMaxEstimateRadius);
   const int reach = estimate_reach(radius);
   Index3 blo, bhi;  // the box, clamped, as [blo, bhi)
@@ -91,42 +84,47 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, Grid
       const std::size_t q = open[i];
       const int c[3] = {int(q % std::size_t(w.n[0])), int((q / std::size_t(w.n[0])) % std::size_t(w.n[1])),
                         int(q / (std::size_t(w.n[0]) * std::size_t(w.n[1])))};
-      // The value at offset `off` along axis a, if it had one before round r.
-      auto at = [&](int a, int off, double& v) {
-        const int nc = c[a] + off;
-        if (nc < 0 || nc >= w.n[a]) return false;
-        const std::size_t nq = std::size_t(std::ptrdiff_t(q) + off * stride[a]);
-        if (w.level[nq] >= r) return false;
-        v = w.value[nq];
-        return true;
-      };
-      std::array<double, kTiers> sum{}, weight{};
-      auto put = [&](int tier, double v, double difference) {
-        const double wt = 1.0 / (kWeightFloor + difference * difference);
-        sum[std::size_t(tier)] += wt * v;
-        weight[std::size_t(tier)] += wt;
-      };
+      // A value set in round r is read only within 2 (radius - r) rounds'
+      // reach of it, so samples farther than that from the box cannot reach
+      // it: they are skipped, which also keeps the window's clipped margin
+      // out of every computation.
+      int far = 0;
       for (int a = 0; a < 3; ++a) {
-        double m1, p1, m2, p2;
-        const bool hm1 = at(a, -1, m1), hp1 = at(a, 1, p1), hm2 = at(a, -2, m2), hp2 = at(a, 2, p2);
-        if (hm1 && hp1 && hm2 && hp2) {
-          put(kCubic, (-m2 + 4 * m1 + 4 * p1 - p2) / 6, p1 - m1);
-        } else if (hm1 && hp1) {
-          put(kMidpoint, 0.5 * (m1 + p1), p1 - m1);
-        } else {
-          if (hm1 && hm2) put(kExtrapolate, 2 * m1 - m2, m1 - m2);
-          if (hp1 && hp2) put(kExtrapolate, 2 * p1 - p2, p2 - p1);
-          if (hm1 && !hm2) put(kNearest, m1, 0);
-          if (hp1 && !hp2) put(kNearest, p1, 0);
-        }
+        const int g = w.lo[a] + c[a];
+        far = std::max({far, blo[a] - g, g - (bhi[a] - 1)});
       }
-      int top = kTiers - 1;
-      while (top >= 0 && weight[std::size_t(top)] == 0) --top;
-      if (top < 0) {
+      if (far > 2 * (radius - r)) {
+        open[keep++] = q;
+        continue;
+      }
+      // The gate: a 6-neighbour with a value before round r (so exactly the
+      // samples within L1 distance `radius` of data get values).
+      bool gate = false;
+      for (int a = 0; a < 3 && !gate; ++a)
+        for (int off : {-1, 1}) {
+          const int nc = c[a] + off;
+          if (nc >= 0 && nc < w.n[a] && w.level[std::size_t(std::ptrdiff_t(q) + off * stride[a])] < r) gate = true;
+        }
+      if (!gate) {
         open[keep++] = q;  // no neighbour with a value yet: maybe next round
         continue;
       }
-      fresh.emplace_back(q, float(sum[std::size_t(top)] / weight[std::size_t(top)]));
+      // The taps with a value before round r; those outside the window (or
+      // the grid) count as absent.
+      std::uint32_t present = 0;
+      double values[kKrigingTaps];
+      for (int t = 0; t < kKrigingTaps; ++t) {
+        const auto& o = taps[std::size_t(t)];
+        const int x = c[0] + o[0], y = c[1] + o[1], z = c[2] + o[2];
+        if (x < 0 || y < 0 || z < 0 || x >= w.n[0] || y >= w.n[1] || z >= w.n[2]) continue;
+        const std::size_t nq = std::size_t(std::ptrdiff_t(q) + o[0] * stride[0] + o[1] * stride[1] + o[2] * stride[2]);
+        if (w.level[nq] >= r) continue;
+        present |= 1u << t;
+        values[t] = w.value[nq];
+      }
+      double v = 0;
+      model.estimate(present, values, v);  // the gate guarantees a present tap
+      fresh.emplace_back(q, float(v));
     }
     open.resize(keep);
     for (const auto& [q, v] : fresh) {
@@ -160,7 +158,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, Grid
 Grid fill_missing(const Grid& data, int radius, BitMask* estimated) {
   Grid filled = data;
   BitMask est(data.size(), false);
-  fill_missing(data, PointBox{{0, 0, 0}, data.dims}, radius, filled, est);
+  fill_missing(data, PointBox{{0, 0, 0}, data.dims}, radius, KrigingModel(data.spacing), filled, est);
   if (estimated) *estimated = std::move(est);
   return filled;
 }

@@ -16,7 +16,7 @@
 namespace iso::server {
 
 LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size, MissingOptions missing)
-    : grid_(std::move(grid)), iso_(iso), options_(options), missing_(missing), brick_(brick_size) {
+    : grid_(std::move(grid)), kriging_(grid_.spacing), iso_(iso), options_(options), missing_(missing), brick_(brick_size) {
   if (brick_ < 1) throw std::invalid_argument("brick size must be at least 1");
   for (int a = 0; a < 3; ++a) {
     if (grid_.dims[a] < 2) throw std::invalid_argument("grid needs at least 2 samples per axis");
@@ -214,7 +214,7 @@ void LiveSurface::refill() {
         for (int x = 0; x < b.size[0]; ++x, ++p) before += estimated_.get(p);
       }
     changed.clear();
-    fill_missing(grid_, b, missing_.estimate_radius, filled_, estimated_, &changed);
+    fill_missing(grid_, b, missing_.estimate_radius, kriging_, filled_, estimated_, &changed);
     for (int z = b.lo[2]; z < b.lo[2] + b.size[2]; ++z)
       for (int y = b.lo[1]; y < b.lo[1] + b.size[1]; ++y) {
         std::size_t p = grid_.index(b.lo[0], y, z);

@@ -9,24 +9,17 @@
 // endpoint are flagged (Mesh::flags).
 //
 // The rule (fill_missing): an outward, synchronous fill over at most
-// `radius` rounds. In round r a sample with no value yet, with a neighbour
-// that got a value before round r, gets a value from those earlier values
-// only. Per axis a, the best stencil the earlier values allow:
-//   cubic        (-f(-2) + 4 f(-1) + 4 f(+1) - f(+2)) / 6    (exact for cubics)
-//   midpoint     (f(-1) + f(+1)) / 2                         (2nd order)
-//   extrapolate  2 f(+-1) - f(+-2), per side                 (2nd order)
-//   nearest      f(+-1)                                      (1st order)
-// and of the best tier present at the point, the mean over its axes
-// weighted by 1 / (d^2 + tiny), d the difference of the two values the
-// stencil spans: the axis along which the data changes least — the
-// surface's tangent — counts most, so an estimate does not smear across an
-// edge. Every stencil but `nearest` (used only when no axis offers two
-// values in line) is exact on linear fields. Rounds read only values
-// from earlier rounds, so the result does not depend on the visiting order,
-// and the value at p depends only on data within Chebyshev distance
-// 2 * radius of p (estimate_reach). That is what lets the daemon re-estimate
-// a box exactly as a whole-grid pass would. docs/ALGORITHMS.md ("Missing
-// samples") gives the measurements behind the rule.
+// `radius` rounds. In round r a sample with no value yet, with a 6-neighbour
+// that got a value before round r, gets a value from the values set before
+// round r only: the universal-kriging estimate (kriging.hpp) from those of
+// its 32 taps (3x3x3 block, and distance 2 on the axes) that have one.
+// It is exact on linear fields wherever the sample lies in the affine span
+// of its taps (always, unless they all lie in one plane or line). Rounds
+// read only values from earlier rounds, so the result does not depend on the
+// visiting order, and the value at p depends only on data within Chebyshev
+// distance 2 * radius of p (estimate_reach). That is what lets the daemon
+// re-estimate a box exactly as a whole-grid pass would. docs/ALGORITHMS.md
+// ("Missing samples") gives the measurements behind the rule.
 #pragma once
 #include <cstdint>
 #include <optional>
@@ -36,6 +29,7 @@
 
 #include "isostream/bitmask.hpp"
 #include "isostream/grid.hpp"
+#include "isostream/kriging.hpp"
 
 namespace iso {
 
@@ -52,17 +46,19 @@ inline constexpr int kDefaultEstimateRadius = 2;
 inline constexpr int kMaxEstimateRadius = 8;
 
 // How far (Chebyshev, in samples) a change to `data` can move estimates:
-// `radius` rounds, each reading up to 2 samples away (the cubic stencil).
+// `radius` rounds, each reading up to 2 samples away (the kriging taps).
 inline int estimate_reach(int radius) { return 2 * radius; }
 
 // Recomputes `filled` for the points of `box`: where `data` is valid, its
 // value; else the estimate if the fill reaches the point within `radius`
 // rounds (estimated bit set); else invalid (NaN). Reads `data` within
-// box + estimate_reach(radius). `filled` and `estimated` have the shape of
-// `data`. Returns how many points of `box` changed value or validity in
-// `filled`, and appends their linear indices to `changed_points` if given.
-std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, Grid& filled, BitMask& estimated,
-                         std::vector<std::size_t>* changed_points = nullptr);
+// box + estimate_reach(radius). `model` is KrigingModel(data.spacing), built
+// once by the caller (it inverts a 36 x 36 system). `filled` and `estimated`
+// have the shape of `data`. Returns how many points of `box` changed value or
+// validity in `filled`, and appends their linear indices to `changed_points`
+// if given.
+std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
+                         BitMask& estimated, std::vector<std::size_t>* changed_points = nullptr);
 
 // The whole grid: a copy of `data` with missing samples estimated.
 Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr);

@@ -160,6 +160,7 @@ class LiveSurface {
   Index3 brick_coords(int b) const;
 
   Grid grid_;
+  KrigingModel kriging_;     // the estimate's system for grid_.spacing (missing.hpp)
   Grid filled_;              // fills() only
   BitMask estimated_, held_; // per sample; held_ only with MissingPolicy::Hold
   std::unordered_map<std::size_t, std::int64_t> held_until_;

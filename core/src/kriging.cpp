@@ -1,0 +1,228 @@
+// kriging.cpp: the universal-kriging estimate of kriging.hpp.
+#include "isostream/kriging.hpp"
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <stdexcept>
+
+namespace iso {
+
+namespace {
+
+constexpr std::array<std::array<int, 3>, kKrigingTaps> make_taps() {
+  std::array<std::array<int, 3>, kKrigingTaps> t{};
+  int n = 0;
+  for (int k = -1; k <= 1; ++k)
+    for (int j = -1; j <= 1; ++j)
+      for (int i = -1; i <= 1; ++i)
+        if (i || j || k) t[std::size_t(n++)] = {i, j, k};
+  for (int a = 0; a < 3; ++a)
+    for (int s : {-2, 2}) {
+      std::array<int, 3> o{0, 0, 0};
+      o[std::size_t(a)] = s;
+      t[std::size_t(n++)] = o;
+    }
+  return t;
+}
+
+constexpr auto kTaps = make_taps();
+constexpr std::uint32_t kAllTaps = 0xFFFFFFFFu;
+static_assert(kKrigingTaps == 32, "the present mask is one 32-bit word");
+
+// Solves A x = b in place (b becomes x) by Gaussian elimination with partial
+// pivoting; false when a pivot is negligible against the matrix's largest
+// entry (the system is singular for the taps given).
+bool solve_dense(double* A, int n, double* b) {
+  double scale = 0;
+  for (int i = 0; i < n * n; ++i) scale = std::max(scale, std::abs(A[i]));
+  if (!(scale > 0)) return false;
+  const double tiny = 1e-11 * scale;
+  for (int c = 0; c < n; ++c) {
+    int piv = c;
+    for (int r = c + 1; r < n; ++r)
+      if (std::abs(A[r * n + c]) > std::abs(A[piv * n + c])) piv = r;
+    if (!(std::abs(A[piv * n + c]) > tiny)) return false;
+    if (piv != c) {
+      for (int k = 0; k < n; ++k) std::swap(A[c * n + k], A[piv * n + k]);
+      std::swap(b[c], b[piv]);
+    }
+    const double inv = 1.0 / A[c * n + c];
+    for (int r = c + 1; r < n; ++r) {
+      const double f = A[r * n + c] * inv;
+      if (f == 0) continue;
+      for (int k = c; k < n; ++k) A[r * n + k] -= f * A[c * n + k];
+      b[r] -= f * b[c];
+    }
+  }
+  for (int c = n - 1; c >= 0; --c) {
+    double s = b[c];
+    for (int k = c + 1; k < n; ++k) s -= A[c * n + k] * b[k];
+    b[c] = s / A[c * n + c];
+  }
+  return true;
+}
+
+// Which drift axes the present taps determine: an axis joins when the taps'
+// offsets, on the axes chosen so far plus it, still span as many dimensions
+// (exact integer arithmetic on n * sum(t t^T) - sum(t) sum(t)^T).
+int drift_axes(std::uint32_t present, std::array<int, 3>& axes) {
+  long long n = 0, s[3] = {0, 0, 0}, ss[3][3] = {{0}};
+  for (int q = 0; q < kKrigingTaps; ++q) {
+    if (!((present >> q) & 1u)) continue;
+    ++n;
+    for (int a = 0; a < 3; ++a) {
+      s[a] += kTaps[std::size_t(q)][std::size_t(a)];
+      for (int b = 0; b < 3; ++b) ss[a][b] += kTaps[std::size_t(q)][std::size_t(a)] * kTaps[std::size_t(q)][std::size_t(b)];
+    }
+  }
+  long long C[3][3];
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) C[a][b] = n * ss[a][b] - s[a] * s[b];
+  int d = 0;
+  for (int a = 0; a < 3; ++a) {
+    axes[std::size_t(d)] = a;
+    const int k = d + 1;
+    long long det;
+    const auto& x = axes;
+    if (k == 1) det = C[x[0]][x[0]];
+    else if (k == 2) det = C[x[0]][x[0]] * C[x[1]][x[1]] - C[x[0]][x[1]] * C[x[1]][x[0]];
+    else
+      det = C[0][0] * (C[1][1] * C[2][2] - C[1][2] * C[2][1]) - C[0][1] * (C[1][0] * C[2][2] - C[1][2] * C[2][0]) +
+            C[0][2] * (C[1][0] * C[2][1] - C[1][1] * C[2][0]);
+    if (det > 0) d = k;
+  }
+  return d;
+}
+
+}  // namespace
+
+const std::array<std::array<int, 3>, kKrigingTaps>& kriging_taps() { return kTaps; }
+
+double kriging_variogram(const std::array<int, 3>& a, const std::array<int, 3>& b, const std::array<double, 3>& spacing) {
+  double h2 = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double d = double(a[std::size_t(k)] - b[std::size_t(k)]) * spacing[std::size_t(k)];
+    h2 += d * d;
+  }
+  return h2 > 0 ? std::pow(h2, 0.5 * kVariogramExponent) : 0.0;
+}
+
+KrigingModel::KrigingModel(const std::array<double, 3>& spacing) : spacing_(spacing) {
+  const std::array<int, 3> origin{0, 0, 0};
+  // The variogram's scale does not change the weights, only the axes' ratio
+  // does; a spacing that is not a positive number counts as 1.
+  for (double& s : spacing_)
+    if (!(s > 0) || !std::isfinite(s)) s = 1;
+  // Axes more than 1000 times closer than the widest would make taps all but
+  // coincide (a near-singular system); beyond that ratio they count as 1000.
+  const double m = std::max({spacing_[0], spacing_[1], spacing_[2]});
+  for (double& s : spacing_) s = std::max(s / m, 1e-3);
+  // K and its inverse, column by column (K e_j solved for every j).
+  std::vector<double> K(std::size_t(kN) * kN, 0.0);
+  for (int i = 0; i < kKrigingTaps; ++i) {
+    for (int j = 0; j < kKrigingTaps; ++j)
+      K[std::size_t(i * kN + j)] = kriging_variogram(kTaps[std::size_t(i)], kTaps[std::size_t(j)], spacing_);
+    for (int k = 0; k < 4; ++k) {
+      const double f = k == 0 ? 1.0 : double(kTaps[std::size_t(i)][std::size_t(k - 1)]);
+      K[std::size_t(i * kN + kKrigingTaps + k)] = f;
+      K[std::size_t((kKrigingTaps + k) * kN + i)] = f;
+    }
+  }
+  for (int dz = -4; dz <= 4; ++dz)
+    for (int dy = -4; dy <= 4; ++dy)
+      for (int dx = -4; dx <= 4; ++dx) gamma_[lag_index(dx, dy, dz)] = kriging_variogram({dx, dy, dz}, origin, spacing_);
+  inverse_.assign(std::size_t(kN) * kN, 0.0);
+  for (int j = 0; j < kN; ++j) {
+    std::vector<double> A = K;
+    std::array<double, kN> e{};
+    e[std::size_t(j)] = 1;
+    if (!solve_dense(A.data(), kN, e.data())) throw std::logic_error("kriging: the full tap system is singular");
+    for (int i = 0; i < kN; ++i) inverse_[std::size_t(i * kN + j)] = e[std::size_t(i)];
+  }
+  std::array<double, kN> b{};
+  for (int i = 0; i < kKrigingTaps; ++i) b[std::size_t(i)] = kriging_variogram(kTaps[std::size_t(i)], origin, spacing_);
+  b[kKrigingTaps] = 1;  // the drift at the point: (1, 0, 0, 0)
+  for (int i = 0; i < kN; ++i) {
+    double s = 0;
+    for (int k = 0; k < kN; ++k) s += inverse_[std::size_t(i * kN + k)] * b[std::size_t(k)];
+    full_solution_[std::size_t(i)] = s;
+  }
+}
+
+bool KrigingModel::solve_reduced(std::uint32_t present, std::array<double, kKrigingTaps>& w) const {
+  int S[kKrigingTaps], ns = 0;
+  for (int q = 0; q < kKrigingTaps; ++q)
+    if ((present >> q) & 1u) S[ns++] = q;
+  std::array<int, 3> axes{};
+  const int d = 1 + drift_axes(present, axes);
+  const int n = ns + d;
+  double A[kN * kN], b[kN];
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < n; ++j) {
+      double v = 0;
+      if (i < ns && j < ns) v = gamma(kTaps[std::size_t(S[i])], kTaps[std::size_t(S[j])]);
+      else if (i < ns || j < ns) {
+        const int t = i < ns ? S[i] : S[j], k = (i < ns ? j : i) - ns;
+        v = k == 0 ? 1.0 : double(kTaps[std::size_t(t)][std::size_t(axes[std::size_t(k - 1)])]);
+      }
+      A[i * n + j] = v;
+    }
+    b[i] = i < ns ? gamma(kTaps[std::size_t(S[i])], {0, 0, 0}) : (i == ns ? 1.0 : 0.0);
+  }
+  if (!solve_dense(A, n, b)) return false;
+  w.fill(0);
+  for (int i = 0; i < ns; ++i) w[std::size_t(S[i])] = b[i];
+  return true;
+}
+
+bool KrigingModel::weights(std::uint32_t present, std::array<double, kKrigingTaps>& w) const {
+  if (present == 0) return false;
+  const std::uint32_t absent = ~present & kAllTaps;
+  const int m = std::popcount(absent);
+  // The Schur path needs the reduced system regular with the full drift,
+  // which holds whenever 13 or more taps are present: no plane holds more
+  // than 12 of them (the plane x = 0 holds 8 of the block and 4 axis taps).
+  if (m <= 16) {
+    int M[16];
+    int k = 0;
+    for (int q = 0; q < kKrigingTaps; ++q)
+      if ((absent >> q) & 1u) M[k++] = q;
+    double A[16 * 16], u[16];
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < m; ++j) A[i * m + j] = inverse_[std::size_t(M[i] * kN + M[j])];
+      u[i] = full_solution_[std::size_t(M[i])];
+    }
+    if (m == 0 || solve_dense(A, m, u)) {
+      for (int q = 0; q < kKrigingTaps; ++q) {
+        if (!((present >> q) & 1u)) {
+          w[std::size_t(q)] = 0;
+          continue;
+        }
+        double s = full_solution_[std::size_t(q)];
+        for (int i = 0; i < m; ++i) s -= inverse_[std::size_t(q * kN + M[i])] * u[i];
+        w[std::size_t(q)] = s;
+      }
+      return true;
+    }
+  }
+  return solve_reduced(present, w);
+}
+
+bool KrigingModel::estimate(std::uint32_t present, const double* values, double& out) const {
+  std::array<double, kKrigingTaps> w;
+  if (!weights(present, w)) return false;
+  double s = 0, lo = INFINITY, hi = -INFINITY;
+  for (int q = 0; q < kKrigingTaps; ++q) {
+    if (!((present >> q) & 1u)) continue;
+    s += w[std::size_t(q)] * values[q];
+    lo = std::min(lo, values[q]);
+    hi = std::max(hi, values[q]);
+  }
+  const double span = hi - lo;
+  out = std::clamp(s, lo - span, hi + span);
+  if (!std::isfinite(out)) out = std::isfinite(s) ? s : 0.5 * lo + 0.5 * hi;
+  return true;
+}
+
+}  // namespace iso
