@@ -22,6 +22,7 @@
 #include "isostream/mesh.hpp"
 #include "isostream/parallel.hpp"
 #include "mc_sweep.hpp"
+#include "spline_term.hpp"
 
 namespace iso {
 
@@ -123,35 +124,13 @@ struct SplineCellTerms {
       r[A] = per_h(fQ - fP, A);
       const double fA = ia ? fQ : fP, fB = ia ? fP : fQ;
       auto across = [&](int s, int nA, int nB, int d) __attribute__((always_inline)) {
-        if ((ok >> nA) & 1u) return per_h(s * (f[nA] - fA), d);
-        fell_back = true;
-        if (st) ++st->axis_fallbacks;
-        return ((ok >> nB) & 1u) ? per_h(s * (f[nB] - fB), d) : 0.0;
+        return per_h(detail::apex_difference(s, (ok >> nA) & 1u, f[nA], fA, (ok >> nB) & 1u, f[nB], fB, st, fell_back), d);
       };
       r[B] = across(x.sb, ia ? x.Qb : x.Pb, ia ? x.Pb : x.Qb, B);
       r[C] = across(x.sc, ia ? x.Qc : x.Pc, ia ? x.Pc : x.Qc, C);
       return r;
     };
-    D3 gr;
-    const bool both = opt.method == Estimator::EdgeTrilinear || (ch == TetChoice::Tie && opt.tet_tie == TetTie::Average);
-    if (ch == TetChoice::Tie && st) ++st->ties;
-    if (both) {
-      const D3 gP = tet(0);
-      const D3 gQ = tet(1);
-      const double wq = opt.method == Estimator::EdgeTrilinear ? t : 0.5;
-      for (int k = 0; k < 3; ++k) gr[std::size_t(k)] = (1 - wq) * gP[std::size_t(k)] + wq * gQ[std::size_t(k)];
-    } else {
-      if (ch == TetChoice::Tie) ch = (opt.tet_tie == TetTie::Lower || t <= 0.5) ? TetChoice::P : TetChoice::Q;
-      const bool atP = ch == TetChoice::P;
-      gr = tet(atP ? 0 : 1);
-      if (opt.tet_derivative == TetDerivative::Eq8 && opt.method == Estimator::Spline) {
-        const double damp = 1 - (atP ? t : 1 - t);
-        gr[B] *= damp;
-        gr[C] *= damp;
-        for (double& y : gr) y = 0.5 * y;
-      }
-    }
-    return gr;
+    return detail::combine_tet_gradients<A>(opt, ch, t, st, tet);
   }
 
   void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {

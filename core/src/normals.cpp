@@ -39,6 +39,7 @@
 #include "isostream/mc_table.hpp"
 #include "isostream/mesh.hpp"
 #include "isostream/parallel.hpp"
+#include "spline_term.hpp"
 
 namespace iso {
 
@@ -325,11 +326,10 @@ template <int A>
   std::array<double, 3> r{0, 0, 0};
   r[A] = (e.fQ - e.fP) / g.spacing[A];
   const double fA = ia ? e.fQ : e.fP, fB = ia ? e.fP : e.fQ;
-  auto across = [&](int s, int ib, int ic, double h) {
-    if (e.flag[ia][ib][ic] & kValid) return s * (e.value[ia][ib][ic] - fA) / h;
-    fell_back = true;
-    if (st) ++st->axis_fallbacks;
-    return (e.flag[1 - ia][ib][ic] & kValid) ? s * (e.value[1 - ia][ib][ic] - fB) / h : 0.0;
+  auto across = [&](int s, int ib, int ic, double h) __attribute__((always_inline)) {
+    return detail::apex_difference(s, e.flag[ia][ib][ic] & kValid, e.value[ia][ib][ic], fA,
+                                   e.flag[1 - ia][ib][ic] & kValid, e.value[1 - ia][ib][ic], fB, st, fell_back) /
+           h;
   };
   r[B] = across(sb, 1 + sb, 1, g.spacing[B]);
   r[C] = across(sc, 1, 1 + sc, g.spacing[C]);
@@ -338,7 +338,6 @@ template <int A>
 
 template <int A>
 Vec3 spline_axis(const Grid& g, const Edge& e, const NormalOptions& opt, NormalStats* st) {
-  constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
   const McTable& table = mc_table();
   const CellTables& ct = cell_tables();
   Vec3 sum{};
@@ -354,28 +353,9 @@ Vec3 spline_axis(const Grid& g, const Edge& e, const NormalOptions& opt, NormalS
       if (ch == TetChoice::None) continue;
       const int sb = u ? -1 : 1, sc = v ? -1 : 1;
       bool fell_back = false;
-      std::array<double, 3> gr;
-      const bool both = opt.method == Estimator::EdgeTrilinear ||
-                        (ch == TetChoice::Tie && opt.tet_tie == TetTie::Average);
-      if (ch == TetChoice::Tie && st) ++st->ties;
-      if (both) {
-        const auto gP = tet_gradient<A>(g, e, 0, sb, sc, st, fell_back);
-        const auto gQ = tet_gradient<A>(g, e, 1, sb, sc, st, fell_back);
-        const double wq = opt.method == Estimator::EdgeTrilinear ? e.t : 0.5;
-        for (int k = 0; k < 3; ++k) gr[std::size_t(k)] = (1 - wq) * gP[std::size_t(k)] + wq * gQ[std::size_t(k)];
-      } else {
-        if (ch == TetChoice::Tie)
-          ch = (opt.tet_tie == TetTie::Lower || e.t <= 0.5) ? TetChoice::P : TetChoice::Q;
-        const bool atP = ch == TetChoice::P;
-        gr = tet_gradient<A>(g, e, atP ? 0 : 1, sb, sc, st, fell_back);
-        if (opt.tet_derivative == TetDerivative::Eq8 && opt.method == Estimator::Spline) {
-          // Literal Eq. 8: transverse terms damped by (1 - t_apex), factor 1/2.
-          const double damp = 1 - (atP ? e.t : 1 - e.t);
-          gr[B] *= damp;
-          gr[C] *= damp;
-          for (double& y : gr) y = 0.5 * y;
-        }
-      }
+      const std::array<double, 3> gr = detail::combine_tet_gradients<A>(opt, ch, e.t, st, [&](int ia) __attribute__((always_inline)) {
+        return tet_gradient<A>(g, e, ia, sb, sc, st, fell_back);
+      });
       if (fell_back && st) ++st->apex_fallbacks;
       Vec3 term{gr[0], gr[1], gr[2]};
       if (opt.tet_unit_average) term = normalized(term);
