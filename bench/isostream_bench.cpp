@@ -601,7 +601,7 @@ void run_stages(const Options& o) {
   Mesh m, fused;
   ExtractBuffers b;
   ExtractNormalsBuffers fb;
-  double best[5] = {1e9, 1e9, 1e9, 1e9, 1e9};
+  double best[7] = {1e9, 1e9, 1e9, 1e9, 1e9, 1e9, 1e9};
   for (int r = 0; r < 5; ++r) {
     const auto t0 = Clock::now();
     classify(g, 0, c, o.threads);
@@ -616,15 +616,23 @@ void run_stages(const Options& o) {
     const auto t4 = Clock::now();
     extract_with_normals(g, c, 0, NormalOptions{}, o.threads, fused, fb);
     const auto t5 = Clock::now();
+    // Central and auto: computed as the sweep creates each vertex.
+    extract_with_normals(g, c, 0, central, o.threads, fused, fb);
+    const auto t6 = Clock::now();
+    extract_with_normals(g, c, 0, NormalOptions{Estimator::Auto}, o.threads, fused, fb);
+    const auto t7 = Clock::now();
     best[4] = std::min(best[4], ms(t5 - t4).count());
+    best[5] = std::min(best[5], ms(t6 - t5).count());
+    best[6] = std::min(best[6], ms(t7 - t6).count());
     best[0] = std::min(best[0], ms(t1 - t0).count());
     best[1] = std::min(best[1], ms(t2 - t1).count());
     best[2] = std::min(best[2], ms(t3 - t2).count());
     best[3] = std::min(best[3], ms(t4 - t3).count());
   }
   std::printf("stages (threads=%d, %d^3 Marschner-Lobb, warm, min of 5): classify %.1f ms, extract %.1f ms, "
-              "spline normals %.1f ms, central normals %.1f ms; extract + spline normals in one sweep %.1f ms\n",
-              o.threads, g.dims[0], best[0], best[1], best[2], best[3], best[4]);
+              "spline normals %.1f ms, central normals %.1f ms; extract + normals in one sweep: spline %.1f ms, "
+              "central %.1f ms, auto %.1f ms\n",
+              o.threads, g.dims[0], best[0], best[1], best[2], best[3], best[4], best[5], best[6]);
   double compute = 1e9, memory = 1e9;
   std::vector<float> big(std::size_t(1) << 26, 1.0f);
   for (int r = 0; r < 5; ++r) {

@@ -324,7 +324,10 @@ TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
       box.lo[a] = std::max(0, c[a] - reach);
       box.size[a] = std::min(data.dims[a], c[a] + reach + 1) - box.lo[a];
     }
-    fill_missing(data, box, radius, KrigingModel(data.spacing), filled, est);
+    // Half the steps say where the data changed (then only the estimates
+    // that can depend on it are recomputed); the result must be the same.
+    const PointBox source{c, {1, 1, 1}};
+    fill_missing(data, box, radius, KrigingModel(data.spacing), filled, est, nullptr, k % 2 ? &source : nullptr);
     BitMask est_full;
     const Grid full = fill_missing(data, radius, &est_full);
     ASSERT_TRUE(full.valid == filled.valid) << "step " << k;

@@ -2,6 +2,7 @@
 #include "isostream/missing.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -43,7 +44,7 @@ struct Window {
 }  // namespace
 
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
-                         BitMask& estimated, std::vector<std::size_t>* changed_points) {
+                         BitMask& estimated, std::vector<std::size_t>* changed_points, const PointBox* source) {
   const auto& taps = kriging_taps();
   radius = std::clamp(radius, 0, kMaxEstimateRadius);
   const int reach = estimate_reach(radius);
@@ -74,64 +75,99 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       }
     }
 
-  // Rounds: compute every new value from earlier rounds, then commit them.
   const std::ptrdiff_t stride[3] = {1, std::ptrdiff_t(w.n[0]), std::ptrdiff_t(w.n[0]) * w.n[1]};
-  std::vector<std::pair<std::size_t, float>> fresh;
+  auto coords = [&](std::size_t q) {
+    return std::array<int, 3>{int(q % std::size_t(w.n[0])), int((q / std::size_t(w.n[0])) % std::size_t(w.n[1])),
+                              int(q / (std::size_t(w.n[0]) * std::size_t(w.n[1])))};
+  };
+  // Chebyshev distance from window point c to a box [lo, hi) of the grid.
+  auto distance = [&](const std::array<int, 3>& c, const Index3& lo, const Index3& hi) {
+    int d = 0;
+    for (int a = 0; a < 3; ++a) {
+      const int g = w.lo[a] + c[a];
+      d = std::max({d, lo[a] - g, g - (hi[a] - 1)});
+    }
+    return d;
+  };
+
+  // Levels first, from the gate alone: in round r a point without a value
+  // gets one when a 6-neighbour had one before round r (so exactly the
+  // points within L1 distance `radius` of data get values).
+  std::vector<std::vector<std::size_t>> by_level(std::size_t(radius) + 1);
+  std::vector<std::size_t> fresh;
   for (int r = 1; r <= radius && !open.empty(); ++r) {
     fresh.clear();
     std::size_t keep = 0;
-    for (std::size_t i = 0; i < open.size(); ++i) {
-      const std::size_t q = open[i];
-      const int c[3] = {int(q % std::size_t(w.n[0])), int((q / std::size_t(w.n[0])) % std::size_t(w.n[1])),
-                        int(q / (std::size_t(w.n[0]) * std::size_t(w.n[1])))};
-      // A value set in round r is read only within 2 (radius - r) rounds'
-      // reach of it, so samples farther than that from the box cannot reach
-      // it: they are skipped, which also keeps the window's clipped margin
-      // out of every computation.
-      int far = 0;
-      for (int a = 0; a < 3; ++a) {
-        const int g = w.lo[a] + c[a];
-        far = std::max({far, blo[a] - g, g - (bhi[a] - 1)});
-      }
-      if (far > 2 * (radius - r)) {
-        open[keep++] = q;
-        continue;
-      }
-      // The gate: a 6-neighbour with a value before round r (so exactly the
-      // samples within L1 distance `radius` of data get values).
+    for (const std::size_t q : open) {
+      const auto c = coords(q);
       bool gate = false;
       for (int a = 0; a < 3 && !gate; ++a)
         for (int off : {-1, 1}) {
-          const int nc = c[a] + off;
+          const int nc = c[std::size_t(a)] + off;
           if (nc >= 0 && nc < w.n[a] && w.level[std::size_t(std::ptrdiff_t(q) + off * stride[a])] < r) gate = true;
         }
-      if (!gate) {
-        open[keep++] = q;  // no neighbour with a value yet: maybe next round
-        continue;
+      if (gate) fresh.push_back(q);
+      else open[keep++] = q;
+    }
+    open.resize(keep);
+    for (const std::size_t q : fresh) w.level[q] = std::uint8_t(r);
+    by_level[std::size_t(r)] = fresh;
+  }
+
+  // Which estimates to compute: those of the box (with `source`, only those
+  // that can depend on it: an estimate of round r reads data within 2r), and
+  // every estimate those read, round by round downwards. Nothing else can
+  // reach the box, so the window's clipped margin never enters a value.
+  std::vector<std::uint8_t> need(count, 0);
+  Index3 slo{0, 0, 0}, shi{0, 0, 0};
+  if (source)
+    for (int a = 0; a < 3; ++a) {
+      slo[a] = source->lo[a];
+      shi[a] = source->lo[a] + source->size[a];
+    }
+  for (int r = 1; r <= radius; ++r)
+    for (const std::size_t q : by_level[std::size_t(r)]) {
+      const auto c = coords(q);
+      if (distance(c, blo, bhi) == 0 && (!source || distance(c, slo, shi) <= 2 * r)) need[q] = 1;
+    }
+  auto tap_index = [&](std::size_t q, const std::array<int, 3>& c, int t, std::size_t& nq) {
+    const auto& o = taps[std::size_t(t)];
+    const int x = c[0] + o[0], y = c[1] + o[1], z = c[2] + o[2];
+    if (x < 0 || y < 0 || z < 0 || x >= w.n[0] || y >= w.n[1] || z >= w.n[2]) return false;
+    nq = std::size_t(std::ptrdiff_t(q) + o[0] * stride[0] + o[1] * stride[1] + o[2] * stride[2]);
+    return true;
+  };
+  for (int r = radius; r >= 2; --r)
+    for (const std::size_t q : by_level[std::size_t(r)]) {
+      if (!need[q]) continue;
+      const auto c = coords(q);
+      for (int t = 0; t < kKrigingTaps; ++t) {
+        std::size_t nq;
+        if (tap_index(q, c, t, nq) && w.level[nq] >= 1 && w.level[nq] < r) need[nq] = 1;
       }
+    }
+
+  // Values, round by round: a point of round r reads only points of earlier
+  // rounds (data or estimates computed above), so the order within a round
+  // does not matter.
+  for (int r = 1; r <= radius; ++r)
+    for (const std::size_t q : by_level[std::size_t(r)]) {
+      if (!need[q]) continue;
+      const auto c = coords(q);
       // The taps with a value before round r; those outside the window (or
       // the grid) count as absent.
       std::uint32_t present = 0;
       double values[kKrigingTaps];
       for (int t = 0; t < kKrigingTaps; ++t) {
-        const auto& o = taps[std::size_t(t)];
-        const int x = c[0] + o[0], y = c[1] + o[1], z = c[2] + o[2];
-        if (x < 0 || y < 0 || z < 0 || x >= w.n[0] || y >= w.n[1] || z >= w.n[2]) continue;
-        const std::size_t nq = std::size_t(std::ptrdiff_t(q) + o[0] * stride[0] + o[1] * stride[1] + o[2] * stride[2]);
-        if (w.level[nq] >= r) continue;
+        std::size_t nq;
+        if (!tap_index(q, c, t, nq) || w.level[nq] >= r) continue;
         present |= 1u << t;
         values[t] = w.value[nq];
       }
       double v = 0;
       model.estimate(present, values, v);  // the gate guarantees a present tap
-      fresh.emplace_back(q, float(v));
+      w.value[q] = float(v);
     }
-    open.resize(keep);
-    for (const auto& [q, v] : fresh) {
-      w.value[q] = v;
-      w.level[q] = std::uint8_t(r);
-    }
-  }
 
   // Write back the box (the window's margin only fed it).
   std::size_t changed = 0;
@@ -140,6 +176,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       std::size_t p = data.index(blo[0], y, z);
       std::size_t q = w.index(blo[0], y, z);
       for (int x = blo[0]; x < bhi[0]; ++x, ++p, ++q) {
+        if (w.level[q] != 0 && w.level[q] != kNone && !need[q]) continue;  // cannot depend on `source`: kept
         const bool valid = w.level[q] != kNone;
         const float v = valid ? w.value[q] : std::numeric_limits<float>::quiet_NaN();
         const bool was = filled.valid.get(p);

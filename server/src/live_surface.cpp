@@ -201,7 +201,8 @@ void LiveSurface::refill() {
   if (!fills() || pending_fill_.empty()) return;
   const int reach = reestimate_margin();
   std::vector<std::size_t> changed;
-  for (PointBox b : pending_fill_) {
+  for (const PointBox& source : pending_fill_) {
+    PointBox b = source;
     for (int a = 0; a < 3; ++a) {
       const int lo = std::max(0, b.lo[a] - reach), hi = std::min(grid_.dims[a], b.lo[a] + b.size[a] + reach);
       b.lo[a] = lo;
@@ -214,7 +215,7 @@ void LiveSurface::refill() {
         for (int x = 0; x < b.size[0]; ++x, ++p) before += estimated_.get(p);
       }
     changed.clear();
-    fill_missing(grid_, b, missing_.estimate_radius, kriging_, filled_, estimated_, &changed);
+    fill_missing(grid_, b, missing_.estimate_radius, kriging_, filled_, estimated_, &changed, &source);
     for (int z = b.lo[2]; z < b.lo[2] + b.size[2]; ++z)
       for (int y = b.lo[1]; y < b.lo[1] + b.size[1]; ++y) {
         std::size_t p = grid_.index(b.lo[0], y, z);

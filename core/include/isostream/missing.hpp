@@ -57,8 +57,14 @@ inline int estimate_reach(int radius) { return 2 * radius; }
 // have the shape of `data`. Returns how many points of `box` changed value or
 // validity in `filled`, and appends their linear indices to `changed_points`
 // if given.
+//
+// `source`, if given, is where `data` changed since `filled` and `estimated`
+// were last exact: then only the estimates of `box` that can depend on it
+// (round r: within 2r of it) are recomputed, the rest kept — the same result
+// as recomputing all of `box`, for less work (the daemon's frames).
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
-                         BitMask& estimated, std::vector<std::size_t>* changed_points = nullptr);
+                         BitMask& estimated, std::vector<std::size_t>* changed_points = nullptr,
+                         const PointBox* source = nullptr);
 
 // The whole grid: a copy of `data` with missing samples estimated.
 Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr);

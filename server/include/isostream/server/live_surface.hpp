@@ -18,9 +18,10 @@
 // change surface-grid samples within R = estimate_reach(radius) of q
 // (missing.hpp; R = 0 with MissingPolicy::Hole): remesh() first re-estimates
 // the samples within R of every changed data sample (reading data within
-// 2R), then dirties the bricks around each sample whose surface value or
-// validity actually changed — exact, so a change far from any dropout
-// costs no more than without estimation.
+// 2R; of those, only the estimates that can depend on the change are
+// recomputed: round r within 2r of it), then dirties the bricks around each
+// sample whose surface value or validity actually changed — exact, so a
+// change far from any dropout costs no more than without estimation.
 #pragma once
 #include <array>
 #include <cstdint>
