@@ -223,6 +223,18 @@ TEST(FillMissing, AnEstimateIsTheKrigingOfTheTapsThatHaveValues) {
   EXPECT_EQ(est.count(), 5u);
 }
 
+TEST(FillMissing, EstimatesStayFiniteForAnyFiniteData) {
+  // A volume read offline may hold any finite float (the daemon caps frame
+  // samples at 1e30): alternating +-3e38 takes the kriging sum out of float
+  // range, which must not become an infinity.
+  Grid g = grid_of({6, 6, 6}, [](int x, int y, int z) { return ((x + y + z) % 2 ? 3e38 : -3e38) * (x == 5 ? 1 : 0.9); });
+  for (std::size_t p : {g.index(2, 2, 2), g.index(0, 3, 3), g.index(5, 5, 5), g.index(3, 3, 0)}) drop(g, p);
+  BitMask est;
+  const Grid f = fill_missing(g, 2, &est);
+  EXPECT_EQ(est.count(), 4u);
+  for (std::size_t p = 0; p < f.size(); ++p) ASSERT_TRUE(std::isfinite(f.values[p])) << p;
+}
+
 TEST(FillMissing, SmoothFieldsAreEstimatedFarBetterThanByTheMeanOfTheNeighbours) {
   // What the rule is for: on a smooth field with 5 % and 20 % dropouts, the
   // estimates' RMS error against the true values is a fraction of that of

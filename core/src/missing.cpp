@@ -166,7 +166,9 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       }
       double v = 0;
       model.estimate(present, values, v);  // the gate guarantees a present tap
-      w.value[q] = float(v);
+      // Accepted data may be any finite float; an estimate near the range's
+      // ends must not round to infinity.
+      w.value[q] = float(std::clamp(v, double(-std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())));
     }
 
   // Write back the box (the window's margin only fed it).
