@@ -16,7 +16,6 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <cstring>
 
 #include "isostream/mc_table.hpp"
 #include "isostream/mesh.hpp"

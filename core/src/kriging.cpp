@@ -83,10 +83,10 @@ int drift_axes(std::uint32_t present, std::array<int, 3>& axes) {
   for (int a = 0; a < 3; ++a) {
     axes[std::size_t(d)] = a;
     const int k = d + 1;
+    const int a0 = axes[0], a1 = axes[1];
     long long det;
-    const auto& x = axes;
-    if (k == 1) det = C[x[0]][x[0]];
-    else if (k == 2) det = C[x[0]][x[0]] * C[x[1]][x[1]] - C[x[0]][x[1]] * C[x[1]][x[0]];
+    if (k == 1) det = C[a0][a0];
+    else if (k == 2) det = C[a0][a0] * C[a1][a1] - C[a0][a1] * C[a1][a0];
     else
       det = C[0][0] * (C[1][1] * C[2][2] - C[1][2] * C[2][1]) - C[0][1] * (C[1][0] * C[2][2] - C[1][2] * C[2][0]) +
             C[0][2] * (C[1][0] * C[2][1] - C[1][1] * C[2][0]);
@@ -95,11 +95,8 @@ int drift_axes(std::uint32_t present, std::array<int, 3>& axes) {
   return d;
 }
 
-}  // namespace
-
-const std::array<std::array<int, 3>, kKrigingTaps>& kriging_taps() { return kTaps; }
-
-double kriging_variogram(const std::array<int, 3>& a, const std::array<int, 3>& b, const std::array<double, 3>& spacing) {
+// gamma(h) = |h|^1.9, h the physical offset between taps a and b.
+double variogram(const std::array<int, 3>& a, const std::array<int, 3>& b, const std::array<double, 3>& spacing) {
   double h2 = 0;
   for (int k = 0; k < 3; ++k) {
     const double d = double(a[std::size_t(k)] - b[std::size_t(k)]) * spacing[std::size_t(k)];
@@ -107,6 +104,10 @@ double kriging_variogram(const std::array<int, 3>& a, const std::array<int, 3>& 
   }
   return h2 > 0 ? std::pow(h2, 0.5 * kVariogramExponent) : 0.0;
 }
+
+}  // namespace
+
+const std::array<std::array<int, 3>, kKrigingTaps>& kriging_taps() { return kTaps; }
 
 KrigingModel::KrigingModel(const std::array<double, 3>& spacing) : spacing_(spacing) {
   const std::array<int, 3> origin{0, 0, 0};
@@ -118,20 +119,19 @@ KrigingModel::KrigingModel(const std::array<double, 3>& spacing) : spacing_(spac
   // coincide (a near-singular system); beyond that ratio they count as 1000.
   const double m = std::max({spacing_[0], spacing_[1], spacing_[2]});
   for (double& s : spacing_) s = std::max(s / m, 1e-3);
+  for (int dz = -4; dz <= 4; ++dz)
+    for (int dy = -4; dy <= 4; ++dy)
+      for (int dx = -4; dx <= 4; ++dx) gamma_[lag_index(dx, dy, dz)] = variogram({dx, dy, dz}, origin, spacing_);
   // K and its inverse, column by column (K e_j solved for every j).
   std::vector<double> K(std::size_t(kN) * kN, 0.0);
   for (int i = 0; i < kKrigingTaps; ++i) {
-    for (int j = 0; j < kKrigingTaps; ++j)
-      K[std::size_t(i * kN + j)] = kriging_variogram(kTaps[std::size_t(i)], kTaps[std::size_t(j)], spacing_);
+    for (int j = 0; j < kKrigingTaps; ++j) K[std::size_t(i * kN + j)] = gamma(kTaps[std::size_t(i)], kTaps[std::size_t(j)]);
     for (int k = 0; k < 4; ++k) {
       const double f = k == 0 ? 1.0 : double(kTaps[std::size_t(i)][std::size_t(k - 1)]);
       K[std::size_t(i * kN + kKrigingTaps + k)] = f;
       K[std::size_t((kKrigingTaps + k) * kN + i)] = f;
     }
   }
-  for (int dz = -4; dz <= 4; ++dz)
-    for (int dy = -4; dy <= 4; ++dy)
-      for (int dx = -4; dx <= 4; ++dx) gamma_[lag_index(dx, dy, dz)] = kriging_variogram({dx, dy, dz}, origin, spacing_);
   inverse_.assign(std::size_t(kN) * kN, 0.0);
   for (int j = 0; j < kN; ++j) {
     std::vector<double> A = K;
@@ -141,7 +141,7 @@ KrigingModel::KrigingModel(const std::array<double, 3>& spacing) : spacing_(spac
     for (int i = 0; i < kN; ++i) inverse_[std::size_t(i * kN + j)] = e[std::size_t(i)];
   }
   std::array<double, kN> b{};
-  for (int i = 0; i < kKrigingTaps; ++i) b[std::size_t(i)] = kriging_variogram(kTaps[std::size_t(i)], origin, spacing_);
+  for (int i = 0; i < kKrigingTaps; ++i) b[std::size_t(i)] = gamma(kTaps[std::size_t(i)], origin);
   b[kKrigingTaps] = 1;  // the drift at the point: (1, 0, 0, 0)
   for (int i = 0; i < kN; ++i) {
     double s = 0;
@@ -221,7 +221,6 @@ bool KrigingModel::estimate(std::uint32_t present, const double* values, double&
   }
   const double span = hi - lo;
   out = std::clamp(s, lo - span, hi + span);
-  if (!std::isfinite(out)) out = std::isfinite(s) ? s : 0.5 * lo + 0.5 * hi;
   return true;
 }
 

@@ -111,7 +111,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     }
     open.resize(keep);
     for (const std::size_t q : fresh) w.level[q] = std::uint8_t(r);
-    by_level[std::size_t(r)] = fresh;
+    by_level[std::size_t(r)].swap(fresh);
   }
 
   // Which estimates to compute: those of the box (with `source`, only those

@@ -33,7 +33,6 @@
 #include <array>
 #include <algorithm>
 #include <cmath>
-#include <cstring>
 #include <vector>
 
 #include "isostream/mc_table.hpp"
@@ -95,7 +94,6 @@ struct CoordDecoder {
     return {int(r - y * nx), int(y), int(z)};
   }
 };
-
 
 // `Classes`: load class bits at all; `Corners`: also for the 8 block points
 // off both axes b and c (only the spline's cell cases need them). Templates

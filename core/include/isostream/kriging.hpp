@@ -39,14 +39,11 @@ inline constexpr double kVariogramExponent = 1.9;
 // without its centre (x fastest), then -2 and +2 on x, y, z.
 const std::array<std::array<int, 3>, kKrigingTaps>& kriging_taps();
 
-// gamma between two taps (or a tap and the point, t = {0,0,0}) for `spacing`.
-double kriging_variogram(const std::array<int, 3>& a, const std::array<int, 3>& b, const std::array<double, 3>& spacing);
-
 class KrigingModel {
  public:
   // Any spacing is accepted: a value that is not a positive number counts
   // as 1, and the axes are scaled so the widest is 1 and none is below 1e-3
-  // (closer taps would all but coincide). spacing() returns the result.
+  // (closer taps would all but coincide).
   explicit KrigingModel(const std::array<double, 3>& spacing);
 
   // The estimate from the taps whose bit is set in `present` (bit q = tap q
@@ -60,7 +57,6 @@ class KrigingModel {
   // and for reading the rule. False when no tap is present.
   bool weights(std::uint32_t present, std::array<double, kKrigingTaps>& w) const;
 
-  const std::array<double, 3>& spacing() const { return spacing_; }
 
  private:
   bool solve_reduced(std::uint32_t present, std::array<double, kKrigingTaps>& w) const;
