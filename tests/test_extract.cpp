@@ -186,6 +186,35 @@ TEST(Extract, ThreadedEqualsSingleThreaded) {
   EXPECT_EQ(top.nonmanifold_edges, 0u);
 }
 
+// The daemon and the benchmarks extract again and again into one Mesh with
+// one ExtractBuffers: the output keeps its old arrays (resized, not
+// cleared) and the slab-plane tables are reset entry by entry. Reused across
+// grids of other sizes and surfaces, with the thread count changing, every
+// call still gives exactly a fresh call's mesh.
+TEST(Extract, ReusedOutputAndBuffersGiveAFreshCallsMesh) {
+  struct Step { Field field; int n; double dropout; int threads; };
+  const Step steps[] = {{Field::MarschnerLobb, 41, 0, 2}, {Field::Flower, 29, 0.1, 3}, {Field::MarschnerLobb, 41, 0, 3},
+                        {Field::Sphere, 12, 0, 2},        {Field::SixPeaks, 53, 0.05, 2}, {Field::MarschnerLobb, 41, 0.02, 2}};
+  Mesh reused;
+  ExtractBuffers buffers;
+  for (const Step& st : steps) {
+    Grid g = sample_field(st.field, st.n);
+    for (std::size_t p = 0; p < g.size(); ++p)
+      if (uniform01(st.n, 4, p) < st.dropout) g.valid.set(p, false);
+    const Classes c = classify(g, 0);
+    // As a caller that estimated normals for the last mesh and flagged it leaves it.
+    reused.normals.assign(reused.keys.size(), Vec3f{1, 2, 3});
+    reused.flags.assign(reused.keys.size() + 3, 1);
+    extract(g, c, 0, st.threads, reused, buffers);
+    const Mesh fresh = extract(g, c, 0, st.threads);
+    const std::string what = std::string(field_info(st.field).name) + " " + std::to_string(st.n);
+    ASSERT_GT(fresh.triangle_count(), 100u) << what;
+    expect_identical(reused, fresh, what);
+    EXPECT_TRUE(reused.normals.empty()) << what;
+    EXPECT_TRUE(reused.flags.empty()) << what;
+  }
+}
+
 TEST(Extract, BrickFragmentsMergeToTheFullMesh) {
   const Grid g = sample_field(Field::Flower, 40);
   const Classes c = classify(g, 0);

@@ -221,6 +221,43 @@ TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
   }
 }
 
+// One Mesh and one ExtractNormalsBuffers reused across grids of other sizes
+// and surfaces, estimators and thread counts (as the daemon and the
+// benchmarks do): every call gives exactly what a fresh call gives.
+TEST(ExtractWithNormals, ReusedOutputAndBuffersGiveAFreshCallsResult) {
+  struct Step { Field field; int n; double dropout; int threads; Estimator e; };
+  const Step steps[] = {{Field::MarschnerLobb, 41, 0, 2, Estimator::Spline},
+                        {Field::Flower, 29, 0.1, 3, Estimator::Central},
+                        {Field::MarschnerLobb, 41, 0, 3, Estimator::Auto},
+                        {Field::SixPeaks, 53, 0.05, 2, Estimator::Spline},
+                        {Field::Sphere, 12, 0, 2, Estimator::Lsn},
+                        {Field::MarschnerLobb, 41, 0.02, 2, Estimator::Auto},
+                        {Field::Flower, 29, 0, 3, Estimator::EdgeTrilinear}};
+  Mesh reused;
+  ExtractNormalsBuffers buffers;
+  for (const Step& st : steps) {
+    Grid g = sample_field(st.field, st.n);
+    for (std::size_t p = 0; p < g.size(); ++p)
+      if (uniform01(st.n, 4, p) < st.dropout) g.valid.set(p, false);
+    const Classes c = classify(g, 0);
+    const NormalOptions o = with(st.e);
+    reused.flags.assign(reused.keys.size() + 3, 1);  // as a caller that flagged the last mesh leaves it
+    extract_with_normals(g, c, 0, o, st.threads, reused, buffers);
+    Mesh fresh;
+    ExtractNormalsBuffers fresh_buffers;
+    extract_with_normals(g, c, 0, o, st.threads, fresh, fresh_buffers);
+    const std::string what = std::string(field_info(st.field).name) + " " + std::string(estimator_name(st.e));
+    ASSERT_GT(fresh.triangle_count(), 100u) << what;
+    ASSERT_EQ(reused.keys, fresh.keys) << what;
+    ASSERT_EQ(reused.triangles, fresh.triangles) << what;
+    ASSERT_EQ(reused.positions.size(), fresh.positions.size()) << what;
+    ASSERT_EQ(reused.normals.size(), fresh.normals.size()) << what;
+    EXPECT_EQ(std::memcmp(reused.positions.data(), fresh.positions.data(), fresh.positions.size() * sizeof(Vec3f)), 0) << what;
+    EXPECT_EQ(std::memcmp(reused.normals.data(), fresh.normals.data(), fresh.normals.size() * sizeof(Vec3f)), 0) << what;
+    EXPECT_TRUE(reused.flags.empty()) << what;
+  }
+}
+
 TEST(Central, UndefinedNextToAMissingSample) {
   Grid g = sample_field(Field::Sphere, 16);
   const Classes full = classify(g, 0);

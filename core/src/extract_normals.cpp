@@ -357,11 +357,9 @@ namespace {
 void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, const NormalOptions& opt, int threads,
                             Mesh& out, ExtractNormalsBuffers& buffers, ExtractStats* extract_stats,
                             NormalStats* normal_stats) {
-  out.clear();
   const CellBox all = all_cells(grid);
-  if (all.empty()) return;
   ExtractBuffers& eb = buffers.extract;
-  const int slabs = detail::slab_count(threads, all.hi[2]);
+  const int slabs = all.empty() ? 1 : detail::slab_count(threads, all.hi[2]);
   const int workers = std::max(1, threads);
   eb.workspaces.resize(std::size_t(workers));
   buffers.point_gradients.resize(std::size_t(workers));
@@ -372,6 +370,8 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
                                   normal_stats ? &part_stats[s] : nullptr, normal_stats ? &marks[s] : nullptr);
   };
   if (slabs == 1) {
+    out.clear();
+    if (all.empty()) return;
     detail::reserve_for_sweep(grid, cls, all, out, true);
     detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, visitor(0, 0, all, out));
   } else {
@@ -442,9 +442,11 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
     point_gradient_normals(grid, cls, iso, opt, threads, out, buffers, extract_stats, normal_stats);
     return;
   }
-  out.clear();
   const CellBox all = all_cells(grid);
-  if (all.empty()) return;
+  if (all.empty()) {
+    out.clear();
+    return;
+  }
   ExtractBuffers& eb = buffers.extract;
   const int slabs = detail::slab_count(threads, all.hi[2]);
   eb.workspaces.resize(std::size_t(std::max(1, threads)));
@@ -453,6 +455,7 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
   const bool count = normal_stats != nullptr;
   const double* h = opt.tet_unit_average ? nullptr : grid.spacing.data();  // see term()
   if (slabs == 1) {
+    out.clear();
     CellTermSums& sums = buffers.parts[0];
     if (const std::size_t v = detail::reserve_for_sweep(grid, cls, all, out, false)) sums.reserve(v);
     detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats,
@@ -466,7 +469,7 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
     return SplineCellTerms{grid, iso, opt, eb.parts[s], buffers.parts[s], count};
   });
   detail::find_shared_plane_vertices(grid, threads, slabs, eb);
-  const std::vector<std::size_t> vbase = detail::stitch_slabs(threads, slabs, eb, out);
+  const std::vector<std::size_t> vbase = detail::stitch_slabs(threads, slabs, eb, out, true);
   if (extract_stats)
     for (const ExtractStats& s : eb.stats) extract_stats->add(s);
 
@@ -494,8 +497,7 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
       prev.undefined[f] |= p.undefined[v];
     }
   });
-  // Then every slab's own vertices, straight into place.
-  out.normals.resize(out.keys.size());
+  // Then every slab's own vertices, straight into place (stitch_slabs sized out.normals).
   std::vector<std::size_t> undefined(std::size_t(slabs), 0);
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
     const CellTermSums& p = buffers.parts[s];

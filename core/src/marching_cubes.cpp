@@ -57,13 +57,12 @@ void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, M
 
 void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh& result, ExtractBuffers& buf,
              ExtractStats* stats) {
-  result.clear();
   const CellBox all = all_cells(grid);
-  if (all.empty()) return;
-  const int nz = all.hi[2];
-  const int slabs = detail::slab_count(threads, nz);
+  const int slabs = all.empty() ? 1 : detail::slab_count(threads, all.hi[2]);
   buf.workspaces.resize(std::size_t(std::max(1, threads)));
   if (slabs == 1) {
+    result.clear();
+    if (all.empty()) return;
     detail::reserve_for_sweep(grid, cls, all, result, false);
     extract_box(grid, cls, iso, all, result, buf.workspaces[0], stats);
     return;

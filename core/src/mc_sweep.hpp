@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <cstdint>
 #include <type_traits>
-#include <unordered_map>
 #include <vector>
 
 #include "isostream/marching_cubes.hpp"
@@ -276,22 +275,32 @@ void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads,
 // have been created by both. For each vertex of slab s: its index among the
 // slab's own vertices, or (as ~local index) the vertex of slab s-1 it
 // repeats. Vertices are created cell layer by cell layer, so the previous
-// slab's plane vertices are found by scanning back from its end.
+// slab's plane vertices are found by scanning back from its end. They are
+// looked up in a dense table of the plane's x and y edges (one per worker,
+// reset entry by entry after use): a hash map here cost a tenth of a
+// two-thread extraction, allocating a node per plane vertex.
 inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs, ExtractBuffers& buf) {
   const std::size_t layer = std::size_t(grid.dims[0]) * grid.dims[1];
   const int nz = all_cells(grid).hi[2];
   buf.local.resize(std::size_t(slabs));
-  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+  buf.plane_ids.resize(std::size_t(std::max(1, threads)));
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
     const Mesh& p = buf.parts[s];
     std::vector<std::int64_t>& own = buf.local[s];
     own.resize(p.keys.size());
     const std::size_t plane = std::size_t(slab_lo(nz, slabs, int(s)));
-    std::unordered_map<std::uint64_t, std::uint32_t> prev;
+    std::vector<std::int32_t>& ids = buf.plane_ids[std::size_t(worker)];
+    if (ids.size() != 2 * layer) ids.assign(2 * layer, -1);
+    // Table slot of an x or y edge on the plane: 2 * (point in its layer) + axis.
+    auto slot = [&](std::uint64_t key) { return 2 * (key_point(key) - plane * layer) + std::size_t(key_axis(key)); };
+    std::size_t first = 0, last = 0;  // the previous slab's vertices [first, last) on the plane's layers
     if (s > 0) {
       const Mesh& q = buf.parts[s - 1];
-      for (std::size_t v = q.keys.size(); v-- > 0;) {
+      last = q.keys.size();
+      first = last;
+      for (std::size_t v = q.keys.size(); v-- > 0; first = v) {
         if (key_point(q.keys[v]) / layer + 1 < plane) break;
-        if (key_axis(q.keys[v]) != 2 && key_point(q.keys[v]) / layer == plane) prev.emplace(q.keys[v], std::uint32_t(v));
+        if (key_axis(q.keys[v]) != 2 && key_point(q.keys[v]) / layer == plane) ids[slot(q.keys[v])] = std::int32_t(v);
       }
     }
     // Only the slab's first cell layer creates vertices on its bottom plane,
@@ -299,20 +308,34 @@ inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs,
     // the first vertex of layer plane + 2, after about one layer of vertices.
     std::int64_t n = 0;
     std::size_t v = 0;
-    for (; v < p.keys.size() && !prev.empty(); ++v) {
-      const std::size_t z = key_point(p.keys[v]) / layer;
-      if (z >= plane + 2) break;
-      auto it = z != plane ? prev.end() : prev.find(p.keys[v]);
-      own[v] = it == prev.end() ? n++ : ~std::int64_t(it->second);
-    }
+    if (first < last)
+      for (; v < p.keys.size(); ++v) {
+        const std::uint64_t key = p.keys[v];
+        const std::size_t z = key_point(key) / layer;
+        if (z >= plane + 2) break;
+        const std::int32_t match = z == plane && key_axis(key) != 2 ? ids[slot(key)] : -1;
+        own[v] = match < 0 ? n++ : ~std::int64_t(match);
+      }
     for (; v < p.keys.size(); ++v) own[v] = n++;
+    if (s > 0) {
+      const Mesh& q = buf.parts[s - 1];
+      for (std::size_t u = first; u < last; ++u)
+        if (key_axis(q.keys[u]) != 2 && key_point(q.keys[u]) / layer == plane) ids[slot(q.keys[u])] = -1;
+    }
   });
 }
 
 // Pass 3: prefix sums give each slab its output offsets; every slab copies
 // its own vertices and its triangles (indices remapped) into place in parallel.
-// Returns each slab's first output vertex (and the total, last).
-inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const ExtractBuffers& buf, Mesh& result) {
+// `result` is not cleared first: its arrays are resized, each on its own
+// thread, so a warm result that already has the size is not zero-filled
+// again, and a fresh one is first touched on two threads (every element is
+// then overwritten). Normals are carried when every slab computed them in
+// its sweep, sized (for the caller to fill) when `size_normals`, else
+// dropped; flags are dropped. Returns each slab's first output vertex (and
+// the total, last).
+inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const ExtractBuffers& buf, Mesh& result,
+                                             bool size_normals = false) {
   std::vector<std::size_t> vbase(std::size_t(slabs) + 1, 0), tbase(std::size_t(slabs) + 1, 0);
   for (int s = 0; s < slabs; ++s) {
     // Own indices run 0, 1, ... in vertex order: the last one gives the count.
@@ -323,13 +346,20 @@ inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const Extra
     vbase[std::size_t(s) + 1] = vbase[std::size_t(s)] + own;
     tbase[std::size_t(s) + 1] = tbase[std::size_t(s)] + buf.parts[std::size_t(s)].triangles.size();
   }
-  result.keys.resize(vbase.back());
-  result.positions.resize(vbase.back());
-  result.triangles.resize(tbase.back());
-  // Normals too when every slab computed them in its sweep.
   bool normals = true;
   for (const Mesh& p : buf.parts) normals &= p.normals.size() == p.keys.size();
-  if (normals) result.normals.resize(vbase.back());
+  const std::size_t nv = vbase.back();
+  result.flags.clear();
+  if (!normals && !size_normals) result.normals.clear();
+  parallel_for(2, threads, [&](std::size_t a, int) {
+    if (a == 0) {
+      result.triangles.resize(tbase.back());
+    } else {
+      result.keys.resize(nv);
+      result.positions.resize(nv);
+      if (normals || size_normals) result.normals.resize(nv);
+    }
+  });
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
     const Mesh& p = buf.parts[s];
     const auto& own = buf.local[s];

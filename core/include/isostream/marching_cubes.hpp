@@ -48,10 +48,11 @@ struct ExtractBuffers {
   std::vector<ExtractWorkspace> workspaces;
   std::vector<ExtractStats> stats;
   std::vector<std::vector<std::int64_t>> local;  // per slab: own index or ~index in the previous slab
+  std::vector<std::vector<std::int32_t>> plane_ids;  // per worker: a slab plane's x/y edges -> vertex, -1 = none
 };
 
 // Whole grid, split into z slabs over `threads` threads and merged into `out`
-// (cleared first; its capacity is reused).
+// (overwritten; its capacity is reused).
 void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh& out, ExtractBuffers& buffers,
              ExtractStats* stats = nullptr);
 Mesh extract(const Grid& grid, const Classes& cls, float iso, int threads = 1,
