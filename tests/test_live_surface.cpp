@@ -251,6 +251,11 @@ TEST(LiveSurface, StoredBlocksGiveBackEverySampleAndItsStateAndOnlyChangedBlocks
   auto changed = s.take_changed_blocks();
   std::sort(changed.begin(), changed.end());
   EXPECT_EQ(changed, (std::vector<int>{0, 26}));
+  // A row that crosses a block boundary names both blocks, and only them.
+  s.write({{6, 9, 1}, {4, 1, 1}}, std::vector<float>{1, 2, 3, 4}, 1300);
+  changed = s.take_changed_blocks();
+  std::sort(changed.begin(), changed.end());
+  EXPECT_EQ(changed, (std::vector<int>{3, 4}));
 
   Grid restored = field_geometry(Field::SixPeaks, 21);
   std::vector<std::size_t> held;

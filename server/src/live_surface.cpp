@@ -82,44 +82,48 @@ void LiveSurface::mark_brick(int b) {
   }
 }
 
-void LiveSurface::mark_point(int x, int y, int z) {
-  const int p[3] = {x, y, z};
+void LiveSurface::mark_points(int x0, int x1, int y, int z) {
+  const int p0[3] = {x0, y, z}, p1[3] = {x1, y, z};
   int lo[3], hi[3];
   for (int a = 0; a < 3; ++a) {
     const int cells = grid_.dims[a] - 1;
-    lo[a] = std::max(0, p[a] - 2) / brick_;
-    hi[a] = std::min(cells - 1, p[a] + 1) / brick_;
+    lo[a] = std::max(0, p0[a] - 2) / brick_;
+    hi[a] = std::min(cells - 1, p1[a] + 1) / brick_;
   }
   for (int k = lo[2]; k <= hi[2]; ++k)
     for (int j = lo[1]; j <= hi[1]; ++j)
       for (int i = lo[0]; i <= hi[0]; ++i) mark_brick((k * nb_[1] + j) * nb_[0] + i);
 }
 
-void LiveSurface::note_changed(int x, int y, int z) {
-  mark_point(x, y, z);
-  const int blk = ((z / brick_) * nblocks_[1] + y / brick_) * nblocks_[0] + x / brick_;
-  if (!block_changed_[std::size_t(blk)]) {
-    block_changed_[std::size_t(blk)] = 1;
-    changed_blocks_.push_back(blk);
+void LiveSurface::note_changed(int x0, int x1, int y, int z) {
+  mark_points(x0, x1, y, z);
+  const int row = ((z / brick_) * nblocks_[1] + y / brick_) * nblocks_[0];
+  for (int bx = x0 / brick_; bx <= x1 / brick_; ++bx) {
+    const int blk = row + bx;
+    if (!block_changed_[std::size_t(blk)]) {
+      block_changed_[std::size_t(blk)] = 1;
+      changed_blocks_.push_back(blk);
+    }
   }
   if (!fills()) return;
-  // Grow the last pending box when the point is next to it (a frame's box
+  // Grow the last pending box when the run touches it (a frame's box
   // arrives row by row), else start one; a long list collapses to its hull.
+  const PointBox run{{x0, y, z}, {x1 - x0 + 1, 1, 1}};
   if (!pending_fill_.empty()) {
     PointBox& b = pending_fill_.back();
-    const int c[3] = {x, y, z};
     bool near = true;
-    for (int a = 0; a < 3 && near; ++a) near = c[a] >= b.lo[a] - 1 && c[a] <= b.lo[a] + b.size[a];
+    for (int a = 0; a < 3 && near; ++a)
+      near = run.lo[a] + run.size[a] >= b.lo[a] && run.lo[a] <= b.lo[a] + b.size[a];
     if (near) {
       for (int a = 0; a < 3; ++a) {
-        const int hi = std::max(b.lo[a] + b.size[a], c[a] + 1);
-        b.lo[a] = std::min(b.lo[a], c[a]);
+        const int hi = std::max(b.lo[a] + b.size[a], run.lo[a] + run.size[a]);
+        b.lo[a] = std::min(b.lo[a], run.lo[a]);
         b.size[a] = hi - b.lo[a];
       }
       return;
     }
   }
-  pending_fill_.push_back({{x, y, z}, {1, 1, 1}});
+  pending_fill_.push_back(run);
   if (pending_fill_.size() > 256) {
     PointBox hull = pending_fill_[0];
     for (const PointBox& b : pending_fill_)
@@ -139,6 +143,14 @@ std::size_t LiveSurface::write(const PointBox& box, std::span<const float> sampl
     for (int j = 0; j < box.size[1]; ++j) {
       const int z = box.lo[2] + k, y = box.lo[1] + j;
       std::size_t p = grid_.index(box.lo[0], y, z);
+      // Changed samples are noted a run of consecutive x at a time: a
+      // frame's rows change mostly whole, and a run marks its bricks,
+      // blocks and re-estimation box once.
+      int run = -1;  // first x of the current run of changed samples
+      auto end_run = [&](int i) {
+        if (run >= 0) note_changed(box.lo[0] + run, box.lo[0] + i - 1, y, z);
+        run = -1;
+      };
       for (int i = 0; i < box.size[0]; ++i, ++p, ++s) {
         const float v = samples[s];
         const bool valid = std::isfinite(v);
@@ -146,11 +158,14 @@ std::size_t LiveSurface::write(const PointBox& box, std::span<const float> sampl
         if (hold && !valid && was) {
           // A measured sample that drops out keeps its value, held; a held one
           // stays held until its time is up.
-          if (held_.get(p)) continue;
+          if (held_.get(p)) {
+            end_run(i);
+            continue;
+          }
           held_.set(p, true);
           held_until_[p] = now_ms + missing_.hold_ms;
           hold_queue_.emplace_back(now_ms + missing_.hold_ms, p);
-          note_changed(box.lo[0] + i, y, z);  // its vertices are flagged now
+          if (run < 0) run = i;  // its vertices are flagged now
           ++changed;
           continue;
         }
@@ -159,16 +174,20 @@ std::size_t LiveSurface::write(const PointBox& box, std::span<const float> sampl
           held_.set(p, false);
           held_until_.erase(p);
         }
-        if (!was_held && valid == was && (!valid || std::memcmp(&v, &grid_.values[p], sizeof v) == 0)) continue;
+        if (!was_held && valid == was && (!valid || std::memcmp(&v, &grid_.values[p], sizeof v) == 0)) {
+          end_run(i);
+          continue;
+        }
         grid_.values[p] = valid ? v : std::numeric_limits<float>::quiet_NaN();
         grid_.valid.set(p, valid);
         if (!fills()) {
           classes_.known.set(p, valid);
           classes_.below.set(p, valid && v < iso_);
         }
-        note_changed(box.lo[0] + i, y, z);
+        if (run < 0) run = i;
         ++changed;
       }
+      end_run(box.size[0]);
     }
   return changed;
 }
@@ -185,7 +204,7 @@ std::size_t LiveSurface::expire_holds(std::int64_t now_ms) {
     grid_.values[p] = std::numeric_limits<float>::quiet_NaN();
     grid_.valid.set(p, false);
     const Index3 c = grid_.coords(p);
-    note_changed(c[0], c[1], c[2]);
+    note_changed(c[0], c[0], c[1], c[2]);
     ++n;
   }
   return n;
@@ -241,7 +260,7 @@ void LiveSurface::refill() {
       const std::size_t p = changed[i];
       if (bricks_dirty(p) || (!marks_[i] && !crossing_near(p))) continue;
       const Index3 c = grid_.coords(p);
-      mark_point(c[0], c[1], c[2]);
+      mark_points(c[0], c[0], c[1], c[2]);
     }
   }
   pending_fill_.clear();

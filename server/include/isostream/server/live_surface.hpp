@@ -152,12 +152,12 @@ class LiveSurface {
     return missing_.reestimate_margin >= 0 ? missing_.reestimate_margin
                                            : (fills() ? estimate_reach(missing_.estimate_radius) : 0);
   }
-  void mark_point(int x, int y, int z);
+  void mark_points(int x0, int x1, int y, int z);  // the bricks samples x0..x1 of one row can dirty
   void mark_brick(int b);
-  void note_changed(int x, int y, int z);  // dirty bricks and the region to re-estimate
+  void note_changed(int x0, int x1, int y, int z);  // samples x0..x1 of a row changed: dirty bricks, blocks, region to re-estimate
   void refill();
-  bool crossing_near(std::size_t p) const;
-  bool bricks_dirty(std::size_t p) const;   // every brick mark_point(p) would mark is dirty already  // some sample of [p-2, p+2] differs in class, or is unknown
+  bool crossing_near(std::size_t p) const;  // some sample of [p-2, p+2] differs in class, or is unknown
+  bool bricks_dirty(std::size_t p) const;   // every brick mark_points(p) would mark is dirty already
   Index3 brick_coords(int b) const;
 
   Grid grid_;
