@@ -171,14 +171,19 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       w.value[q] = float(std::clamp(v, double(-std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())));
     }
 
-  // Write back the box (the window's margin only fed it).
+  // Write back the box (the window's margin only fed it). With `source`,
+  // data outside it is unchanged since `filled` was exact, so `filled`
+  // holds it already (most of the box: reading `filled` there was a fifth
+  // of a one-brick frame's fill, in cache misses).
   std::size_t changed = 0;
   for (int z = blo[2]; z < bhi[2]; ++z)
     for (int y = blo[1]; y < bhi[1]; ++y) {
       std::size_t p = data.index(blo[0], y, z);
       std::size_t q = w.index(blo[0], y, z);
+      const bool row_in_source = !source || (y >= slo[1] && y < shi[1] && z >= slo[2] && z < shi[2]);
       for (int x = blo[0]; x < bhi[0]; ++x, ++p, ++q) {
         if (w.level[q] != 0 && w.level[q] != kNone && !need[q]) continue;  // cannot depend on `source`: kept
+        if (w.level[q] == 0 && !(row_in_source && (!source || (x >= slo[0] && x < shi[0])))) continue;  // unchanged data
         const bool valid = w.level[q] != kNone;
         const float v = valid ? w.value[q] : std::numeric_limits<float>::quiet_NaN();
         const bool was = filled.valid.get(p);
