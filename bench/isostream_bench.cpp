@@ -101,6 +101,13 @@ std::shared_ptr<const Grid> grid_for(const Case& c) {
   return cache[key];
 }
 
+// Minor page faults of this process so far (first touches of fresh pages).
+long minor_faults() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_minflt;
+}
+
 void register_extract(const Options& o) {
   std::vector<Case> cases = {{"marschner-lobb-128", Field::MarschnerLobb, 128}, {"sphere-128", Field::Sphere, 128}};
   if (!o.quick) {
@@ -123,6 +130,7 @@ void register_extract(const Options& o) {
           auto mesh = std::make_unique<Mesh>();
           auto buf = std::make_unique<ExtractNormalsBuffers>();
           std::size_t tris = 0;
+          long faults = 0;
           for (auto _ : st) {
             if (fresh) {
               st.PauseTiming();
@@ -132,12 +140,15 @@ void register_extract(const Options& o) {
               malloc_trim(0);  // give pages back so the next run touches fresh memory
               st.ResumeTiming();
             }
+            const long f0 = minor_faults();
             classify(*g, c.iso, *cls, o.threads);
             extract_with_normals(*g, *cls, c.iso, opt, o.threads, *mesh, *buf);
+            faults += minor_faults() - f0;
             tris = mesh->triangle_count();
             benchmark::DoNotOptimize(mesh->normals.data());
           }
           st.counters["triangles"] = double(tris);
+          st.counters["page_faults"] = benchmark::Counter(double(faults), benchmark::Counter::kAvgIterations);
           st.counters["Mcells/s"] = benchmark::Counter(double(g->size()) * 1e-6, benchmark::Counter::kIsIterationInvariantRate);
         })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(o.quick ? 3 : 5)->ReportAggregatesOnly(true)->MinTime(0.2);
       }
@@ -149,11 +160,15 @@ void register_extract(const Options& o) {
           bench::VtkFlyingEdges fe(*g);
           fe.run(c.iso, false);
           std::size_t tris = 0;
+          long faults = 0;
           for (auto _ : st) {
             if (fresh) { st.PauseTiming(); malloc_trim(0); st.ResumeTiming(); }
+            const long f0 = minor_faults();
             tris = fe.run(c.iso, fresh);
+            faults += minor_faults() - f0;
           }
           st.counters["triangles"] = double(tris);
+          st.counters["page_faults"] = benchmark::Counter(double(faults), benchmark::Counter::kAvgIterations);
         })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(o.quick ? 3 : 5)->ReportAggregatesOnly(true)->MinTime(0.2);
       }
   }

@@ -4,6 +4,7 @@
 add_library(isostream_core
   src/grid.cpp
   src/mesh.cpp
+  src/huge_pages.cpp
   src/mc_table.cpp
   src/marching_cubes.cpp
   src/extract_normals.cpp

@@ -8,6 +8,7 @@
 #include <unordered_map>
 
 #include "isostream/fields.hpp"
+#include "isostream/huge_pages.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/io/volume_io.hpp"
 #include "isostream/random.hpp"
@@ -213,6 +214,26 @@ TEST(Extract, ReusedOutputAndBuffersGiveAFreshCallsMesh) {
     EXPECT_TRUE(reused.normals.empty()) << what;
     EXPECT_TRUE(reused.flags.empty()) << what;
   }
+}
+
+// The whole-grid paths reserve their big arrays with huge-page advice: a
+// vector grown that way keeps its elements and takes new ones (8 MiB here,
+// past the advice threshold, at an unaligned heap address), and advice on
+// small, null or already-touched memory changes nothing.
+TEST(HugePages, AdvisedReserveKeepsElementsAndTakesNewOnes) {
+  std::vector<std::uint64_t> v{1, 2, 3};
+  const std::size_t n = (std::size_t(8) << 20) / sizeof(std::uint64_t);
+  reserve_advised(v, n);
+  ASSERT_GE(v.capacity(), n);
+  EXPECT_EQ(v, (std::vector<std::uint64_t>{1, 2, 3}));
+  for (std::size_t i = 3; i < n; ++i) v.push_back(i * 7);
+  for (std::size_t i = 3; i < n; i += 4099) ASSERT_EQ(v[i], i * 7);
+  advise_huge_pages(nullptr, n);
+  advise_huge_pages(v.data() + 1, 100);
+  advise_huge_pages(v.data(), v.size() * sizeof(std::uint64_t));  // touched already
+  EXPECT_EQ(v[n - 1], (n - 1) * 7);
+  reserve_advised(v, 10);  // never shrinks
+  EXPECT_EQ(v.size(), n);
 }
 
 TEST(Extract, BrickFragmentsMergeToTheFullMesh) {

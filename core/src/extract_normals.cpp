@@ -12,6 +12,7 @@
 // vertex's normal is the mean of its cells' terms, as normals.cpp's spline().
 // This file evaluates exactly the same expressions (tests compare the two).
 #include "isostream/extract_normals.hpp"
+#include "isostream/huge_pages.hpp"
 
 #include <algorithm>
 #include <array>
@@ -34,8 +35,8 @@ void CellTermSums::resize(std::size_t n) {
 }
 
 void CellTermSums::reserve(std::size_t n) {
-  below.reserve(n);
-  above.reserve(n);
+  reserve_advised(below, n);
+  reserve_advised(above, n);
   n_below.reserve(n);
   n_above.reserve(n);
   undefined.reserve(n);
@@ -308,7 +309,10 @@ PointGradientNormals point_gradient_visitor(const Grid& g, const Classes& cls, f
                                             const CellBox& box, Mesh& out, PointGradientCache& cache,
                                             NormalStats* st, std::vector<std::uint8_t>* marks) {
   const std::size_t px = std::size_t(box.hi[0] - box.lo[0] + 1), py = std::size_t(box.hi[1] - box.lo[1] + 1);
-  if (cache.entries.size() < 2 * px * py) cache.entries.resize(2 * px * py, PointGradient{{0, 0, 0}, ~std::uint64_t{0}, 0});
+  if (cache.entries.size() < 2 * px * py) {
+    reserve_advised(cache.entries, 2 * px * py);
+    cache.entries.resize(2 * px * py, PointGradient{{0, 0, 0}, ~std::uint64_t{0}, 0});
+  }
   const std::uint64_t sweep = ++cache.sweeps << 32;
   return PointGradientNormals{g, cls, iso, opt, out, cache.entries, box.lo, px, py, sweep, st, marks};
 }

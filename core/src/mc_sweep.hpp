@@ -7,6 +7,7 @@
 #include <type_traits>
 #include <vector>
 
+#include "isostream/huge_pages.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/parallel.hpp"
 
@@ -89,10 +90,10 @@ inline std::size_t count_cut_edges(const Grid& grid, const Classes& cls, const C
 inline std::size_t reserve_for_sweep(const Grid& grid, const Classes& cls, const CellBox& b, Mesh& out, bool normals) {
   if (out.keys.capacity() != 0) return 0;
   const std::size_t v = count_cut_edges(grid, cls, b);
-  out.keys.reserve(v);
-  out.positions.reserve(v);
-  if (normals) out.normals.reserve(v);
-  out.triangles.reserve(6 * v + 64);
+  reserve_advised(out.keys, v);
+  reserve_advised(out.positions, v);
+  if (normals) reserve_advised(out.normals, v);
+  reserve_advised(out.triangles, 6 * v + 64);
   return v;
 }
 
@@ -353,11 +354,17 @@ inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const Extra
   if (!normals && !size_normals) result.normals.clear();
   parallel_for(2, threads, [&](std::size_t a, int) {
     if (a == 0) {
+      reserve_advised(result.triangles, tbase.back());
       result.triangles.resize(tbase.back());
     } else {
+      reserve_advised(result.keys, nv);
+      reserve_advised(result.positions, nv);
       result.keys.resize(nv);
       result.positions.resize(nv);
-      if (normals || size_normals) result.normals.resize(nv);
+      if (normals || size_normals) {
+        reserve_advised(result.normals, nv);
+        result.normals.resize(nv);
+      }
     }
   });
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
