@@ -234,7 +234,7 @@ void register_incremental(const Options& o) {
       // Each frame moves the surface inside the interior 12^3 samples of a
       // brick (so exactly that brick reads them); alternate two offsets so
       // every iteration changes the mesh.
-      std::size_t flip = 0, published = 0;
+      std::size_t flip = 0, published = 0, frame_vertices = 0;
       for (auto _ : st) {
         st.PauseTiming();
         const float shift = (flip++ % 2) ? 0.02f : -0.02f;
@@ -250,9 +250,15 @@ void register_incremental(const Options& o) {
         }
         st.ResumeTiming();
         for (auto& [box, v] : writes) surface->write(box, v);
-        published = surface->remesh(o.threads).size();
+        const auto changes = surface->remesh(o.threads);
+        published = changes.size();
+        frame_vertices = 0;
+        for (const auto& c : changes) frame_vertices += c.mesh.vertex_count();
       }
       st.counters["bricks_published"] = double(published);
+      // The share of the surface the frame re-extracted: its bricks' vertices
+      // over all bricks' (both count a vertex on a brick face once per brick).
+      st.counters["vertex_share"] = double(frame_vertices) / double(std::max<std::size_t>(1, surface->total_vertices()));
     })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
   }
   // The cost of estimation: the same one-brick frames (12^3 interior samples,
@@ -783,9 +789,12 @@ int main(int argc, char** argv) {
   if (m.count("incremental/full"))
     for (const char* k : {"1brick", "1pct", "10pct"}) {
       auto it = m.find(std::string("incremental/") + k);
-      if (it != m.end())
-        std::printf("incremental/%-8s %8.3f ms  = 1/%.0f of a full extraction (%.2f ms)\n", k, it->second,
-                    m.at("incremental/full") / it->second, m.at("incremental/full"));
+      if (it == m.end()) continue;
+      auto c = rep.counters.find(std::string("incremental/") + k);
+      const double share = c != rep.counters.end() && c->second.count("vertex_share") ? c->second.at("vertex_share") : 0;
+      std::printf("incremental/%-8s %8.3f ms  = 1/%.0f (%.3f) of a full extraction (%.2f ms); it re-extracts %.3f of "
+                  "the surface's vertices\n", k, it->second, m.at("incremental/full") / it->second,
+                  it->second / m.at("incremental/full"), m.at("incremental/full"), share);
     }
   if (o.sections.count("stages")) run_stages(o);
   if (o.sections.count("e2e")) {
