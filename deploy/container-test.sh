@@ -179,7 +179,12 @@ step "dashboard serves its page, three.js and the surface over WebSocket"
 
 # CURVE is on in compose: every service above got in with its key from the
 # keygen volume; a client without one is refused and counted.
-podman logs "$(daemon_container)" 2>&1 | grep -q '"CURVE on: ' || fail "the daemon did not log CURVE on"
+# The log goes to a file first: `podman logs | grep -q` under pipefail fails
+# when grep stops at an early match and podman then writes into the closed
+# pipe (SIGPIPE), which a long log makes likely.
+podman logs "$(daemon_container)" > "$work/daemon.log" 2>&1 || true
+grep -q '"CURVE on: ' "$work/daemon.log" ||
+  fail "the daemon did not log CURVE on ($(wc -l < "$work/daemon.log") log lines; last: $(tail -n 3 "$work/daemon.log" | tr -c '[:print:]' ' '))"
 if podman exec "$watch_container" isostream control --snapshot tcp://isostreamd:5556 --iso 1 > "$work/nokey.log" 2>&1; then
   fail "a Control without a CURVE key was answered"
 fi
