@@ -38,6 +38,7 @@
 #include "isostream/fields.hpp"
 #include "isostream/io/volume_io.hpp"
 #include "isostream/marching_cubes.hpp"
+#include "mc_sweep.hpp"  // core/src: the slab phases, timed one by one (stages)
 #include "isostream/normals.hpp"
 #include "isostream/parallel.hpp"
 #include "isostream/server/daemon.hpp"
@@ -654,6 +655,27 @@ void run_stages(const Options& o) {
               "spline normals %.1f ms, central normals %.1f ms; extract + normals in one sweep: spline %.1f ms, "
               "central %.1f ms, auto %.1f ms\n",
               o.threads, g.dims[0], best[0], best[1], best[2], best[3], best[4], best[5], best[6]);
+  if (o.threads > 1) {
+    // extract()'s slab path phase by phase (core/src/mc_sweep.hpp): the
+    // sweeps run in parallel, the merge (matching the vertices two slabs
+    // share, then the stitch into one mesh) is what keeps 2 threads from 2x.
+    const int slabs = detail::slab_count(o.threads, all_cells(g).hi[2]);
+    double phase[3] = {1e9, 1e9, 1e9};
+    for (int r = 0; r < 5; ++r) {
+      const auto t0 = Clock::now();
+      detail::extract_slabs(g, c, 0, o.threads, slabs, b, [](std::size_t) { return detail::NoCellVisitor{}; });
+      const auto t1 = Clock::now();
+      detail::find_shared_plane_vertices(g, o.threads, slabs, b);
+      const auto t2 = Clock::now();
+      detail::stitch_slabs(o.threads, slabs, b, m);
+      const auto t3 = Clock::now();
+      phase[0] = std::min(phase[0], ms(t1 - t0).count());
+      phase[1] = std::min(phase[1], ms(t2 - t1).count());
+      phase[2] = std::min(phase[2], ms(t3 - t2).count());
+    }
+    std::printf("  extract's %d slabs: sweeps %.1f ms, shared-vertex matching %.1f ms, stitch %.1f ms\n", slabs,
+                phase[0], phase[1], phase[2]);
+  }
   double compute = 1e9, memory = 1e9;
   std::vector<float> big(std::size_t(1) << 26, 1.0f);
   for (int r = 0; r < 5; ++r) {

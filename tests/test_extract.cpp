@@ -12,6 +12,7 @@
 #include "isostream/marching_cubes.hpp"
 #include "isostream/io/volume_io.hpp"
 #include "isostream/random.hpp"
+#include "isostream/sparse.hpp"
 #include "support/test_util.hpp"
 
 namespace iso {
@@ -199,9 +200,7 @@ TEST(Extract, ReusedOutputAndBuffersGiveAFreshCallsMesh) {
   Mesh reused;
   ExtractBuffers buffers;
   for (const Step& st : steps) {
-    Grid g = sample_field(st.field, st.n);
-    for (std::size_t p = 0; p < g.size(); ++p)
-      if (uniform01(st.n, 4, p) < st.dropout) g.valid.set(p, false);
+    const Grid g = dropout_d2(sample_field(st.field, st.n), st.dropout, std::uint64_t(st.n));
     const Classes c = classify(g, 0);
     // As a caller that estimated normals for the last mesh and flagged it leaves it.
     reused.normals.assign(reused.keys.size(), Vec3f{1, 2, 3});

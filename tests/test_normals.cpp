@@ -236,9 +236,7 @@ TEST(ExtractWithNormals, ReusedOutputAndBuffersGiveAFreshCallsResult) {
   Mesh reused;
   ExtractNormalsBuffers buffers;
   for (const Step& st : steps) {
-    Grid g = sample_field(st.field, st.n);
-    for (std::size_t p = 0; p < g.size(); ++p)
-      if (uniform01(st.n, 4, p) < st.dropout) g.valid.set(p, false);
+    const Grid g = dropout_d2(sample_field(st.field, st.n), st.dropout, std::uint64_t(st.n));
     const Classes c = classify(g, 0);
     const NormalOptions o = with(st.e);
     reused.flags.assign(reused.keys.size() + 3, 1);  // as a caller that flagged the last mesh leaves it

@@ -180,10 +180,10 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     for (int y = blo[1]; y < bhi[1]; ++y) {
       std::size_t p = data.index(blo[0], y, z);
       std::size_t q = w.index(blo[0], y, z);
-      const bool row_in_source = !source || (y >= slo[1] && y < shi[1] && z >= slo[2] && z < shi[2]);
+      const bool row_outside_source = source && (y < slo[1] || y >= shi[1] || z < slo[2] || z >= shi[2]);
       for (int x = blo[0]; x < bhi[0]; ++x, ++p, ++q) {
         if (w.level[q] != 0 && w.level[q] != kNone && !need[q]) continue;  // cannot depend on `source`: kept
-        if (w.level[q] == 0 && !(row_in_source && (!source || (x >= slo[0] && x < shi[0])))) continue;  // unchanged data
+        if (w.level[q] == 0 && source && (row_outside_source || x < slo[0] || x >= shi[0])) continue;  // unchanged data
         const bool valid = w.level[q] != kNone;
         const float v = valid ? w.value[q] : std::numeric_limits<float>::quiet_NaN();
         const bool was = filled.valid.get(p);

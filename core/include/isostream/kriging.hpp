@@ -57,7 +57,6 @@ class KrigingModel {
   // and for reading the rule. False when no tap is present.
   bool weights(std::uint32_t present, std::array<double, kKrigingTaps>& w) const;
 
-
  private:
   bool solve_reduced(std::uint32_t present, std::array<double, kKrigingTaps>& w) const;
   static std::size_t lag_index(int dx, int dy, int dz) { return std::size_t(((dz + 4) * 9 + (dy + 4)) * 9 + (dx + 4)); }
