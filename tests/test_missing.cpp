@@ -5,6 +5,7 @@
 // are always defined and exact where they should be.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
@@ -112,6 +113,43 @@ TEST(Kriging, WeightsAreTheSolutionOfThePresentTapsSystemForEveryMask) {
     }
   }
   EXPECT_GT(compared, 2500);
+}
+
+TEST(Kriging, AnEstimateAppliesTheWeightsAndIgnoresTheAbsentTaps) {
+  // estimate() does not form the weights (it works on the Schur complement
+  // directly); on random masks, from full to a single tap, and random
+  // values, it must give what the weights give, whatever the absent taps'
+  // entries hold.
+  for (const std::array<double, 3>& spacing : {std::array<double, 3>{1, 1, 1}, std::array<double, 3>{0.5, 1, 2.5}}) {
+    const KrigingModel model(spacing);
+    for (std::uint64_t k = 0; k < 1500; ++k) {
+      const double keep = 0.02 + 0.98 * uniform01(22, 0, k);
+      std::uint32_t present = 0;
+      for (int q = 0; q < kKrigingTaps; ++q)
+        if (uniform01(22, std::uint64_t(q + 1), k) < keep) present |= 1u << q;
+      if (k == 0) present = 0xFFFFFFFFu;
+      if (present == 0) present = 1u << (k % 32);
+      double values[kKrigingTaps], garbage[kKrigingTaps];
+      double lo = INFINITY, hi = -INFINITY;
+      for (int q = 0; q < kKrigingTaps; ++q) {
+        values[q] = 100 * uniform01(22, std::uint64_t(40 + q), k) - 50;
+        const bool has = (present >> q) & 1u;
+        garbage[q] = has ? values[q] : (q % 2 ? std::numeric_limits<double>::quiet_NaN() : 1e300);
+        if (has) lo = std::min(lo, values[q]), hi = std::max(hi, values[q]);
+      }
+      std::array<double, kKrigingTaps> w{};
+      ASSERT_TRUE(model.weights(present, w));
+      double want = 0;
+      for (int q = 0; q < kKrigingTaps; ++q)
+        if ((present >> q) & 1u) want += w[std::size_t(q)] * values[q];
+      want = std::clamp(want, lo - (hi - lo), hi + (hi - lo));
+      double got = 0, got_garbage = 0;
+      ASSERT_TRUE(model.estimate(present, values, got));
+      ASSERT_TRUE(model.estimate(present, garbage, got_garbage));
+      EXPECT_NEAR(got, want, 1e-9 * 50) << "mask " << present;
+      EXPECT_EQ(got, got_garbage) << "mask " << present;
+    }
+  }
 }
 
 TEST(Kriging, SymmetricTapsGetSymmetricWeightsAndSpacingWeighsTheNearAxes) {
@@ -319,35 +357,93 @@ TEST(FillMissing, FillsWithinTheRadiusAndLeavesTheRestMissing) {
   }
 }
 
-TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
-  Grid data = dropout_d2(sample_field(Field::SixPeaks, 30), 0.3, 5);
-  const int radius = 2, reach = estimate_reach(radius);
-  BitMask est;
-  Grid filled = fill_missing(data, radius, &est);
-  for (std::uint64_t k = 0; k < 20; ++k) {
-    // Change a few data samples, then re-estimate only the box they can reach.
-    Index3 c;
-    for (int a = 0; a < 3; ++a) c[a] = int(uniform01(9, std::uint64_t(a), k) * data.dims[a]);
-    const std::size_t p = data.index(c[0], c[1], c[2]);
-    if (uniform01(9, 5, k) < 0.5) drop(data, p);
-    else { data.values[p] = float(uniform01(9, 6, k)); data.valid.set(p, true); }
-    PointBox box;
-    for (int a = 0; a < 3; ++a) {
-      box.lo[a] = std::max(0, c[a] - reach);
-      box.size[a] = std::min(data.dims[a], c[a] + reach + 1) - box.lo[a];
-    }
-    // Half the steps say where the data changed (then only the estimates
-    // that can depend on it are recomputed); the result must be the same.
-    const PointBox source{c, {1, 1, 1}};
-    fill_missing(data, box, radius, KrigingModel(data.spacing), filled, est, nullptr, k % 2 ? &source : nullptr);
-    BitMask est_full;
-    const Grid full = fill_missing(data, radius, &est_full);
-    ASSERT_TRUE(full.valid == filled.valid) << "step " << k;
-    ASSERT_TRUE(est_full == est) << "step " << k;
-    for (std::size_t q = 0; q < data.size(); ++q) {
-      if (full.valid.get(q)) {
-        ASSERT_EQ(full.values[q], filled.values[q]) << "step " << k << " sample " << q;
+TEST(FillMissing, AValidSampleThatIsNotFiniteCountsAsMissing) {
+  // A file may mark a NaN or an infinity as present. The fill takes it for
+  // a missing sample: estimated like one, and the grid gives the same
+  // result as the one where it is marked missing. Rows longer than 64
+  // samples put some of them on either side of a word of validity bits.
+  Grid marked = dropout_d2(grid_of({150, 24, 20}, [](int x, int y, int z) { return std::cos(0.1 * x) * y + 0.3 * z; }), 0.05, 3);
+  Grid unmarked = marked;
+  const float inf = std::numeric_limits<float>::infinity();
+  std::size_t bad = 0;
+  for (int z = 2; z < 20; z += 5)
+    for (int y = 1; y < 24; y += 4)
+      for (int x : {0, 62, 63, 64, 65, 127, 128, 149}) {
+        const std::size_t p = marked.index(x, y, z);
+        unmarked.values[p] = (x % 2) ? kNaN : -inf;
+        unmarked.valid.set(p, true);
+        drop(marked, p);
+        ++bad;
       }
+  BitMask est_marked, est_unmarked;
+  const Grid a = fill_missing(marked, 2, &est_marked), b = fill_missing(unmarked, 2, &est_unmarked);
+  ASSERT_TRUE(a.valid == b.valid);
+  ASSERT_TRUE(est_marked == est_unmarked);
+  for (std::size_t p = 0; p < a.size(); ++p)
+    if (a.valid.get(p)) {
+      ASSERT_EQ(a.values[p], b.values[p]) << p;
+    }
+  EXPECT_GE(est_unmarked.count(), bad);
+}
+
+TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
+  // Two shapes: a cube, and one whose rows span three words of validity
+  // bits (a frame's window there is longer than 64 samples).
+  for (const Index3 dims : {Index3{30, 30, 30}, Index3{140, 11, 9}}) {
+    Grid data = dropout_d2(sample_field(Field::SixPeaks, 30), 0.3, 5);
+    if (dims[0] != 30) {
+      data = grid_of(dims, [](int x, int y, int z) { return std::sin(0.15 * x) + 0.2 * y - 0.1 * z * z; });
+      data = dropout_d2(data, 0.3, 6);
+    }
+    const int radius = 2, reach = estimate_reach(radius);
+    BitMask est;
+    Grid filled = fill_missing(data, radius, &est);
+    for (std::uint64_t k = 0; k < 24; ++k) {
+      // Change the data of a small box (a sample up to 4^3 samples), then
+      // re-estimate only the box they can reach.
+      Index3 c, size;
+      for (int a = 0; a < 3; ++a) {
+        size[a] = 1 + int(uniform01(9, std::uint64_t(10 + a), k) * (k % 3 ? 4 : 1));
+        c[a] = int(uniform01(9, std::uint64_t(a), k) * (data.dims[a] - size[a] + 1));
+      }
+      for (int z = c[2]; z < c[2] + size[2]; ++z)
+        for (int y = c[1]; y < c[1] + size[1]; ++y)
+          for (int x = c[0]; x < c[0] + size[0]; ++x) {
+            const std::size_t p = data.index(x, y, z);
+            const double u = uniform01(9, 5, k * 1000 + p);
+            if (u < 0.4) drop(data, p);
+            else {
+              data.values[p] = float(u);
+              data.valid.set(p, true);
+            }
+          }
+      PointBox box;
+      for (int a = 0; a < 3; ++a) {
+        box.lo[a] = std::max(0, c[a] - reach);
+        box.size[a] = std::min(data.dims[a], c[a] + size[a] + reach) - box.lo[a];
+      }
+      // Half the steps say where the data changed (then only the estimates
+      // that can depend on it are recomputed); the result must be the same,
+      // and the points reported changed exactly those whose value or
+      // validity changed.
+      const PointBox source{c, size};
+      const Grid before = filled;
+      std::vector<std::size_t> changed;
+      fill_missing(data, box, radius, KrigingModel(data.spacing), filled, est, &changed, k % 2 ? &source : nullptr);
+      BitMask est_full;
+      const Grid full = fill_missing(data, radius, &est_full);
+      ASSERT_TRUE(full.valid == filled.valid) << "step " << k;
+      ASSERT_TRUE(est_full == est) << "step " << k;
+      std::vector<std::size_t> want;
+      for (std::size_t q = 0; q < data.size(); ++q) {
+        if (full.valid.get(q)) {
+          ASSERT_EQ(full.values[q], filled.values[q]) << "step " << k << " sample " << q;
+        }
+        if (before.valid.get(q) != filled.valid.get(q) || (filled.valid.get(q) && before.values[q] != filled.values[q]))
+          want.push_back(q);
+      }
+      std::sort(changed.begin(), changed.end());
+      EXPECT_EQ(changed, want) << "step " << k;
     }
   }
 }

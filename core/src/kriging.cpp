@@ -63,6 +63,46 @@ bool solve_dense(double* A, int n, double* b) {
   return true;
 }
 
+// Solves A u = b in place (u holds b, becomes the solution) for A = P_MM, a
+// principal block of the inverse's tap part. That block is negative
+// semidefinite (P_SS = Z (Z^T G Z)^-1 Z^T, Z spanning the weights orthogonal to
+// the drift, on which a conditionally negative definite variogram's G is
+// negative definite), so -A has a Cholesky factor whenever A is regular; the
+// factor is cheaper than pivoting elimination for the 1-4 absent taps of a
+// typical estimate. False when a pivot is negligible against -A's largest
+// diagonal entry (A singular: the caller solves the reduced system instead).
+bool solve_negative_definite(double* A, int m, double* u) {
+  double scale = 0;
+  for (int i = 0; i < m; ++i) scale = std::max(scale, -A[i * m + i]);
+  if (!(scale > 0)) return false;
+  const double tiny = 1e-11 * scale;
+  // L (lower, in A) with L L^T = -A.
+  for (int j = 0; j < m; ++j) {
+    double d = -A[j * m + j];
+    for (int k = 0; k < j; ++k) d -= A[j * m + k] * A[j * m + k];
+    if (!(d > tiny)) return false;
+    const double l = std::sqrt(d);
+    A[j * m + j] = l;
+    for (int i = j + 1; i < m; ++i) {
+      double e = -A[i * m + j];
+      for (int k = 0; k < j; ++k) e -= A[i * m + k] * A[j * m + k];
+      A[i * m + j] = e / l;
+    }
+  }
+  // -A u = -b: L y = -b, then L^T u = y.
+  for (int i = 0; i < m; ++i) {
+    double y = -u[i];
+    for (int k = 0; k < i; ++k) y -= A[i * m + k] * u[k];
+    u[i] = y / A[i * m + i];
+  }
+  for (int i = m - 1; i >= 0; --i) {
+    double x = u[i];
+    for (int k = i + 1; k < m; ++k) x -= A[k * m + i] * u[k];
+    u[i] = x / A[i * m + i];
+  }
+  return true;
+}
+
 // Which drift axes the present taps determine: an axis joins when the taps'
 // offsets, on the axes chosen so far plus it, still span as many dimensions
 // (exact integer arithmetic on n * sum(t t^T) - sum(t) sum(t)^T).
@@ -140,6 +180,14 @@ KrigingModel::KrigingModel(const std::array<double, 3>& spacing) : spacing_(spac
     if (!solve_dense(A.data(), kN, e.data())) throw std::logic_error("kriging: the full tap system is singular");
     for (int i = 0; i < kN; ++i) inverse_[std::size_t(i * kN + j)] = e[std::size_t(i)];
   }
+  // K is symmetric, so is its inverse; the solves above leave it so only to
+  // rounding. Exactly symmetric, a row of P is its column, which estimate()
+  // reads contiguously.
+  for (int i = 0; i < kN; ++i)
+    for (int j = i + 1; j < kN; ++j) {
+      const double a = 0.5 * (inverse_[std::size_t(i * kN + j)] + inverse_[std::size_t(j * kN + i)]);
+      inverse_[std::size_t(i * kN + j)] = inverse_[std::size_t(j * kN + i)] = a;
+    }
   std::array<double, kN> b{};
   for (int i = 0; i < kKrigingTaps; ++i) b[std::size_t(i)] = gamma(kTaps[std::size_t(i)], origin);
   b[kKrigingTaps] = 1;  // the drift at the point: (1, 0, 0, 0)
@@ -193,7 +241,7 @@ bool KrigingModel::weights(std::uint32_t present, std::array<double, kKrigingTap
       for (int j = 0; j < m; ++j) A[i * m + j] = inverse_[std::size_t(M[i] * kN + M[j])];
       u[i] = full_solution_[std::size_t(M[i])];
     }
-    if (m == 0 || solve_dense(A, m, u)) {
+    if (m == 0 || solve_negative_definite(A, m, u)) {
       for (int q = 0; q < kKrigingTaps; ++q) {
         if (!((present >> q) & 1u)) {
           w[std::size_t(q)] = 0;
@@ -210,14 +258,52 @@ bool KrigingModel::weights(std::uint32_t present, std::array<double, kKrigingTap
 }
 
 bool KrigingModel::estimate(std::uint32_t present, const double* values, double& out) const {
-  std::array<double, kKrigingTaps> w;
-  if (!weights(present, w)) return false;
-  double s = 0, lo = INFINITY, hi = -INFINITY;
+  if (present == 0) return false;
+  // The taps' values with the absent ones zeroed, and the range guard.
+  alignas(32) double v[kKrigingTaps];
+  double lo = INFINITY, hi = -INFINITY;
   for (int q = 0; q < kKrigingTaps; ++q) {
-    if (!((present >> q) & 1u)) continue;
-    s += w[std::size_t(q)] * values[q];
-    lo = std::min(lo, values[q]);
-    hi = std::max(hi, values[q]);
+    const bool has = (present >> q) & 1u;
+    v[q] = has ? values[q] : 0.0;
+    lo = std::min(lo, has ? values[q] : INFINITY);
+    hi = std::max(hi, has ? values[q] : -INFINITY);
+  }
+  // Four running sums: independent chains (and SIMD lanes) instead of one
+  // chain of 32 dependent additions.
+  auto dot = [&v](const double* row) {
+    double a[4] = {0, 0, 0, 0};
+    for (int q = 0; q < kKrigingTaps; q += 4)
+      for (int l = 0; l < 4; ++l) a[l] += row[q + l] * v[q + l];
+    return (a[0] + a[1]) + (a[2] + a[3]);
+  };
+  // The weights of weights() applied without forming them: with u the
+  // m x m solve of the Schur path, sum_S w_q v_q = x . v - sum_i u_i (P_{M_i} . v)
+  // (v is 0 off S, and P is symmetric). Thirty-two-wide dot products, no
+  // per-tap branch: this is most of a frame's estimation cost.
+  double s = 0;
+  bool done = false;
+  const std::uint32_t absent = ~present & kAllTaps;
+  const int m = std::popcount(absent);
+  if (m <= 16) {
+    int M[16];
+    int k = 0;
+    for (std::uint32_t bits = absent; bits; bits &= bits - 1) M[k++] = std::countr_zero(bits);
+    double A[16 * 16], u[16];
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < m; ++j) A[i * m + j] = inverse_[std::size_t(M[i] * kN + M[j])];
+      u[i] = full_solution_[std::size_t(M[i])];
+    }
+    if (m == 0 || solve_negative_definite(A, m, u)) {
+      s = dot(full_solution_.data());
+      for (int i = 0; i < m; ++i) s -= u[i] * dot(&inverse_[std::size_t(M[i] * kN)]);
+      done = true;
+    }
+  }
+  if (!done) {
+    std::array<double, kKrigingTaps> w;
+    if (!solve_reduced(present, w)) return false;
+    s = 0;
+    for (int q = 0; q < kKrigingTaps; ++q) s += w[std::size_t(q)] * v[q];
   }
   const double span = hi - lo;
   out = std::clamp(s, lo - span, hi + span);

@@ -2,6 +2,7 @@
 #include "isostream/missing.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <array>
 #include <cmath>
 #include <cstring>
@@ -41,6 +42,22 @@ struct Window {
   }
 };
 
+// A window point without data, with its window coordinates (kept so that no
+// later step divides an index back into them).
+struct Open {
+  std::size_t q;
+  int x, y, z;
+};
+
+// Bits [p, p + n) of a bit mask's words, n <= 64, as one word (bit 0 = p).
+std::uint64_t bits_at(const std::uint64_t* words, std::size_t p, int n) {
+  const std::size_t w = p >> 6;
+  const int s = int(p & 63);
+  std::uint64_t v = words[w] >> s;
+  if (s && s + n > 64) v |= words[w + 1] << (64 - s);
+  return n == 64 ? v : v & ((std::uint64_t{1} << n) - 1);
+}
+
 }  // namespace
 
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
@@ -58,59 +75,93 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   }
   if (bhi[0] <= blo[0] || bhi[1] <= blo[1] || bhi[2] <= blo[2]) return 0;
   const std::size_t count = std::size_t(w.n[0]) * w.n[1] * w.n[2];
-  w.value.assign(count, std::numeric_limits<float>::quiet_NaN());
-  w.level.assign(count, kNone);
-  std::vector<std::size_t> open;  // window points still without a value
-  for (int z = w.lo[2]; z < w.lo[2] + w.n[2]; ++z)
-    for (int y = w.lo[1]; y < w.lo[1] + w.n[1]; ++y) {
-      std::size_t q = w.index(w.lo[0], y, z);
-      std::size_t p = data.index(w.lo[0], y, z);
-      for (int x = 0; x < w.n[0]; ++x, ++q, ++p) {
-        if (data.valid.get(p) && std::isfinite(data.values[p])) {
-          w.value[q] = data.values[p];
-          w.level[q] = 0;
-        } else {
-          open.push_back(q);
-        }
+  w.value.resize(count);
+  w.level.assign(count, 0);
+  // The window's samples and the points without data, in two passes. The
+  // first only copies each row's values and validity bits: most of the
+  // window lies outside the frame that changed, so its rows are cold, and
+  // with nothing else in the loop their misses overlap. The second finds the
+  // points without data in the copy, a word of validity bits at a time, and
+  // visits only those one by one.
+  const std::uint64_t* valid_words = data.valid.words().data();
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::vector<Open> open;  // window points still without a value
+  const int rows = w.n[1] * w.n[2];
+  const int chunks = (w.n[0] + 63) / 64;
+  std::vector<std::uint64_t> row_bits(std::size_t(rows) * std::size_t(chunks));
+  for (int row = 0; row < rows; ++row) {
+    const int y = row % w.n[1], z = row / w.n[1];
+    const std::size_t q = std::size_t(row) * std::size_t(w.n[0]);
+    const std::size_t p = data.index(w.lo[0], w.lo[1] + y, w.lo[2] + z);
+    std::memcpy(&w.value[q], &data.values[p], std::size_t(w.n[0]) * sizeof(float));
+    for (int c = 0; c < chunks; ++c)
+      row_bits[std::size_t(row) * std::size_t(chunks) + std::size_t(c)] =
+          bits_at(valid_words, p + std::size_t(64 * c), std::min(64, w.n[0] - 64 * c));
+  }
+  for (int row = 0; row < rows; ++row) {
+    const int y = row % w.n[1], z = row / w.n[1];
+    const std::size_t q = std::size_t(row) * std::size_t(w.n[0]);
+    for (int c = 0; c < chunks; ++c) {
+      const int x0 = 64 * c, len = std::min(64, w.n[0] - x0);
+      // Valid samples that are not finite count as missing too. They are
+      // rare, but the missing samples' own values are usually NaN, so a
+      // chunk's count of non-finite values (a loop without branches) is
+      // compared with that of its missing samples, and only a chunk where
+      // they differ is walked sample by sample.
+      std::uint64_t ok = row_bits[std::size_t(row) * std::size_t(chunks) + std::size_t(c)];
+      auto not_finite = [&](int i) {
+        std::uint32_t u;
+        std::memcpy(&u, &w.value[q + std::size_t(x0 + i)], sizeof u);
+        return std::uint32_t((u & 0x7F800000u) == 0x7F800000u);
+      };
+      std::uint32_t bad = 0;
+      for (int i = 0; i < len; ++i) bad += not_finite(i);
+      const std::uint64_t in_chunk = len == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << len) - 1;
+      for (std::uint64_t none = ~ok & in_chunk; none && bad; none &= none - 1) bad -= not_finite(std::countr_zero(none));
+      if (bad)
+        for (int i = 0; i < len; ++i)
+          if (not_finite(i)) ok &= ~(std::uint64_t{1} << i);
+      for (std::uint64_t none = ~ok & in_chunk; none; none &= none - 1) {
+        const int x = x0 + std::countr_zero(none);
+        w.value[q + std::size_t(x)] = nan;
+        w.level[q + std::size_t(x)] = kNone;
+        open.push_back({q + std::size_t(x), x, y, z});
       }
     }
+  }
+  // The points without data, kept for the write-back (`open` is consumed).
+  const std::vector<Open> missing = open;
 
   const std::ptrdiff_t stride[3] = {1, std::ptrdiff_t(w.n[0]), std::ptrdiff_t(w.n[0]) * w.n[1]};
-  auto coords = [&](std::size_t q) {
-    return std::array<int, 3>{int(q % std::size_t(w.n[0])), int((q / std::size_t(w.n[0])) % std::size_t(w.n[1])),
-                              int(q / (std::size_t(w.n[0]) * std::size_t(w.n[1])))};
-  };
   // Chebyshev distance from window point c to a box [lo, hi) of the grid.
-  auto distance = [&](const std::array<int, 3>& c, const Index3& lo, const Index3& hi) {
+  auto distance = [&](const Open& c, const Index3& lo, const Index3& hi) {
     int d = 0;
-    for (int a = 0; a < 3; ++a) {
-      const int g = w.lo[a] + c[a];
-      d = std::max({d, lo[a] - g, g - (hi[a] - 1)});
-    }
+    const int g[3] = {w.lo[0] + c.x, w.lo[1] + c.y, w.lo[2] + c.z};
+    for (int a = 0; a < 3; ++a) d = std::max({d, lo[a] - g[a], g[a] - (hi[a] - 1)});
     return d;
   };
 
   // Levels first, from the gate alone: in round r a point without a value
   // gets one when a 6-neighbour had one before round r (so exactly the
   // points within L1 distance `radius` of data get values).
-  std::vector<std::vector<std::size_t>> by_level(std::size_t(radius) + 1);
-  std::vector<std::size_t> fresh;
+  std::vector<std::vector<Open>> by_level(std::size_t(radius) + 1);
+  std::vector<Open> fresh;
   for (int r = 1; r <= radius && !open.empty(); ++r) {
     fresh.clear();
     std::size_t keep = 0;
-    for (const std::size_t q : open) {
-      const auto c = coords(q);
+    for (const Open& o : open) {
+      const int c[3] = {o.x, o.y, o.z};
       bool gate = false;
       for (int a = 0; a < 3 && !gate; ++a)
         for (int off : {-1, 1}) {
-          const int nc = c[std::size_t(a)] + off;
-          if (nc >= 0 && nc < w.n[a] && w.level[std::size_t(std::ptrdiff_t(q) + off * stride[a])] < r) gate = true;
+          const int nc = c[a] + off;
+          if (nc >= 0 && nc < w.n[a] && w.level[std::size_t(std::ptrdiff_t(o.q) + off * stride[a])] < r) gate = true;
         }
-      if (gate) fresh.push_back(q);
-      else open[keep++] = q;
+      if (gate) fresh.push_back(o);
+      else open[keep++] = o;
     }
     open.resize(keep);
-    for (const std::size_t q : fresh) w.level[q] = std::uint8_t(r);
+    for (const Open& o : fresh) w.level[o.q] = std::uint8_t(r);
     by_level[std::size_t(r)].swap(fresh);
   }
 
@@ -126,24 +177,31 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       shi[a] = source->lo[a] + source->size[a];
     }
   for (int r = 1; r <= radius; ++r)
-    for (const std::size_t q : by_level[std::size_t(r)]) {
-      const auto c = coords(q);
-      if (distance(c, blo, bhi) == 0 && (!source || distance(c, slo, shi) <= 2 * r)) need[q] = 1;
-    }
-  auto tap_index = [&](std::size_t q, const std::array<int, 3>& c, int t, std::size_t& nq) {
+    for (const Open& o : by_level[std::size_t(r)])
+      if (distance(o, blo, bhi) == 0 && (!source || distance(o, slo, shi) <= 2 * r)) need[o.q] = 1;
+  // The taps' offsets in the window; a point at least 2 from every window
+  // face has all 32 inside, the rest check each tap.
+  std::ptrdiff_t tap_offset[kKrigingTaps];
+  for (int t = 0; t < kKrigingTaps; ++t) {
     const auto& o = taps[std::size_t(t)];
-    const int x = c[0] + o[0], y = c[1] + o[1], z = c[2] + o[2];
-    if (x < 0 || y < 0 || z < 0 || x >= w.n[0] || y >= w.n[1] || z >= w.n[2]) return false;
-    nq = std::size_t(std::ptrdiff_t(q) + o[0] * stride[0] + o[1] * stride[1] + o[2] * stride[2]);
-    return true;
+    tap_offset[t] = o[0] * stride[0] + o[1] * stride[1] + o[2] * stride[2];
+  }
+  auto tap_inside = [&](const Open& c, int t) {
+    const auto& o = taps[std::size_t(t)];
+    const int x = c.x + o[0], y = c.y + o[1], z = c.z + o[2];
+    return x >= 0 && y >= 0 && z >= 0 && x < w.n[0] && y < w.n[1] && z < w.n[2];
+  };
+  auto interior = [&](const Open& c) {
+    return c.x >= 2 && c.y >= 2 && c.z >= 2 && c.x < w.n[0] - 2 && c.y < w.n[1] - 2 && c.z < w.n[2] - 2;
   };
   for (int r = radius; r >= 2; --r)
-    for (const std::size_t q : by_level[std::size_t(r)]) {
-      if (!need[q]) continue;
-      const auto c = coords(q);
+    for (const Open& o : by_level[std::size_t(r)]) {
+      if (!need[o.q]) continue;
+      const bool all_inside = interior(o);
       for (int t = 0; t < kKrigingTaps; ++t) {
-        std::size_t nq;
-        if (tap_index(q, c, t, nq) && w.level[nq] >= 1 && w.level[nq] < r) need[nq] = 1;
+        if (!all_inside && !tap_inside(o, t)) continue;
+        const std::size_t nq = std::size_t(std::ptrdiff_t(o.q) + tap_offset[t]);
+        if (w.level[nq] >= 1 && w.level[nq] < r) need[nq] = 1;
       }
     }
 
@@ -151,51 +209,80 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   // rounds (data or estimates computed above), so the order within a round
   // does not matter.
   for (int r = 1; r <= radius; ++r)
-    for (const std::size_t q : by_level[std::size_t(r)]) {
-      if (!need[q]) continue;
-      const auto c = coords(q);
+    for (const Open& o : by_level[std::size_t(r)]) {
+      if (!need[o.q]) continue;
       // The taps with a value before round r; those outside the window (or
       // the grid) count as absent.
       std::uint32_t present = 0;
       double values[kKrigingTaps];
+      const bool all_inside = interior(o);
       for (int t = 0; t < kKrigingTaps; ++t) {
-        std::size_t nq;
-        if (!tap_index(q, c, t, nq) || w.level[nq] >= r) continue;
-        present |= 1u << t;
-        values[t] = w.value[nq];
+        const bool inside = all_inside || tap_inside(o, t);
+        const std::size_t nq = inside ? std::size_t(std::ptrdiff_t(o.q) + tap_offset[t]) : o.q;
+        const bool has = inside && w.level[nq] < r;
+        present |= std::uint32_t(has) << t;
+        values[t] = has ? double(w.value[nq]) : 0.0;
       }
       double v = 0;
       model.estimate(present, values, v);  // the gate guarantees a present tap
       // Accepted data may be any finite float; an estimate near the range's
       // ends must not round to infinity.
-      w.value[q] = float(std::clamp(v, double(-std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())));
+      w.value[o.q] = float(std::clamp(v, double(-std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())));
     }
 
-  // Write back the box (the window's margin only fed it). With `source`,
-  // data outside it is unchanged since `filled` was exact, so `filled`
-  // holds it already (most of the box: reading `filled` there was a fifth
-  // of a one-brick frame's fill, in cache misses).
-  std::size_t changed = 0;
-  for (int z = blo[2]; z < bhi[2]; ++z)
-    for (int y = blo[1]; y < bhi[1]; ++y) {
-      std::size_t p = data.index(blo[0], y, z);
-      std::size_t q = w.index(blo[0], y, z);
-      const bool row_outside_source = source && (y < slo[1] || y >= shi[1] || z < slo[2] || z >= shi[2]);
-      for (int x = blo[0]; x < bhi[0]; ++x, ++p, ++q) {
+  // Write back the box (the window's margin only fed it). The comparison
+  // with `filled` reads cold memory, so it is branch-free: a point's index is
+  // always written to the output, and kept only if the point changed.
+  std::vector<std::size_t> local_changed;
+  std::vector<std::size_t>& out = changed_points ? *changed_points : local_changed;
+  const std::size_t out0 = out.size();
+  out.resize(out0 + std::size_t(bhi[0] - blo[0]) * std::size_t(bhi[1] - blo[1]) * std::size_t(bhi[2] - blo[2]));
+  std::size_t* next = out.data() + out0;
+  auto write = [&](std::size_t p, std::size_t q) {
+    const bool valid = w.level[q] != kNone;
+    const float v = w.value[q];  // NaN where there is no value
+    std::uint32_t new_bits, old_bits;
+    std::memcpy(&new_bits, &v, sizeof v);
+    std::memcpy(&old_bits, &filled.values[p], sizeof v);
+    const bool differs = (valid != filled.valid.get(p)) | (valid & (new_bits != old_bits));
+    *next = p;
+    next += differs;
+    filled.values[p] = v;
+    filled.valid.set(p, valid);
+    estimated.set(p, valid && w.level[q] > 0);
+  };
+  // What can change: every point where `data` changed (all of the box
+  // without `source`), and elsewhere the points without data whose value can
+  // depend on `source` or that have none; an estimate that cannot depend on
+  // it is kept, and so is data outside it (`filled` holds it already).
+  Index3 clo = blo, chi = bhi;  // where every point is written
+  if (source)
+    for (int a = 0; a < 3; ++a) {
+      clo[a] = std::clamp(slo[a], blo[a], bhi[a]);
+      chi[a] = std::clamp(shi[a], clo[a], bhi[a]);
+    }
+  for (int z = clo[2]; z < chi[2]; ++z)
+    for (int y = clo[1]; y < chi[1]; ++y) {
+      std::size_t p = data.index(clo[0], y, z);
+      std::size_t q = w.index(clo[0], y, z);
+      for (int x = clo[0]; x < chi[0]; ++x, ++p, ++q) {
         if (w.level[q] != 0 && w.level[q] != kNone && !need[q]) continue;  // cannot depend on `source`: kept
-        if (w.level[q] == 0 && source && (row_outside_source || x < slo[0] || x >= shi[0])) continue;  // unchanged data
-        const bool valid = w.level[q] != kNone;
-        const float v = valid ? w.value[q] : std::numeric_limits<float>::quiet_NaN();
-        const bool was = filled.valid.get(p);
-        if (valid != was || (valid && std::memcmp(&v, &filled.values[p], sizeof v) != 0)) {
-          ++changed;
-          if (changed_points) changed_points->push_back(p);
-        }
-        filled.values[p] = v;
-        filled.valid.set(p, valid);
-        estimated.set(p, valid && w.level[q] > 0);
+        write(p, q);
       }
     }
+  if (source)
+    for (const Open& o : missing) {
+      const int g[3] = {w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z};
+      bool in_box = true, in_all = true;
+      for (int a = 0; a < 3; ++a) {
+        in_box = in_box && g[a] >= blo[a] && g[a] < bhi[a];
+        in_all = in_all && g[a] >= clo[a] && g[a] < chi[a];
+      }
+      if (!in_box || in_all || (w.level[o.q] != kNone && !need[o.q])) continue;
+      write(data.index(g[0], g[1], g[2]), o.q);
+    }
+  const std::size_t changed = std::size_t(next - (out.data() + out0));
+  out.resize(out0 + changed);
   return changed;
 }
 

@@ -47,7 +47,8 @@ class KrigingModel {
   explicit KrigingModel(const std::array<double, 3>& spacing);
 
   // The estimate from the taps whose bit is set in `present` (bit q = tap q
-  // has a value, values[q]; other entries are not read). False when no tap
+  // has a value, values[q]; the other entries of `values`, all 32 of which
+  // must be initialised, are ignored). False when no tap
   // is present. The result lies within the present values' range widened by
   // that range on each side (a guard: kriging may extrapolate a little past
   // its taps, never far), so it is finite for finite inputs.
