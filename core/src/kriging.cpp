@@ -196,6 +196,29 @@ KrigingModel::KrigingModel(const std::array<double, 3>& spacing) : spacing_(spac
     for (int k = 0; k < kN; ++k) s += inverse_[std::size_t(i * kN + k)] * b[std::size_t(k)];
     full_solution_[std::size_t(i)] = s;
   }
+  constexpr int kFewMasks = 1 + kKrigingTaps + kKrigingTaps * (kKrigingTaps - 1) / 2;
+  few_absent_weights_.assign(std::size_t(kFewMasks) * kKrigingTaps, 0.0);
+  auto keep = [&](std::uint32_t absent) {
+    std::array<double, kKrigingTaps> w{};
+    if (!weights(~absent & kAllTaps, w)) throw std::logic_error("kriging: a mask with two taps absent is singular");
+    std::copy(w.begin(), w.end(), few_absent_weights_.begin() + std::ptrdiff_t(few_absent_index(absent)) * kKrigingTaps);
+  };
+  keep(0);
+  for (int i = 0; i < kKrigingTaps; ++i) {
+    keep(1u << i);
+    for (int j = i + 1; j < kKrigingTaps; ++j) keep((1u << i) | (1u << j));
+  }
+}
+
+int KrigingModel::few_absent_index(std::uint32_t absent) {
+  const int m = std::popcount(absent);
+  if (m == 0) return 0;
+  const int i = std::countr_zero(absent);
+  if (m == 1) return 1 + i;
+  if (m > 2) return -1;
+  // Pairs i < j in order: (0,1) (0,2) ... (0,31) (1,2) ...
+  const int j = std::countr_zero(absent & (absent - 1));
+  return 1 + kKrigingTaps + i * (2 * kKrigingTaps - i - 1) / 2 + (j - i - 1);
 }
 
 bool KrigingModel::solve_reduced(std::uint32_t present, std::array<double, kKrigingTaps>& w) const {
@@ -260,14 +283,19 @@ bool KrigingModel::weights(std::uint32_t present, std::array<double, kKrigingTap
 bool KrigingModel::estimate(std::uint32_t present, const double* values, double& out) const {
   if (present == 0) return false;
   // The taps' values with the absent ones zeroed, and the range guard.
+  // Four lanes each, as in dot() below: one chain of 32 dependent min/max
+  // steps cost more than the dot products.
   alignas(32) double v[kKrigingTaps];
-  double lo = INFINITY, hi = -INFINITY;
-  for (int q = 0; q < kKrigingTaps; ++q) {
-    const bool has = (present >> q) & 1u;
-    v[q] = has ? values[q] : 0.0;
-    lo = std::min(lo, has ? values[q] : INFINITY);
-    hi = std::max(hi, has ? values[q] : -INFINITY);
-  }
+  double lo4[4] = {INFINITY, INFINITY, INFINITY, INFINITY}, hi4[4] = {-INFINITY, -INFINITY, -INFINITY, -INFINITY};
+  for (int q = 0; q < kKrigingTaps; q += 4)
+    for (int l = 0; l < 4; ++l) {
+      const bool has = (present >> (q + l)) & 1u;
+      v[q + l] = has ? values[q + l] : 0.0;
+      lo4[l] = std::min(lo4[l], has ? values[q + l] : INFINITY);
+      hi4[l] = std::max(hi4[l], has ? values[q + l] : -INFINITY);
+    }
+  const double lo = std::min(std::min(lo4[0], lo4[1]), std::min(lo4[2], lo4[3]));
+  const double hi = std::max(std::max(hi4[0], hi4[1]), std::max(hi4[2], hi4[3]));
   // Four running sums: independent chains (and SIMD lanes) instead of one
   // chain of 32 dependent additions.
   auto dot = [&v](const double* row) {
@@ -284,7 +312,10 @@ bool KrigingModel::estimate(std::uint32_t present, const double* values, double&
   bool done = false;
   const std::uint32_t absent = ~present & kAllTaps;
   const int m = std::popcount(absent);
-  if (m <= 16) {
+  if (const int few = few_absent_index(absent); few >= 0) {
+    s = dot(&few_absent_weights_[std::size_t(few) * kKrigingTaps]);
+    done = true;
+  } else if (m <= 16) {
     int M[16];
     int k = 0;
     for (std::uint32_t bits = absent; bits; bits &= bits - 1) M[k++] = std::countr_zero(bits);

@@ -49,15 +49,6 @@ struct Open {
   int x, y, z;
 };
 
-// Bits [p, p + n) of a bit mask's words, n <= 64, as one word (bit 0 = p).
-std::uint64_t bits_at(const std::uint64_t* words, std::size_t p, int n) {
-  const std::size_t w = p >> 6;
-  const int s = int(p & 63);
-  std::uint64_t v = words[w] >> s;
-  if (s && s + n > 64) v |= words[w + 1] << (64 - s);
-  return n == 64 ? v : v & ((std::uint64_t{1} << n) - 1);
-}
-
 }  // namespace
 
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
@@ -83,7 +74,6 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   // with nothing else in the loop their misses overlap. The second finds the
   // points without data in the copy, a word of validity bits at a time, and
   // visits only those one by one.
-  const std::uint64_t* valid_words = data.valid.words().data();
   const float nan = std::numeric_limits<float>::quiet_NaN();
   std::vector<Open> open;  // window points still without a value
   const int rows = w.n[1] * w.n[2];
@@ -96,7 +86,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     std::memcpy(&w.value[q], &data.values[p], std::size_t(w.n[0]) * sizeof(float));
     for (int c = 0; c < chunks; ++c)
       row_bits[std::size_t(row) * std::size_t(chunks) + std::size_t(c)] =
-          bits_at(valid_words, p + std::size_t(64 * c), std::min(64, w.n[0] - 64 * c));
+          data.valid.bits(p + std::size_t(64 * c), std::min(64, w.n[0] - 64 * c));
   }
   for (int row = 0; row < rows; ++row) {
     const int y = row % w.n[1], z = row / w.n[1];
@@ -131,6 +121,48 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   }
   // The points without data, kept for the write-back (`open` is consumed).
   const std::vector<Open> missing = open;
+
+  Index3 slo{0, 0, 0}, shi{0, 0, 0};
+  if (source)
+    for (int a = 0; a < 3; ++a) {
+      slo[a] = source->lo[a];
+      shi[a] = source->lo[a] + source->size[a];
+    }
+  // Where the write-back visits every point: the source within the box (all
+  // of the box without one). Elsewhere it visits only points without data.
+  Index3 clo = blo, chi = bhi;
+  if (source)
+    for (int a = 0; a < 3; ++a) {
+      clo[a] = std::clamp(slo[a], blo[a], bhi[a]);
+      chi[a] = std::clamp(shi[a], clo[a], bhi[a]);
+    }
+  auto in_all_rows = [&](const int g[3]) {
+    return g[0] >= clo[0] && g[0] < chi[0] && g[1] >= clo[1] && g[1] < chi[1] && g[2] >= clo[2] && g[2] < chi[2];
+  };
+  auto in_box = [&](const int g[3]) {
+    return g[0] >= blo[0] && g[0] < bhi[0] && g[1] >= blo[1] && g[1] < bhi[1] && g[2] >= blo[2] && g[2] < bhi[2];
+  };
+  // The write-back's lines of `filled` and `estimated` are cold too: they
+  // are requested now, so that their misses overlap the estimation below
+  // instead of stalling the write-back (a one-brick frame's: its source's
+  // rows and a few hundred scattered points).
+  auto prefetch_point = [&](std::size_t p) {
+    __builtin_prefetch(&filled.values[p], 1);
+    __builtin_prefetch(&filled.valid.words()[p >> 6], 1);
+    __builtin_prefetch(&estimated.words()[p >> 6], 1);
+  };
+  if (source) {
+    for (int z = clo[2]; z < chi[2]; ++z)
+      for (int y = clo[1]; y < chi[1]; ++y) {
+        const std::size_t p = data.index(clo[0], y, z);
+        for (int x = 0; x < chi[0] - clo[0]; x += 16) prefetch_point(p + std::size_t(x));
+        prefetch_point(p + std::size_t(chi[0] - clo[0] - 1));
+      }
+    for (const Open& o : missing) {
+      const int g[3] = {w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z};
+      if (in_box(g) && !in_all_rows(g)) prefetch_point(data.index(g[0], g[1], g[2]));
+    }
+  }
 
   const std::ptrdiff_t stride[3] = {1, std::ptrdiff_t(w.n[0]), std::ptrdiff_t(w.n[0]) * w.n[1]};
   // Chebyshev distance from window point c to a box [lo, hi) of the grid.
@@ -170,12 +202,6 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   // every estimate those read, round by round downwards. Nothing else can
   // reach the box, so the window's clipped margin never enters a value.
   std::vector<std::uint8_t> need(count, 0);
-  Index3 slo{0, 0, 0}, shi{0, 0, 0};
-  if (source)
-    for (int a = 0; a < 3; ++a) {
-      slo[a] = source->lo[a];
-      shi[a] = source->lo[a] + source->size[a];
-    }
   for (int r = 1; r <= radius; ++r)
     for (const Open& o : by_level[std::size_t(r)])
       if (distance(o, blo, bhi) == 0 && (!source || distance(o, slo, shi) <= 2 * r)) need[o.q] = 1;
@@ -255,12 +281,6 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   // without `source`), and elsewhere the points without data whose value can
   // depend on `source` or that have none; an estimate that cannot depend on
   // it is kept, and so is data outside it (`filled` holds it already).
-  Index3 clo = blo, chi = bhi;  // where every point is written
-  if (source)
-    for (int a = 0; a < 3; ++a) {
-      clo[a] = std::clamp(slo[a], blo[a], bhi[a]);
-      chi[a] = std::clamp(shi[a], clo[a], bhi[a]);
-    }
   for (int z = clo[2]; z < chi[2]; ++z)
     for (int y = clo[1]; y < chi[1]; ++y) {
       std::size_t p = data.index(clo[0], y, z);
@@ -273,12 +293,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   if (source)
     for (const Open& o : missing) {
       const int g[3] = {w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z};
-      bool in_box = true, in_all = true;
-      for (int a = 0; a < 3; ++a) {
-        in_box = in_box && g[a] >= blo[a] && g[a] < bhi[a];
-        in_all = in_all && g[a] >= clo[a] && g[a] < chi[a];
-      }
-      if (!in_box || in_all || (w.level[o.q] != kNone && !need[o.q])) continue;
+      if (!in_box(g) || in_all_rows(g) || (w.level[o.q] != kNone && !need[o.q])) continue;
       write(data.index(g[0], g[1], g[2]), o.q);
     }
   const std::size_t changed = std::size_t(next - (out.data() + out0));

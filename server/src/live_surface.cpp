@@ -216,49 +216,93 @@ std::int64_t LiveSurface::next_hold_expiry() const {
   return hold_queue_.empty() ? -1 : hold_queue_.front().first;
 }
 
+namespace {
+
+// `b` grown by `margin` on every side, clamped to the grid.
+PointBox grown(const PointBox& b, int margin, const Index3& dims) {
+  PointBox g;
+  for (int a = 0; a < 3; ++a) {
+    g.lo[a] = std::max(0, b.lo[a] - margin);
+    g.size[a] = std::min(dims[a], b.lo[a] + b.size[a] + margin) - g.lo[a];
+  }
+  return g;
+}
+
+PointBox hull(const PointBox& a, const PointBox& b) {
+  PointBox h;
+  for (int k = 0; k < 3; ++k) {
+    h.lo[k] = std::min(a.lo[k], b.lo[k]);
+    h.size[k] = std::max(a.lo[k] + a.size[k], b.lo[k] + b.size[k]) - h.lo[k];
+  }
+  return h;
+}
+
+// Merges changed boxes whose re-estimation boxes (grown by `margin`) are
+// cheaper re-estimated as their hull than one by one. A frame's box arrives
+// as runs of changed samples, and an unchanged sample (a dropout that was
+// one before) starts a new run: without this, a frame's first run or two
+// were re-estimated on their own, then again inside the frame's box (1.8
+// windows per one-brick frame in isostream-bench, where one suffices).
+// At most 256 boxes (note_changed), so the quadratic scan is bounded.
+void coalesce(std::vector<PointBox>& boxes, int margin, const Index3& dims) {
+  for (std::size_t i = 0; i < boxes.size(); ++i)
+    for (std::size_t j = i + 1; j < boxes.size();) {
+      const PointBox h = hull(boxes[i], boxes[j]);
+      if (grown(h, margin, dims).count() <= grown(boxes[i], margin, dims).count() + grown(boxes[j], margin, dims).count()) {
+        boxes[i] = h;
+        boxes.erase(boxes.begin() + std::ptrdiff_t(j));
+        j = i + 1;  // boxes[i] grew: look at the others again
+      } else {
+        ++j;
+      }
+    }
+}
+
+}  // namespace
+
 void LiveSurface::refill() {
   if (!fills() || pending_fill_.empty()) return;
   const int reach = reestimate_margin();
+  coalesce(pending_fill_, reach, grid_.dims);
+  last_remesh_.fill_boxes = pending_fill_.size();
   std::vector<std::size_t> changed;
   for (const PointBox& source : pending_fill_) {
-    PointBox b = source;
-    for (int a = 0; a < 3; ++a) {
-      const int lo = std::max(0, b.lo[a] - reach), hi = std::min(grid_.dims[a], b.lo[a] + b.size[a] + reach);
-      b.lo[a] = lo;
-      b.size[a] = hi - lo;
-    }
-    std::size_t before = 0, after = 0;
-    for (int z = b.lo[2]; z < b.lo[2] + b.size[2]; ++z)
-      for (int y = b.lo[1]; y < b.lo[1] + b.size[1]; ++y) {
-        std::size_t p = grid_.index(b.lo[0], y, z);
-        for (int x = 0; x < b.size[0]; ++x, ++p) before += estimated_.get(p);
-      }
+    const PointBox b = grown(source, reach, grid_.dims);
+    auto estimated_in_box = [&] {
+      std::size_t n = 0;
+      for (int z = b.lo[2]; z < b.lo[2] + b.size[2]; ++z)
+        for (int y = b.lo[1]; y < b.lo[1] + b.size[1]; ++y) {
+          const std::size_t p = grid_.index(b.lo[0], y, z);
+          n += estimated_.count(p, p + std::size_t(b.size[0]));
+        }
+      return n;
+    };
+    const std::size_t before = estimated_in_box();
     changed.clear();
     fill_missing(grid_, b, missing_.estimate_radius, kriging_, filled_, estimated_, &changed, &source);
-    for (int z = b.lo[2]; z < b.lo[2] + b.size[2]; ++z)
-      for (int y = b.lo[1]; y < b.lo[1] + b.size[1]; ++y) {
-        std::size_t p = grid_.index(b.lo[0], y, z);
-        for (int x = 0; x < b.size[0]; ++x, ++p) after += estimated_.get(p);
-      }
-    estimated_count_ += after - before;
+    estimated_count_ += estimated_in_box() - before;
     // Exactly the samples whose surface value or validity changed dirty
     // their bricks (with the estimator halo), and only where a mesh can read
     // them: a vertex reads p only if a cell with minimum corner in
     // [p-2, p+1] has a crossing, so where every sample of [p-2, p+2] has one
     // known class, before and after the change, no brick's mesh moves.
     // (A point whose bricks are all dirty already needs no check: the
-    // common case inside the written box.)
+    // common case inside the written box. A changed point that is data needs
+    // not even that: its value in `filled` is its data, which changed, so
+    // write() or expire_holds() marked its bricks when it did.)
+    // The classes of the points checked are read before any changed point's
+    // class is updated, then after all are.
+    const auto is_data = [&](std::size_t p) { return grid_.valid.get(p) && std::isfinite(grid_.values[p]); };
     marks_.clear();
-    for (std::size_t p : changed) marks_.push_back(std::uint8_t(!bricks_dirty(p) && crossing_near(p)));
-    for (std::size_t i = 0; i < changed.size(); ++i) {
-      const std::size_t p = changed[i];
+    for (std::size_t p : changed) marks_.push_back(std::uint8_t(!is_data(p) && !bricks_dirty(p) && crossing_near(p)));
+    for (std::size_t p : changed) {
       const bool valid = filled_.valid.get(p);
       classes_.known.set(p, valid);
       classes_.below.set(p, valid && filled_.values[p] < iso_);
     }
     for (std::size_t i = 0; i < changed.size(); ++i) {
       const std::size_t p = changed[i];
-      if (bricks_dirty(p) || (!marks_[i] && !crossing_near(p))) continue;
+      if (is_data(p) || bricks_dirty(p) || (!marks_[i] && !crossing_near(p))) continue;
       const Index3 c = grid_.coords(p);
       mark_points(c[0], c[0], c[1], c[2]);
     }
@@ -345,6 +389,7 @@ std::array<std::uint64_t, 2> hash_mesh(const Mesh& m) {
 
 std::vector<BrickChange> LiveSurface::remesh(int threads) {
   const auto t0 = std::chrono::steady_clock::now();
+  last_remesh_.fill_boxes = 0;
   refill();
   last_remesh_.refill_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   last_remesh_.bricks = dirty_list_.size();

@@ -24,7 +24,10 @@
 // from that inverse P and x = P b by a Schur complement,
 //     (K_SS)^-1 = P_SS - P_SM (P_MM)^-1 P_MS   =>   x_S = x_S - P_SM (P_MM)^-1 x_M,
 // an m x m solve instead of a (36 - m)^2 one; few taps present solve their
-// own (|S| + 4) system instead.
+// own (|S| + 4) system instead. The weights of every mask with at most two
+// taps absent (529 masks, 135 KB) are kept from construction: at 5 %
+// dropouts four estimates in five have such a mask, and one dot product
+// gives them.
 #pragma once
 #include <array>
 #include <cstdint>
@@ -69,6 +72,10 @@ class KrigingModel {
   static constexpr int kN = kKrigingTaps + 4;
   std::vector<double> inverse_;             // P = K^-1, kN x kN, row-major
   std::array<double, kN> full_solution_{};  // x = P b
+  // weights() of the masks with 0, 1 or 2 taps absent, 32 each, in the
+  // order of few_absent_index().
+  std::vector<double> few_absent_weights_;
+  static int few_absent_index(std::uint32_t absent);  // -1 for 3 or more
   std::array<double, 9 * 9 * 9> gamma_{};   // the variogram at every lag between two taps
 };
 

@@ -106,10 +106,11 @@ class LiveSurface {
   std::size_t nonempty_bricks() const { return nonempty_; }
   std::size_t total_vertices() const { return vertices_; }
   std::size_t total_triangles() const { return triangles_; }
-  // What the last remesh() did: bricks re-extracted, and the time its
-  // re-estimation step took (zero with MissingPolicy::Hole).
+  // What the last remesh() did: bricks re-extracted, the boxes it
+  // re-estimated and the time that step took (zero with MissingPolicy::Hole).
   struct RemeshStats {
     std::size_t bricks = 0;
+    std::size_t fill_boxes = 0;
     double refill_seconds = 0;
   };
   const RemeshStats& last_remesh() const { return last_remesh_; }
