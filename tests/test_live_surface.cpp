@@ -227,6 +227,45 @@ TEST(LiveSurface, AChangeFarFromAnyDropoutDirtiesNoMoreBricksWithEstimation) {
   EXPECT_EQ(estimate.dirty_count(), 1u);
 }
 
+TEST(LiveSurface, AFrameIsReestimatedAsOneBoxHoweverItsChangedSamplesAreSplit) {
+  // A frame's box where some samples do not change (dropouts that were
+  // dropouts before) arrives as many runs of changed samples; it must be
+  // re-estimated once, as one box, and two frames far apart as two. Both
+  // stay exact.
+  const Grid g = dropout_d2(sample_field(Field::SixPeaks, 40), 0.05, 4);
+  server::MissingOptions mo;
+  mo.policy = MissingPolicy::Estimate;
+  server::LiveSurface s(g, 0, NormalOptions{}, 8, mo);
+  Mirror m;
+  for (auto& u : s.remesh(1)) m.apply(u);
+  Grid now = g;
+  auto frame = [&](Index3 lo, float shift) {
+    const PointBox box{lo, {8, 8, 8}};
+    std::vector<float> v;
+    for (int z = 0; z < 8; ++z)
+      for (int y = 0; y < 8; ++y)
+        for (int x = 0; x < 8; ++x) {
+          const std::size_t p = g.index(lo[0] + x, lo[1] + y, lo[2] + z);
+          // Every third sample of the first row, and the old dropouts, keep
+          // their value: the changed samples come in many runs.
+          const bool same = (y == 0 && z == 0 && x % 3 == 1) || !g.valid.get(p);
+          v.push_back(same ? now.values[p] : now.values[p] + shift);  // a dropout stays NaN
+          if (!same) now.values[p] += shift;
+        }
+    s.write(box, v);
+  };
+  frame({10, 10, 10}, 0.25f);
+  for (auto& u : s.remesh(1)) m.apply(u);
+  EXPECT_EQ(s.last_remesh().fill_boxes, 1u);
+  frame({2, 2, 2}, -0.5f);
+  frame({28, 28, 28}, 0.5f);
+  for (auto& u : s.remesh(1)) m.apply(u);
+  EXPECT_EQ(s.last_remesh().fill_boxes, 2u);
+  // The surface is still that of a full pass over the grid the frames made.
+  const Mesh full = test::full_mesh(now, 0, NormalOptions{}, mo.policy, mo.estimate_radius, nullptr);
+  EXPECT_TRUE(test::same_surface(m.merged(), full));
+}
+
 }  // namespace
 }  // namespace iso
 
