@@ -331,16 +331,15 @@ bool LiveSurface::crossing_near(std::size_t p) const {
     lo[a] = std::max(0, c[a] - 2);
     hi[a] = std::min(grid_.dims[a] - 1, c[a] + 2);
   }
-  bool first = true, below = false;
+  // A row of the neighbourhood (at most 5 samples) at a time, as words.
+  const int n = hi[0] - lo[0] + 1;
+  const std::uint64_t all = (std::uint64_t{1} << n) - 1;
+  const std::uint64_t first = classes_.below.bits(grid_.index(lo[0], lo[1], lo[2]), 1) ? all : 0;
   for (int z = lo[2]; z <= hi[2]; ++z)
     for (int y = lo[1]; y <= hi[1]; ++y) {
-      std::size_t q = grid_.index(lo[0], y, z);
-      for (int x = lo[0]; x <= hi[0]; ++x, ++q) {
-        if (!classes_.known.get(q)) return true;  // a hole's edge: be safe
-        const bool b = classes_.below.get(q);
-        if (first) { below = b; first = false; }
-        else if (b != below) return true;
-      }
+      const std::size_t q = grid_.index(lo[0], y, z);
+      if (classes_.known.bits(q, n) != all) return true;  // a hole's edge: be safe
+      if (classes_.below.bits(q, n) != first) return true;
     }
   return false;
 }
