@@ -427,6 +427,27 @@ TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
       // and the points reported changed exactly those whose value or
       // validity changed.
       const PointBox source{c, size};
+      // A box that holds only part of the source (or none of it): with and
+      // without the source it must give the same result.
+      {
+        PointBox part = box;
+        part.lo[0] = c[0] + int(k % 4) - 1;
+        part.size[0] = std::max(1, box.lo[0] + box.size[0] - part.lo[0]);
+        Grid a = filled, b = filled;
+        BitMask ea = est, eb = est;
+        std::vector<std::size_t> ca, cb;
+        const KrigingModel model(data.spacing);
+        fill_missing(data, part, radius, model, a, ea, &ca, &source);
+        fill_missing(data, part, radius, model, b, eb, &cb, nullptr);
+        ASSERT_TRUE(a.valid == b.valid && ea == eb) << "step " << k;
+        for (std::size_t q = 0; q < data.size(); ++q)
+          if (a.valid.get(q)) {
+            ASSERT_EQ(a.values[q], b.values[q]) << "step " << k << " sample " << q;
+          }
+        std::sort(ca.begin(), ca.end());
+        std::sort(cb.begin(), cb.end());
+        EXPECT_EQ(ca, cb) << "step " << k;
+      }
       const Grid before = filled;
       std::vector<std::size_t> changed;
       fill_missing(data, box, radius, KrigingModel(data.spacing), filled, est, &changed, k % 2 ? &source : nullptr);

@@ -136,7 +136,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       clo[a] = std::clamp(slo[a], blo[a], bhi[a]);
       chi[a] = std::clamp(shi[a], clo[a], bhi[a]);
     }
-  auto in_all_rows = [&](const int g[3]) {
+  auto written_whole = [&](const int g[3]) {
     return g[0] >= clo[0] && g[0] < chi[0] && g[1] >= clo[1] && g[1] < chi[1] && g[2] >= clo[2] && g[2] < chi[2];
   };
   auto in_box = [&](const int g[3]) {
@@ -151,18 +151,19 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     __builtin_prefetch(&filled.valid.words()[p >> 6], 1);
     __builtin_prefetch(&estimated.words()[p >> 6], 1);
   };
-  if (source) {
+  if (source && chi[0] > clo[0]) {
     for (int z = clo[2]; z < chi[2]; ++z)
       for (int y = clo[1]; y < chi[1]; ++y) {
         const std::size_t p = data.index(clo[0], y, z);
         for (int x = 0; x < chi[0] - clo[0]; x += 16) prefetch_point(p + std::size_t(x));
         prefetch_point(p + std::size_t(chi[0] - clo[0] - 1));
       }
+  }
+  if (source)
     for (const Open& o : missing) {
       const int g[3] = {w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z};
-      if (in_box(g) && !in_all_rows(g)) prefetch_point(data.index(g[0], g[1], g[2]));
+      if (in_box(g) && !written_whole(g)) prefetch_point(data.index(g[0], g[1], g[2]));
     }
-  }
 
   const std::ptrdiff_t stride[3] = {1, std::ptrdiff_t(w.n[0]), std::ptrdiff_t(w.n[0]) * w.n[1]};
   // Chebyshev distance from window point c to a box [lo, hi) of the grid.
@@ -293,7 +294,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   if (source)
     for (const Open& o : missing) {
       const int g[3] = {w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z};
-      if (!in_box(g) || in_all_rows(g) || (w.level[o.q] != kNone && !need[o.q])) continue;
+      if (!in_box(g) || written_whole(g) || (w.level[o.q] != kNone && !need[o.q])) continue;
       write(data.index(g[0], g[1], g[2]), o.q);
     }
   const std::size_t changed = std::size_t(next - (out.data() + out0));
