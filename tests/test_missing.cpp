@@ -84,6 +84,17 @@ bool reference_weights(std::uint32_t present, const std::array<double, 3>& spaci
   return true;
 }
 
+// A random set of present taps: each present with a probability drawn from
+// [min_keep, 1] for this k; k = 0 gives all of them.
+std::uint32_t random_mask(std::uint64_t seed, std::uint64_t k, double min_keep) {
+  if (k == 0) return 0xFFFFFFFFu;
+  const double keep = min_keep + (1 - min_keep) * uniform01(seed, 0, k);
+  std::uint32_t present = 0;
+  for (int q = 0; q < kKrigingTaps; ++q)
+    if (uniform01(seed, std::uint64_t(q + 1), k) < keep) present |= 1u << q;
+  return present;
+}
+
 TEST(Kriging, WeightsAreTheSolutionOfThePresentTapsSystemForEveryMask) {
   // The model's fast path (a Schur complement of the full system's inverse)
   // against the system built and solved from scratch, on random masks from
@@ -92,11 +103,7 @@ TEST(Kriging, WeightsAreTheSolutionOfThePresentTapsSystemForEveryMask) {
   for (const std::array<double, 3>& spacing : {std::array<double, 3>{1, 1, 1}, std::array<double, 3>{0.5, 1, 2.5}}) {
     const KrigingModel model(spacing);
     for (std::uint64_t k = 0; k < 1500; ++k) {
-      const double keep = 0.3 + 0.7 * uniform01(21, 0, k);
-      std::uint32_t present = 0;
-      for (int q = 0; q < kKrigingTaps; ++q)
-        if (uniform01(21, std::uint64_t(q + 1), k) < keep) present |= 1u << q;
-      if (k == 0) present = 0xFFFFFFFFu;
+      const std::uint32_t present = random_mask(21, k, 0.3);
       std::array<double, kKrigingTaps> got{}, want{};
       if (!reference_weights(present, spacing, want)) continue;  // degenerate: the next test
       ASSERT_TRUE(model.weights(present, got));
@@ -116,18 +123,14 @@ TEST(Kriging, WeightsAreTheSolutionOfThePresentTapsSystemForEveryMask) {
 }
 
 TEST(Kriging, AnEstimateAppliesTheWeightsAndIgnoresTheAbsentTaps) {
-  // estimate() does not form the weights (it works on the Schur complement
-  // directly); on random masks, from full to a single tap, and random
-  // values, it must give what the weights give, whatever the absent taps'
-  // entries hold.
+  // estimate() does not form the weights (it applies the Schur complement
+  // directly, or a kept weight vector when at most two taps are absent); on
+  // random masks, from full to a single tap, and random values, it must give
+  // what the weights give, whatever the absent taps' entries hold.
   for (const std::array<double, 3>& spacing : {std::array<double, 3>{1, 1, 1}, std::array<double, 3>{0.5, 1, 2.5}}) {
     const KrigingModel model(spacing);
     for (std::uint64_t k = 0; k < 1500; ++k) {
-      const double keep = 0.02 + 0.98 * uniform01(22, 0, k);
-      std::uint32_t present = 0;
-      for (int q = 0; q < kKrigingTaps; ++q)
-        if (uniform01(22, std::uint64_t(q + 1), k) < keep) present |= 1u << q;
-      if (k == 0) present = 0xFFFFFFFFu;
+      std::uint32_t present = random_mask(22, k, 0.02);
       if (present == 0) present = 1u << (k % 32);
       double values[kKrigingTaps], garbage[kKrigingTaps];
       double lo = INFINITY, hi = -INFINITY;
