@@ -227,6 +227,26 @@ TEST(LiveSurface, AChangeFarFromAnyDropoutDirtiesNoMoreBricksWithEstimation) {
   EXPECT_EQ(estimate.dirty_count(), 1u);
 }
 
+TEST(LiveSurface, AValidSampleThatIsNotFiniteInTheStartingGridIsMissing) {
+  // write() takes a non-finite sample for a dropout; a starting grid (a
+  // volume file, a restored state) can mark one valid. It is missing too:
+  // estimated with --missing estimate, and the surface is a full pass's.
+  Grid g = sample_field(Field::SixPeaks, 24);
+  const std::size_t p = g.index(12, 12, 12), q = g.index(5, 17, 9);
+  g.values[p] = std::numeric_limits<float>::quiet_NaN();
+  g.values[q] = std::numeric_limits<float>::infinity();
+  server::MissingOptions mo;
+  mo.policy = MissingPolicy::Estimate;
+  server::LiveSurface s(g, 0, NormalOptions{}, 8, mo);
+  EXPECT_EQ(s.sample_state(p), server::SampleState::Missing);
+  EXPECT_EQ(s.sample_state(q), server::SampleState::Missing);
+  EXPECT_EQ(s.estimated_samples(), 2u);
+  Mirror m;
+  for (auto& u : s.remesh(1)) m.apply(u);
+  const Mesh full = test::full_mesh(g, 0, NormalOptions{}, mo.policy, mo.estimate_radius, nullptr);
+  EXPECT_TRUE(test::same_surface(m.merged(), full));
+}
+
 TEST(LiveSurface, AFrameIsReestimatedAsOneBoxHoweverItsChangedSamplesAreSplit) {
   // A frame's box where some samples do not change (dropouts that were
   // dropouts before) arrives as many runs of changed samples; it must be

@@ -68,7 +68,7 @@ bool solve_dense(double* A, int n, double* b) {
 // semidefinite (P_SS = Z (Z^T G Z)^-1 Z^T, Z spanning the weights orthogonal to
 // the drift, on which a conditionally negative definite variogram's G is
 // negative definite), so -A has a Cholesky factor whenever A is regular; the
-// factor is cheaper than pivoting elimination for the 1-4 absent taps of a
+// factor is cheaper than pivoting elimination for the few absent taps of a
 // typical estimate. False when a pivot is negligible against -A's largest
 // diagonal entry (A singular: the caller solves the reduced system instead).
 bool solve_negative_definite(double* A, int m, double* u) {
@@ -306,8 +306,8 @@ bool KrigingModel::estimate(std::uint32_t present, const double* values, double&
   };
   // The weights of weights() applied without forming them: with u the
   // m x m solve of the Schur path, sum_S w_q v_q = x . v - sum_i u_i (P_{M_i} . v)
-  // (v is 0 off S, and P is symmetric). Thirty-two-wide dot products, no
-  // per-tap branch: this is most of a frame's estimation cost.
+  // (v is 0 off S, and P is symmetric): 32-wide dot products, no per-tap
+  // branch. With at most two taps absent, the kept weights need one.
   double s = 0;
   bool done = false;
   const std::uint32_t absent = ~present & kAllTaps;

@@ -2,11 +2,12 @@
 #include "isostream/missing.hpp"
 
 #include <algorithm>
-#include <bit>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <memory>
 
 namespace iso {
 
@@ -35,7 +36,7 @@ constexpr std::uint8_t kNone = 0xFF;
 // a level per point (0 = data, r = estimated in round r, kNone = no value).
 struct Window {
   Index3 lo, n;
-  std::vector<float> value;
+  std::unique_ptr<float[]> value;  // not initialised: only copied rows and estimates are read
   std::vector<std::uint8_t> level;
   std::size_t index(int x, int y, int z) const {
     return (std::size_t(z - lo[2]) * std::size_t(n[1]) + std::size_t(y - lo[1])) * std::size_t(n[0]) + std::size_t(x - lo[0]);
@@ -66,59 +67,43 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   }
   if (bhi[0] <= blo[0] || bhi[1] <= blo[1] || bhi[2] <= blo[2]) return 0;
   const std::size_t count = std::size_t(w.n[0]) * w.n[1] * w.n[2];
-  w.value.resize(count);
+  w.value.reset(new float[count]);
   w.level.assign(count, 0);
-  // The window's samples and the points without data, in two passes. The
-  // first only copies each row's values and validity bits: most of the
-  // window lies outside the frame that changed, so its rows are cold, and
-  // with nothing else in the loop their misses overlap. The second finds the
-  // points without data in the copy, a word of validity bits at a time, and
-  // visits only those one by one.
-  const float nan = std::numeric_limits<float>::quiet_NaN();
-  std::vector<Open> open;  // window points still without a value
-  const int rows = w.n[1] * w.n[2];
-  const int chunks = (w.n[0] + 63) / 64;
-  std::vector<std::uint64_t> row_bits(std::size_t(rows) * std::size_t(chunks));
-  for (int row = 0; row < rows; ++row) {
-    const int y = row % w.n[1], z = row / w.n[1];
-    const std::size_t q = std::size_t(row) * std::size_t(w.n[0]);
-    const std::size_t p = data.index(w.lo[0], w.lo[1] + y, w.lo[2] + z);
-    std::memcpy(&w.value[q], &data.values[p], std::size_t(w.n[0]) * sizeof(float));
-    for (int c = 0; c < chunks; ++c)
-      row_bits[std::size_t(row) * std::size_t(chunks) + std::size_t(c)] =
-          data.valid.bits(p + std::size_t(64 * c), std::min(64, w.n[0] - 64 * c));
+  // The points without data, from the validity bits of every window row, a
+  // word at a time; and the values of the rows an estimate can read as taps
+  // (the box grown by the taps' reach of 2). The rest of the window only
+  // feeds levels, except where an estimate outside that region is needed
+  // (a chain through round 2 or later), which reads its data taps from
+  // `data` itself. Most of the window lies outside the frame that changed,
+  // so its rows are cold: copying only what is read was an eighth of a
+  // one-brick frame's fill.
+  Index3 vlo, vhi;  // the copied region, in window coordinates
+  for (int a = 0; a < 3; ++a) {
+    vlo[a] = std::max(0, blo[a] - 2 - w.lo[a]);
+    vhi[a] = std::min(w.n[a], bhi[a] + 2 - w.lo[a]);
   }
-  for (int row = 0; row < rows; ++row) {
-    const int y = row % w.n[1], z = row / w.n[1];
-    const std::size_t q = std::size_t(row) * std::size_t(w.n[0]);
-    for (int c = 0; c < chunks; ++c) {
-      const int x0 = 64 * c, len = std::min(64, w.n[0] - x0);
-      // Valid samples that are not finite count as missing too. They are
-      // rare, but the missing samples' own values are usually NaN, so a
-      // chunk's count of non-finite values (a loop without branches) is
-      // compared with that of its missing samples, and only a chunk where
-      // they differ is walked sample by sample.
-      std::uint64_t ok = row_bits[std::size_t(row) * std::size_t(chunks) + std::size_t(c)];
-      auto not_finite = [&](int i) {
-        std::uint32_t u;
-        std::memcpy(&u, &w.value[q + std::size_t(x0 + i)], sizeof u);
-        return std::uint32_t((u & 0x7F800000u) == 0x7F800000u);
-      };
-      std::uint32_t bad = 0;
-      for (int i = 0; i < len; ++i) bad += not_finite(i);
-      const std::uint64_t in_chunk = len == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << len) - 1;
-      for (std::uint64_t none = ~ok & in_chunk; none && bad; none &= none - 1) bad -= not_finite(std::countr_zero(none));
-      if (bad)
-        for (int i = 0; i < len; ++i)
-          if (not_finite(i)) ok &= ~(std::uint64_t{1} << i);
-      for (std::uint64_t none = ~ok & in_chunk; none; none &= none - 1) {
-        const int x = x0 + std::countr_zero(none);
-        w.value[q + std::size_t(x)] = nan;
-        w.level[q + std::size_t(x)] = kNone;
-        open.push_back({q + std::size_t(x), x, y, z});
+  std::vector<Open> open;  // window points still without a value
+  const int chunks = (w.n[0] + 63) / 64;
+  for (int z = 0; z < w.n[2]; ++z)
+    for (int y = 0; y < w.n[1]; ++y) {
+      const std::size_t q = w.index(w.lo[0], w.lo[1] + y, w.lo[2] + z);
+      const std::size_t p = data.index(w.lo[0], w.lo[1] + y, w.lo[2] + z);
+      if (y >= vlo[1] && y < vhi[1] && z >= vlo[2] && z < vhi[2])
+        std::memcpy(&w.value[q + std::size_t(vlo[0])], &data.values[p + std::size_t(vlo[0])],
+                    std::size_t(vhi[0] - vlo[0]) * sizeof(float));
+      for (int c = 0; c < chunks; ++c) {
+        const int x0 = 64 * c, len = std::min(64, w.n[0] - x0);
+        const std::uint64_t in_chunk = len == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << len) - 1;
+        for (std::uint64_t none = ~data.valid.bits(p + std::size_t(x0), len) & in_chunk; none; none &= none - 1) {
+          const int x = x0 + std::countr_zero(none);
+          w.level[q + std::size_t(x)] = kNone;
+          open.push_back({q + std::size_t(x), x, y, z});
+        }
       }
     }
-  }
+  auto copied = [&](int x, int y, int z) {
+    return x >= vlo[0] && x < vhi[0] && y >= vlo[1] && y < vhi[1] && z >= vlo[2] && z < vhi[2];
+  };
   // The points without data, kept for the write-back (`open` is consumed).
   const std::vector<Open> missing = open;
 
@@ -243,12 +228,20 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       std::uint32_t present = 0;
       double values[kKrigingTaps];
       const bool all_inside = interior(o);
+      // Data taps outside the copied region are read from `data`.
+      const bool all_copied = copied(o.x - 2, o.y - 2, o.z - 2) && copied(o.x + 2, o.y + 2, o.z + 2);
       for (int t = 0; t < kKrigingTaps; ++t) {
         const bool inside = all_inside || tap_inside(o, t);
         const std::size_t nq = inside ? std::size_t(std::ptrdiff_t(o.q) + tap_offset[t]) : o.q;
         const bool has = inside && w.level[nq] < r;
         present |= std::uint32_t(has) << t;
-        values[t] = has ? double(w.value[nq]) : 0.0;
+        float v = has ? w.value[nq] : 0.0f;
+        if (has && !all_copied && w.level[nq] == 0) {
+          const auto& d = taps[std::size_t(t)];
+          if (!copied(o.x + d[0], o.y + d[1], o.z + d[2]))
+            v = data.values[data.index(w.lo[0] + o.x + d[0], w.lo[1] + o.y + d[1], w.lo[2] + o.z + d[2])];
+        }
+        values[t] = double(v);
       }
       double v = 0;
       model.estimate(present, values, v);  // the gate guarantees a present tap
@@ -267,7 +260,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   std::size_t* next = out.data() + out0;
   auto write = [&](std::size_t p, std::size_t q) {
     const bool valid = w.level[q] != kNone;
-    const float v = w.value[q];  // NaN where there is no value
+    const float v = valid ? w.value[q] : std::numeric_limits<float>::quiet_NaN();
     std::uint32_t new_bits, old_bits;
     std::memcpy(&new_bits, &v, sizeof v);
     std::memcpy(&old_bits, &filled.values[p], sizeof v);
@@ -303,9 +296,19 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
 }
 
 Grid fill_missing(const Grid& data, int radius, BitMask* estimated) {
-  Grid filled = data;
+  // The box version reads valid samples as data: a valid sample that is not
+  // finite is made missing first (on a copy, and only if there is one).
+  const Grid* source = &data;
+  Grid clean;
+  for (std::size_t p = 0; p < data.size(); ++p)
+    if (data.valid.get(p) && !std::isfinite(data.values[p])) {
+      if (source == &data) clean = data, source = &clean;
+      clean.valid.set(p, false);
+      clean.values[p] = std::numeric_limits<float>::quiet_NaN();
+    }
+  Grid filled = *source;
   BitMask est(data.size(), false);
-  fill_missing(data, PointBox{{0, 0, 0}, data.dims}, radius, KrigingModel(data.spacing), filled, est);
+  fill_missing(*source, PointBox{{0, 0, 0}, data.dims}, radius, KrigingModel(data.spacing), filled, est);
   if (estimated) *estimated = std::move(est);
   return filled;
 }

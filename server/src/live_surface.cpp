@@ -23,6 +23,13 @@ LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_
     nb_[a] = (grid_.dims[a] - 1 + brick_ - 1) / brick_;
   }
   missing_.estimate_radius = std::clamp(missing_.estimate_radius, 0, kMaxEstimateRadius);
+  // A sample is valid exactly when it is finite, as write() keeps it: a
+  // valid NaN or infinity in the starting grid is a missing sample.
+  for (std::size_t p = 0; p < grid_.size(); ++p)
+    if (grid_.valid.get(p) && !std::isfinite(grid_.values[p])) {
+      grid_.valid.set(p, false);
+      grid_.values[p] = std::numeric_limits<float>::quiet_NaN();
+    }
   if (fills()) {
     filled_ = fill_missing(grid_, missing_.estimate_radius, &estimated_);
     estimated_count_ = estimated_.count();
@@ -292,7 +299,7 @@ void LiveSurface::refill() {
     // write() or expire_holds() marked its bricks when it did.)
     // The classes of the points checked are read before any changed point's
     // class is updated, then after all are.
-    const auto is_data = [&](std::size_t p) { return grid_.valid.get(p) && std::isfinite(grid_.values[p]); };
+    const auto is_data = [&](std::size_t p) { return grid_.valid.get(p); };
     marks_.clear();
     for (std::size_t p : changed) marks_.push_back(std::uint8_t(!is_data(p) && !bricks_dirty(p) && crossing_near(p)));
     for (std::size_t p : changed) {

@@ -52,7 +52,9 @@ inline int estimate_reach(int radius) { return 2 * radius; }
 // Recomputes `filled` for the points of `box`: where `data` is valid, its
 // value; else the estimate if the fill reaches the point within `radius`
 // rounds (estimated bit set); else invalid (NaN). Reads `data` within
-// box + estimate_reach(radius). `model` is KrigingModel(data.spacing), built
+// box + estimate_reach(radius). Every valid sample of `data` must be finite
+// (LiveSurface's grid is; the whole-grid overload below makes the others
+// missing first): values are read only where an estimate uses them. `model` is KrigingModel(data.spacing), built
 // once by the caller (it inverts a 36 x 36 system). `filled` and `estimated`
 // have the shape of `data`. Returns how many points of `box` changed value or
 // validity in `filled`, and appends their linear indices to `changed_points`
@@ -66,7 +68,8 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
                          BitMask& estimated, std::vector<std::size_t>* changed_points = nullptr,
                          const PointBox* source = nullptr);
 
-// The whole grid: a copy of `data` with missing samples estimated.
+// The whole grid: a copy of `data` with missing samples estimated. A valid
+// sample that is not finite counts as missing (and is estimated).
 Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr);
 
 }  // namespace iso
