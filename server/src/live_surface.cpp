@@ -299,17 +299,21 @@ void LiveSurface::refill() {
     // write() or expire_holds() marked its bricks when it did.)
     // The classes of the points checked are read before any changed point's
     // class is updated, then after all are.
-    const auto is_data = [&](std::size_t p) { return grid_.valid.get(p); };
+    checks_.clear();
     marks_.clear();
-    for (std::size_t p : changed) marks_.push_back(std::uint8_t(!is_data(p) && !bricks_dirty(p) && crossing_near(p)));
+    for (std::size_t p : changed)
+      if (!grid_.valid.get(p)) {
+        checks_.push_back(p);
+        marks_.push_back(std::uint8_t(!bricks_dirty(p) && crossing_near(p)));
+      }
     for (std::size_t p : changed) {
       const bool valid = filled_.valid.get(p);
       classes_.known.set(p, valid);
       classes_.below.set(p, valid && filled_.values[p] < iso_);
     }
-    for (std::size_t i = 0; i < changed.size(); ++i) {
-      const std::size_t p = changed[i];
-      if (is_data(p) || bricks_dirty(p) || (!marks_[i] && !crossing_near(p))) continue;
+    for (std::size_t i = 0; i < checks_.size(); ++i) {
+      const std::size_t p = checks_[i];
+      if (bricks_dirty(p) || (!marks_[i] && !crossing_near(p))) continue;
       const Index3 c = grid_.coords(p);
       mark_points(c[0], c[0], c[1], c[2]);
     }

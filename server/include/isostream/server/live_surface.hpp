@@ -168,7 +168,8 @@ class LiveSurface {
   std::unordered_map<std::size_t, std::int64_t> held_until_;
   std::deque<std::pair<std::int64_t, std::size_t>> hold_queue_;  // (expiry, sample), in write order
   std::vector<PointBox> pending_fill_;  // data changed in these boxes since the last refill
-  std::vector<std::uint8_t> marks_;     // refill scratch
+  std::vector<std::size_t> checks_;     // refill scratch: the changed estimates
+  std::vector<std::uint8_t> marks_;     // and whether a crossing was near each before
   RemeshStats last_remesh_;
   std::size_t estimated_count_ = 0;
   Classes classes_;
