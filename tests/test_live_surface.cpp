@@ -177,6 +177,12 @@ TEST(LiveSurface, IncrementalEqualsFullUnderEveryMissingPolicy) {
       for (int round = 0; round < 5; ++round) {
         run.frames(300 + std::uint64_t(e), round * 6, 6, 10 * round);
         ASSERT_TRUE(run.matches(round % 2 + 1)) << "round " << round;
+        if (policy != MissingPolicy::Hole) {
+          // The metric: as many estimated samples as a whole-grid fill makes.
+          BitMask est;
+          fill_missing(run.mirror, mo.estimate_radius, &est);
+          EXPECT_EQ(run.s.estimated_samples(), est.count()) << "round " << round;
+        }
       }
       if (policy == MissingPolicy::Hold) {
         EXPECT_GT(run.s.held_samples(), 0u);

@@ -452,8 +452,12 @@ TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
         EXPECT_EQ(ca, cb) << "step " << k;
       }
       const Grid before = filled;
+      const std::size_t estimated_before = est.count();
       std::vector<std::size_t> changed;
-      fill_missing(data, box, radius, KrigingModel(data.spacing), filled, est, &changed, k % 2 ? &source : nullptr);
+      std::ptrdiff_t more_estimated = 0;
+      fill_missing(data, box, radius, KrigingModel(data.spacing), filled, est, &changed, k % 2 ? &source : nullptr,
+                   &more_estimated);
+      EXPECT_EQ(std::ptrdiff_t(est.count()) - std::ptrdiff_t(estimated_before), more_estimated) << "step " << k;
       BitMask est_full;
       const Grid full = fill_missing(data, radius, &est_full);
       ASSERT_TRUE(full.valid == filled.valid) << "step " << k;

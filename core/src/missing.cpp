@@ -53,7 +53,8 @@ struct Open {
 }  // namespace
 
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
-                         BitMask& estimated, std::vector<std::size_t>* changed_points, const PointBox* source) {
+                         BitMask& estimated, std::vector<std::size_t>* changed_points, const PointBox* source,
+                         std::ptrdiff_t* estimated_change) {
   const auto& taps = kriging_taps();
   radius = std::clamp(radius, 0, kMaxEstimateRadius);
   const int reach = estimate_reach(radius);
@@ -65,6 +66,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     w.lo[a] = std::max(0, blo[a] - reach);
     w.n[a] = std::min(data.dims[a], bhi[a] + reach) - w.lo[a];
   }
+  if (estimated_change) *estimated_change = 0;
   if (bhi[0] <= blo[0] || bhi[1] <= blo[1] || bhi[2] <= blo[2]) return 0;
   const std::size_t count = std::size_t(w.n[0]) * w.n[1] * w.n[2];
   w.value.reset(new float[count]);
@@ -258,6 +260,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   const std::size_t out0 = out.size();
   out.resize(out0 + std::size_t(bhi[0] - blo[0]) * std::size_t(bhi[1] - blo[1]) * std::size_t(bhi[2] - blo[2]));
   std::size_t* next = out.data() + out0;
+  std::ptrdiff_t est_change = 0;
   auto write = [&](std::size_t p, std::size_t q) {
     const bool valid = w.level[q] != kNone;
     const float v = valid ? w.value[q] : std::numeric_limits<float>::quiet_NaN();
@@ -269,7 +272,9 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     next += differs;
     filled.values[p] = v;
     filled.valid.set(p, valid);
-    estimated.set(p, valid && w.level[q] > 0);
+    const bool now_estimated = valid && w.level[q] > 0;
+    est_change += std::ptrdiff_t(now_estimated) - std::ptrdiff_t(estimated.get(p));
+    estimated.set(p, now_estimated);
   };
   // What can change: every point where `data` changed (all of the box
   // without `source`), and elsewhere the points without data whose value can
@@ -292,6 +297,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     }
   const std::size_t changed = std::size_t(next - (out.data() + out0));
   out.resize(out0 + changed);
+  if (estimated_change) *estimated_change = est_change;
   return changed;
 }
 

@@ -275,19 +275,10 @@ void LiveSurface::refill() {
   std::vector<std::size_t> changed;
   for (const PointBox& source : pending_fill_) {
     const PointBox b = grown(source, reach, grid_.dims);
-    auto estimated_in_box = [&] {
-      std::size_t n = 0;
-      for (int z = b.lo[2]; z < b.lo[2] + b.size[2]; ++z)
-        for (int y = b.lo[1]; y < b.lo[1] + b.size[1]; ++y) {
-          const std::size_t p = grid_.index(b.lo[0], y, z);
-          n += estimated_.count(p, p + std::size_t(b.size[0]));
-        }
-      return n;
-    };
-    const std::size_t before = estimated_in_box();
     changed.clear();
-    fill_missing(grid_, b, missing_.estimate_radius, kriging_, filled_, estimated_, &changed, &source);
-    estimated_count_ += estimated_in_box() - before;
+    std::ptrdiff_t more_estimated = 0;
+    fill_missing(grid_, b, missing_.estimate_radius, kriging_, filled_, estimated_, &changed, &source, &more_estimated);
+    estimated_count_ = std::size_t(std::ptrdiff_t(estimated_count_) + more_estimated);
     // Exactly the samples whose surface value or validity changed dirty
     // their bricks (with the estimator halo), and only where a mesh can read
     // them: a vertex reads p only if a cell with minimum corner in

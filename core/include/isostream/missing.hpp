@@ -21,6 +21,7 @@
 // re-estimate a box exactly as a whole-grid pass would. docs/ALGORITHMS.md
 // ("Missing samples") gives the measurements behind the rule.
 #pragma once
+#include <cstddef>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -64,9 +65,12 @@ inline int estimate_reach(int radius) { return 2 * radius; }
 // were last exact: then only the estimates of `box` that can depend on it
 // (round r: within 2r of it) are recomputed, the rest kept — the same result
 // as recomputing all of `box`, for less work (the daemon's frames).
+//
+// `estimated_change`, if given, gets how many more samples carry the
+// estimated bit than before the call (negative for fewer).
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
                          BitMask& estimated, std::vector<std::size_t>* changed_points = nullptr,
-                         const PointBox* source = nullptr);
+                         const PointBox* source = nullptr, std::ptrdiff_t* estimated_change = nullptr);
 
 // The whole grid: a copy of `data` with missing samples estimated. A valid
 // sample that is not finite counts as missing (and is estimated).
