@@ -77,8 +77,8 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   // feeds levels, except where an estimate outside that region is needed
   // (a chain through round 2 or later), which reads its data taps from
   // `data` itself. Most of the window lies outside the frame that changed,
-  // so its rows are cold: copying only what is read was an eighth of a
-  // one-brick frame's fill.
+  // so its rows are cold: copying (and scanning) only what is read took
+  // about a third off a one-brick frame's fill, timed ad hoc.
   Index3 vlo, vhi;  // the copied region, in window coordinates
   for (int a = 0; a < 3; ++a) {
     vlo[a] = std::max(0, blo[a] - 2 - w.lo[a]);
