@@ -50,6 +50,11 @@ struct Open {
   int x, y, z;
 };
 
+// Whether (x, y, z) lies in [lo, hi) on every axis.
+bool within(const Index3& lo, const Index3& hi, int x, int y, int z) {
+  return x >= lo[0] && x < hi[0] && y >= lo[1] && y < hi[1] && z >= lo[2] && z < hi[2];
+}
+
 }  // namespace
 
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
@@ -103,11 +108,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
         }
       }
     }
-  auto copied = [&](int x, int y, int z) {
-    return x >= vlo[0] && x < vhi[0] && y >= vlo[1] && y < vhi[1] && z >= vlo[2] && z < vhi[2];
-  };
-  // The points without data, kept for the write-back (`open` is consumed).
-  const std::vector<Open> missing = open;
+  auto copied = [&](int x, int y, int z) { return within(vlo, vhi, x, y, z); };
 
   Index3 slo{0, 0, 0}, shi{0, 0, 0};
   if (source)
@@ -123,12 +124,14 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       clo[a] = std::clamp(slo[a], blo[a], bhi[a]);
       chi[a] = std::clamp(shi[a], clo[a], bhi[a]);
     }
-  auto written_whole = [&](const int g[3]) {
-    return g[0] >= clo[0] && g[0] < chi[0] && g[1] >= clo[1] && g[1] < chi[1] && g[2] >= clo[2] && g[2] < chi[2];
-  };
-  auto in_box = [&](const int g[3]) {
-    return g[0] >= blo[0] && g[0] < bhi[0] && g[1] >= blo[1] && g[1] < bhi[1] && g[2] >= blo[2] && g[2] < bhi[2];
-  };
+  // The points without data in the box but outside that region: the rest
+  // of what the write-back may visit (the levels below consume `open`).
+  std::vector<Open> outside;
+  if (source)
+    for (const Open& o : open) {
+      const int x = w.lo[0] + o.x, y = w.lo[1] + o.y, z = w.lo[2] + o.z;
+      if (within(blo, bhi, x, y, z) && !within(clo, chi, x, y, z)) outside.push_back(o);
+    }
   // The write-back's lines of `filled` and `estimated` are cold too: they
   // are requested now, so that their misses overlap the estimation below
   // instead of stalling the write-back (a one-brick frame's: its source's
@@ -146,11 +149,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
         prefetch_point(p + std::size_t(chi[0] - clo[0] - 1));
       }
   }
-  if (source)
-    for (const Open& o : missing) {
-      const int g[3] = {w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z};
-      if (in_box(g) && !written_whole(g)) prefetch_point(data.index(g[0], g[1], g[2]));
-    }
+  for (const Open& o : outside) prefetch_point(data.index(w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z));
 
   const std::ptrdiff_t stride[3] = {1, std::ptrdiff_t(w.n[0]), std::ptrdiff_t(w.n[0]) * w.n[1]};
   // Chebyshev distance from window point c to a box [lo, hi) of the grid.
@@ -289,12 +288,8 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
         write(p, q);
       }
     }
-  if (source)
-    for (const Open& o : missing) {
-      const int g[3] = {w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z};
-      if (!in_box(g) || written_whole(g) || (w.level[o.q] != kNone && !need[o.q])) continue;
-      write(data.index(g[0], g[1], g[2]), o.q);
-    }
+  for (const Open& o : outside)
+    if (w.level[o.q] == kNone || need[o.q]) write(data.index(w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z), o.q);
   const std::size_t changed = std::size_t(next - (out.data() + out0));
   out.resize(out0 + changed);
   if (estimated_change) *estimated_change = est_change;

@@ -1,7 +1,6 @@
 // bitmask.hpp: a dense bit set over grid samples (validity, classification).
 // One bit per sample keeps a 512^3 mask at 16 MiB.
 #pragma once
-#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <vector>
@@ -26,16 +25,6 @@ class BitMask {
   std::size_t count() const {
     std::size_t c = 0;
     for (auto w : words_) c += static_cast<std::size_t>(__builtin_popcountll(w));
-    return c;
-  }
-  // The bits set in [begin, end), a word at a time.
-  std::size_t count(std::size_t begin, std::size_t end) const {
-    std::size_t c = 0;
-    while (begin < end) {
-      const std::size_t in_word = std::min<std::size_t>(64 - (begin & 63), end - begin);
-      c += static_cast<std::size_t>(__builtin_popcountll(bits(begin, int(in_word))));
-      begin += in_word;
-    }
     return c;
   }
   // Bits [p, p + n) as one word, bit 0 = bit p; 1 <= n <= 64, p + n <= size().

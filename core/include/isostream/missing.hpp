@@ -55,8 +55,9 @@ inline int estimate_reach(int radius) { return 2 * radius; }
 // rounds (estimated bit set); else invalid (NaN). Reads `data` within
 // box + estimate_reach(radius). Every valid sample of `data` must be finite
 // (LiveSurface's grid is; the whole-grid overload below makes the others
-// missing first): values are read only where an estimate uses them. `model` is KrigingModel(data.spacing), built
-// once by the caller (it inverts a 36 x 36 system). `filled` and `estimated`
+// missing first): values are read only where an estimate uses them.
+// `model` is KrigingModel(data.spacing), built once by the caller (it
+// inverts a 36 x 36 system). `filled` and `estimated`
 // have the shape of `data`. Returns how many points of `box` changed value or
 // validity in `filled`, and appends their linear indices to `changed_points`
 // if given.
