@@ -231,14 +231,15 @@ void register_incremental(const Options& o) {
   for (auto [label, count] : {std::pair{"1brick", 1}, std::pair{"1pct", std::max(1, total / 100)},
                               std::pair{"10pct", std::max(1, total / 10)}}) {
     const std::string name = std::string("incremental/") + label;
+    auto flips = std::make_shared<std::size_t>(0);  // outlives the repetitions, as the surface does
     benchmark::RegisterBenchmark(name.c_str(), [=](benchmark::State& st) {
       // Each frame moves the surface inside the interior 12^3 samples of a
       // brick (so exactly that brick reads them); alternate two offsets so
       // every iteration changes the mesh.
-      std::size_t flip = 0, published = 0, frame_vertices = 0;
+      std::size_t published = 0, frame_vertices = 0;
       for (auto _ : st) {
         st.PauseTiming();
-        const float shift = (flip++ % 2) ? 0.02f : -0.02f;
+        const float shift = ((*flips)++ % 2) ? 0.02f : -0.02f;
         std::vector<std::pair<PointBox, std::vector<float>>> writes;
         for (int i = 0; i < count && i < int(active.size()); ++i) {
           const PointBox box = interior_box(active[std::size_t(i)]);
@@ -274,16 +275,22 @@ void register_incremental(const Options& o) {
     opt.method = Estimator::Auto;
     auto s5 = std::make_shared<server::LiveSurface>(*dropped, 0, opt, 16, mo);
     s5->remesh(o.threads);
+    // The frame count lives as long as the surface: Google Benchmark calls
+    // the function once per repetition, and a count restarting at 0 would
+    // write each brick's previous values again, frames that change nothing.
+    auto frames = std::make_shared<std::size_t>(0);
     benchmark::RegisterBenchmark(name.c_str(), [=](benchmark::State& st) {
-      std::size_t published = 0, k = 0, bricks = 0;
+      std::size_t published = 0, n = 0, bricks = 0, fill_boxes = 0;
       double refill = 0;
       const std::size_t ring = std::min<std::size_t>(active.size(), 64);
       for (auto _ : st) {
         st.PauseTiming();
         // Each brick of the ring in turn; its shift flips on every visit, so
         // every iteration changes the mesh.
+        const std::size_t k = (*frames)++;
+        ++n;
         const float shift = ((k / ring) % 2) ? 0.02f : -0.02f;
-        const PointBox box = interior_box(active[k++ % ring]);
+        const PointBox box = interior_box(active[k % ring]);
         std::vector<float> v;
         for (int z = 0; z < box.size[2]; ++z)
           for (int y = 0; y < box.size[1]; ++y)
@@ -295,11 +302,14 @@ void register_incremental(const Options& o) {
         s5->write(box, v);
         published = s5->remesh(o.threads).size();
         bricks += s5->last_remesh().bricks;
+        fill_boxes += s5->last_remesh().fill_boxes;
         refill += s5->last_remesh().refill_seconds;
       }
       st.counters["bricks_published"] = double(published);
-      st.counters["bricks_per_frame"] = double(bricks) / double(std::max<std::size_t>(1, k));
-      st.counters["refill_ms"] = 1e3 * refill / double(std::max<std::size_t>(1, k));
+      st.counters["bricks_per_frame"] = double(bricks) / double(std::max<std::size_t>(1, n));
+      st.counters["refill_ms"] = 1e3 * refill / double(std::max<std::size_t>(1, n));
+      // Boxes re-estimated per frame: 1 when a frame is one window.
+      st.counters["fill_boxes_per_frame"] = double(fill_boxes) / double(std::max<std::size_t>(1, n));
     })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
   }
   benchmark::RegisterBenchmark("incremental/full", [=](benchmark::State& st) {
