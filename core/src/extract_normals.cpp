@@ -340,11 +340,13 @@ void finish_normals(const CellTermSums& sums, const double* h, Mesh& out, int th
   const std::size_t chunks = (n + chunk - 1) / chunk;
   std::vector<std::size_t> undefined(chunks, 0);
   parallel_for(chunks, threads, [&](std::size_t c, int) {
+    std::size_t count = 0;  // stored once: the counters of two workers share a line
     for (std::size_t v = c * chunk; v < std::min(n, (c + 1) * chunk); ++v) {
       const Vec3 m = mean_term(sums, v, h);
       out.normals[v] = direction_to_f(m);
-      undefined[c] += !(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z);
+      count += !(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z);
     }
+    undefined[c] = count;
   });
   if (st) {
     st->vertices += n;
@@ -367,11 +369,13 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
   const int workers = std::max(1, threads);
   eb.workspaces.resize(std::size_t(workers));
   buffers.point_gradients.resize(std::size_t(workers));
-  std::vector<NormalStats> part_stats(static_cast<std::size_t>(slabs));
-  std::vector<std::vector<std::uint8_t>> marks(normal_stats ? std::size_t(slabs) : 0);
+  // Each slab counts into its own lines (cache_line.hpp): the visitor adds to
+  // them per vertex, while the next slab's worker adds to its own.
+  std::vector<OwnLines<NormalStats>> part_stats(static_cast<std::size_t>(slabs));
+  std::vector<OwnLines<std::vector<std::uint8_t>>> marks(normal_stats ? std::size_t(slabs) : 0);
   auto visitor = [&](std::size_t s, int worker, const CellBox& box, Mesh& mesh) {
     return point_gradient_visitor(grid, cls, iso, opt, box, mesh, buffers.point_gradients[std::size_t(worker)],
-                                  normal_stats ? &part_stats[s] : nullptr, normal_stats ? &marks[s] : nullptr);
+                                  normal_stats ? &part_stats[s].value : nullptr, normal_stats ? &marks[s].value : nullptr);
   };
   if (slabs == 1) {
     out.clear();
@@ -400,14 +404,14 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
   if (normal_stats) {
     // A vertex two slabs share was estimated by both; count it once.
     NormalStats total;
-    for (const NormalStats& s : part_stats) total.add(s);
+    for (const OwnLines<NormalStats>& s : part_stats) total.add(s.value);
     if (slabs > 1)
       for (std::size_t s = 1; s < std::size_t(slabs); ++s)
         for (std::size_t v = 0; v < eb.parts[s].keys.size(); ++v)
           if (eb.local[s][v] < 0) {
             --total.vertices;
-            total.undefined -= marks[s][v] & 1u;
-            total.spline_terms -= marks[s][v] >> 1;
+            total.undefined -= marks[s].value[v] & 1u;
+            total.spline_terms -= marks[s].value[v] >> 1;
           }
     normal_stats->add(total);
   }
@@ -505,13 +509,15 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
   std::vector<std::size_t> undefined(std::size_t(slabs), 0);
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
     const CellTermSums& p = buffers.parts[s];
+    std::size_t count = 0;  // stored once: the counters of two workers share a line
     for (std::size_t v = 0; v < p.below.size(); ++v) {
       const std::int64_t own = eb.local[s][v];
       if (own < 0) continue;
       const Vec3 m = mean_term(p, v, h);
       out.normals[vbase[s] + std::size_t(own)] = direction_to_f(m);
-      undefined[s] += !(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z);
+      count += !(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z);
     }
+    undefined[s] = count;
   });
   if (normal_stats) {
     normal_stats->vertices += out.keys.size();

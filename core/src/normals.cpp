@@ -549,8 +549,13 @@ void estimate_mesh_normals(const Grid& grid, const Classes& cls, float iso, Mesh
   const CoordDecoder dec(grid);
   parallel_for(chunks, threads, [&](std::size_t c, int) {
     const std::size_t lo = c * chunk, hi = std::min(n, lo + chunk);
-    NormalStats* ps = st ? &part[c] : nullptr;
+    // Counted on this worker's stack, stored once: neighbouring chunks' stats
+    // share cache lines, and two workers counting into them per vertex would
+    // pass the lines back and forth (cache_line.hpp).
+    NormalStats local;
+    NormalStats* ps = st ? &local : nullptr;
     for (std::size_t i = lo; i < hi; ++i) mesh.normals[i] = direction_to_f(estimate_one(grid, cls, dec, iso, mesh.keys[i], opt, ps));
+    if (st) part[c] = local;
   });
   if (st)
     for (const auto& p : part) st->add(p);

@@ -22,6 +22,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "isostream/cache_line.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
 
@@ -30,8 +31,9 @@ namespace iso {
 // Per vertex of one z slab: the sums and counts of the cell terms from cells
 // below and above the plane of the vertex's lower endpoint (a z edge's cells
 // are all "above"), kept apart so that two slabs meeting at a plane combine
-// exactly as one sweep would.
-struct CellTermSums {
+// exactly as one sweep would. Slabs fill an array of these side by side, so
+// each starts a cache line (cache_line.hpp).
+struct alignas(kCacheLineBytes) CellTermSums {
   std::vector<Vec3> below, above;
   std::vector<std::uint8_t> n_below, n_above;
   std::vector<std::uint8_t> undefined;  // an edge endpoint has no value, or f(P) == f(Q)

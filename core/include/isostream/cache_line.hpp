@@ -1,0 +1,23 @@
+// cache_line.hpp: keeping values that different threads write off each
+// other's cache lines.
+#pragma once
+#include <cstddef>
+
+namespace iso {
+
+// Results that workers build side by side in one array (a mesh per slab or
+// per brick, counters per slab) must not share a cache line: a worker
+// appending to its element rewrites the element's vector ends, and if the
+// neighbouring element, which another worker is writing, sits on the same
+// line, the line moves between the cores on every append (false sharing).
+// Whether it did depended only on where the heap had put the array: the same
+// two-thread slab sweep of Marschner-Lobb 256^3 took 13.4 or 22.4 ms (median)
+// for two such arrays in one process. Types built that way are aligned to
+// this (Mesh, CellTermSums); other per-worker values go in OwnLines.
+inline constexpr std::size_t kCacheLineBytes = 64;
+template <class T>
+struct alignas(kCacheLineBytes) OwnLines {
+  T value{};
+};
+
+}  // namespace iso
