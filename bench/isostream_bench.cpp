@@ -175,6 +175,99 @@ void register_extract(const Options& o) {
   }
 }
 
+// ---- paired: isostream and VTK alternated run by run --------------------------
+//
+// The extract section times every configuration of ours, then VTK's, seconds
+// apart. On a shared VM whose speed changes for minutes at a time (the same
+// binary measured 45 and 70 ms an hour apart), the ratio of two such medians
+// can be off by 1.5x. Here each pair times one run of ours and one of VTK's
+// back to back (which goes first alternates), and the ratio is taken per
+// pair: both halves of a pair see the same machine. The median of the pairs'
+// ratios is the figure; min and max show the spread.
+
+struct Paired {
+  double ratio_median = 0, ratio_min = 0, ratio_max = 0, ours_ms = 0, vtk_ms = 0;
+};
+
+double median_of(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n == 0 ? 0 : (n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]));
+}
+
+Paired run_paired_case(const Case& c, Estimator est, bool fresh, int threads, int pairs) {
+  using clock = std::chrono::steady_clock;
+  const auto g = grid_for(c);
+  NormalOptions opt;
+  opt.method = est;
+  auto cls = std::make_unique<Classes>();
+  auto mesh = std::make_unique<Mesh>();
+  auto buf = std::make_unique<ExtractNormalsBuffers>();
+  bench::VtkFlyingEdges fe(*g);
+  auto ours = [&] {
+    if (fresh) {
+      cls = std::make_unique<Classes>();
+      mesh = std::make_unique<Mesh>();
+      buf = std::make_unique<ExtractNormalsBuffers>();
+      malloc_trim(0);
+    }
+    const auto t0 = clock::now();
+    classify(*g, c.iso, *cls, threads);
+    extract_with_normals(*g, *cls, c.iso, opt, threads, *mesh, *buf);
+    benchmark::DoNotOptimize(mesh->normals.data());
+    return std::chrono::duration<double, std::milli>(clock::now() - t0).count();
+  };
+  auto theirs = [&] {
+    if (fresh) malloc_trim(0);
+    const auto t0 = clock::now();
+    const std::size_t tris = fe.run(c.iso, fresh);
+    benchmark::DoNotOptimize(tris);
+    return std::chrono::duration<double, std::milli>(clock::now() - t0).count();
+  };
+  ours();  // warm-up: first touches, VTK's TBB start-up
+  theirs();
+  std::vector<double> ratios, a, b;
+  for (int i = 0; i < pairs; ++i) {
+    double x, y;
+    if (i % 2 == 0) x = ours(), y = theirs();
+    else y = theirs(), x = ours();
+    ratios.push_back(x / y);
+    a.push_back(x);
+    b.push_back(y);
+  }
+  Paired r;
+  r.ratio_median = median_of(ratios);
+  r.ratio_min = *std::min_element(ratios.begin(), ratios.end());
+  r.ratio_max = *std::max_element(ratios.begin(), ratios.end());
+  r.ours_ms = median_of(a);
+  r.vtk_ms = median_of(b);
+  return r;
+}
+
+void run_paired(const Options& o) {
+  if (!bench::vtk_available()) {
+    std::printf("paired: VTK is not available, nothing to compare\n");
+    return;
+  }
+  std::vector<Case> cases = {{"marschner-lobb-256", Field::MarschnerLobb, o.quick ? 128 : 256},
+                             {"sphere-256", Field::Sphere, o.quick ? 128 : 256}};
+  if (o.quick) cases[0].name = "marschner-lobb-128", cases[1].name = "sphere-128";
+  const auto mri = std::filesystem::path(o.data) / "mri_head_vispy_256x256x256_uint8.nhdr";
+  if (std::filesystem::exists(mri)) cases.push_back({"mri-head-256", Field::Sphere, 256, mri.string(), 40});
+  else std::printf("paired: %s not found (--data DIR), the real-volume case is skipped\n", mri.string().c_str());
+  const int pairs = o.quick ? 5 : 9;
+  std::printf("\n== paired (threads=%d): isostream / VTK FlyingEdges3D+normals per pair, %d alternating pairs ==\n",
+              o.threads, pairs);
+  for (const Case& c : cases)
+    for (bool fresh : {false, true})
+      for (Estimator est : kEstimators) {
+        const Paired r = run_paired_case(c, est, fresh, o.threads, pairs);
+        std::printf("paired/%s/%s/%s  isostream/VTK median %.2f (pairs %.2f-%.2f); medians: isostream %.1f ms, VTK %.1f ms%s\n",
+                    c.name.c_str(), std::string(estimator_name(est)).c_str(), fresh ? "fresh" : "warm", r.ratio_median,
+                    r.ratio_min, r.ratio_max, r.ours_ms, r.vtk_ms, r.ratio_median <= 0.75 ? "  (target <= 0.75 met)" : "");
+      }
+}
+
 void register_orient(const Options& o) {
   const int n = o.quick ? 96 : 256;
   for (auto [name, f] : {std::pair{"flower", Field::Flower}, std::pair{"six-peaks", Field::SixPeaks},
@@ -755,7 +848,7 @@ int main(int argc, char** argv) {
       for (std::string s; std::getline(ss, s, ',');) o.sections.insert(s);
     } else if (a == "--memory" && i + 1 < argc) o.memory_n = std::stoi(argv[++i]);
     else if (a == "--help" || a == "-h") {
-      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages,durable,curve] [--memory N] [--data DIR]\n"
+      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages,paired,durable,curve] [--memory N] [--data DIR]\n"
                   "  [Google Benchmark flags, e.g. --benchmark_filter=REGEX]\n"
                   "Example: isostream-bench --threads 2 --sections extract\n");
       return 0;
@@ -829,6 +922,7 @@ int main(int argc, char** argv) {
                   it->second / m.at("incremental/full"), m.at("incremental/full"), share);
     }
   if (o.sections.count("stages")) run_stages(o);
+  if (o.sections.count("paired")) run_paired(o);
   if (o.sections.count("e2e")) {
     const int n = o.quick ? 128 : 256;
     for (int gw : {1, 4}) {

@@ -12,5 +12,7 @@ cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DISOSTREAM_BUILD_BENCH=
 cmake --build build --parallel "$(nproc)" --target isostream-bench
 for t in 1 2; do
   build/bench/isostream-bench --threads "$t" --benchmark_color=false | tee "$out/bench-$t-threads.txt"
+  # isostream and VTK alternated run by run: the ratios that survive a noisy VM
+  build/bench/isostream-bench --threads "$t" --sections paired | tee "$out/paired-$t-threads.txt"
 done
 build/bench/isostream-bench --memory 512 | tee "$out/memory-512.txt"
