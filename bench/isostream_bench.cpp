@@ -244,6 +244,46 @@ Paired run_paired_case(const Case& c, Estimator est, bool fresh, int threads, in
   return r;
 }
 
+// Ours at 1 thread against ours at `threads`, alternated the same way (one
+// process, so the figure VTK's fixed thread count cannot give): the speed-up.
+Paired run_speedup_case(const Case& c, Estimator est, int threads, int pairs) {
+  using clock = std::chrono::steady_clock;
+  const auto g = grid_for(c);
+  NormalOptions opt;
+  opt.method = est;
+  struct Side {
+    Classes cls;
+    Mesh mesh;
+    ExtractNormalsBuffers buf;
+  };
+  auto one = std::make_unique<Side>(), many = std::make_unique<Side>();  // warm buffers each
+  auto run = [&](Side& side, int t) {
+    const auto t0 = clock::now();
+    classify(*g, c.iso, side.cls, t);
+    extract_with_normals(*g, side.cls, c.iso, opt, t, side.mesh, side.buf);
+    benchmark::DoNotOptimize(side.mesh.normals.data());
+    return std::chrono::duration<double, std::milli>(clock::now() - t0).count();
+  };
+  run(*one, 1);
+  run(*many, threads);
+  std::vector<double> ratios, a, b;
+  for (int i = 0; i < pairs; ++i) {
+    double x, y;
+    if (i % 2 == 0) x = run(*one, 1), y = run(*many, threads);
+    else y = run(*many, threads), x = run(*one, 1);
+    ratios.push_back(x / y);
+    a.push_back(x);
+    b.push_back(y);
+  }
+  Paired r;
+  r.ratio_median = median_of(ratios);
+  r.ratio_min = *std::min_element(ratios.begin(), ratios.end());
+  r.ratio_max = *std::max_element(ratios.begin(), ratios.end());
+  r.ours_ms = median_of(a);
+  r.vtk_ms = median_of(b);
+  return r;
+}
+
 void run_paired(const Options& o) {
   if (!bench::vtk_available()) {
     std::printf("paired: VTK is not available, nothing to compare\n");
@@ -266,6 +306,16 @@ void run_paired(const Options& o) {
                     c.name.c_str(), std::string(estimator_name(est)).c_str(), fresh ? "fresh" : "warm", r.ratio_median,
                     r.ratio_min, r.ratio_max, r.ours_ms, r.vtk_ms, r.ratio_median <= 0.75 ? "  (target <= 0.75 met)" : "");
       }
+  if (o.threads < 2) return;
+  std::printf("\n== paired speed-up: isostream at 1 thread / at %d threads per pair, warm, %d alternating pairs ==\n",
+              o.threads, pairs);
+  for (const Case& c : cases)
+    for (Estimator est : kEstimators) {
+      const Paired r = run_speedup_case(c, est, o.threads, pairs);
+      std::printf("speedup/%s/%s  %.2fx median (pairs %.2f-%.2f); medians: 1 thread %.1f ms, %d threads %.1f ms%s\n",
+                  c.name.c_str(), std::string(estimator_name(est)).c_str(), r.ratio_median, r.ratio_min, r.ratio_max,
+                  r.ours_ms, o.threads, r.vtk_ms, r.ratio_median >= 1.7 ? "  (target >= 1.7 met)" : "");
+    }
 }
 
 void register_orient(const Options& o) {

@@ -221,6 +221,56 @@ TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
   }
 }
 
+// A grid whose point layers are too large for the per-point gradient cache
+// (two layers of 72^2 points take 415 KB, over the 256 KiB the sweep keeps):
+// central and auto then compute each endpoint's gradient afresh, and must
+// still give the per-vertex bits, in the whole-grid sweep on any number of
+// threads and in a box of the same width.
+TEST(ExtractWithNormals, CentralAndAutoOnWideLayersMatchThePerVertexBits) {
+  const Grid full = add_noise(sample_field(Field::MarschnerLobb, 72), 0.02, 11);
+  Grid g = dropout_d2(full, 0.1, 4);  // missing neighbours: central's undefined axes, auto's one-sided ones
+  g.spacing = {0.7, 1.0, 1.2};
+  const Classes c = classify(g, 0);
+  const Mesh plain = extract(g, c, 0, 1);
+  ASSERT_GT(plain.vertex_count(), 20000u);
+  for (Estimator e : {Estimator::Central, Estimator::Auto})
+    for (bool one_sided : {false, true}) {
+      NormalOptions o = with(e);
+      o.central_one_sided = one_sided;
+      const std::string what = std::string(estimator_name(e)) + (one_sided ? " one-sided" : "");
+      Mesh ref = plain;
+      NormalStats want;
+      estimate_mesh_normals(g, c, 0, ref, o, 1, &want);
+      if (e == Estimator::Central) EXPECT_GT(want.undefined, 0u) << what;  // missing neighbours matter
+      for (int threads : {1, 2}) {
+        Mesh m;
+        ExtractNormalsBuffers buf;
+        NormalStats got;
+        extract_with_normals(g, c, 0, o, threads, m, buf, nullptr, &got);
+        ASSERT_EQ(m.keys, plain.keys) << what;
+        ASSERT_EQ(m.normals.size(), ref.normals.size()) << what;
+        EXPECT_EQ(std::memcmp(m.normals.data(), ref.normals.data(), m.normals.size() * sizeof(Vec3f)), 0) << what;
+        EXPECT_EQ(got.vertices, want.vertices) << what;
+        EXPECT_EQ(got.undefined, want.undefined) << what;
+        EXPECT_EQ(got.spline_terms, want.spline_terms) << what;
+      }
+      // A box as wide as the grid (no cache) and a brick (cached), one workspace and cache for both.
+      ExtractWorkspace ws;
+      PointGradientCache cache;
+      for (const CellBox& box : {CellBox{{0, 0, 20}, {71, 71, 40}}, CellBox{{16, 32, 16}, {32, 48, 32}}}) {
+        Mesh got_box, want_box;
+        extract_box_with_normals(g, c, 0, box, o, got_box, ws, cache);
+        extract_box(g, c, 0, box, want_box, ws);
+        ASSERT_GT(want_box.vertex_count(), 100u) << what;
+        want_box.normals.resize(want_box.keys.size());
+        estimate_normals(g, c, 0, want_box.keys, want_box.normals, o);
+        ASSERT_EQ(got_box.keys, want_box.keys) << what;
+        EXPECT_EQ(std::memcmp(got_box.normals.data(), want_box.normals.data(), got_box.normals.size() * sizeof(Vec3f)), 0)
+            << what;
+      }
+    }
+}
+
 // One Mesh and one ExtractNormalsBuffers reused across grids of other sizes
 // and surfaces, estimators and thread counts (as the daemon and the
 // benchmarks do): every call gives exactly what a fresh call gives.

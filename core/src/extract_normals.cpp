@@ -230,7 +230,7 @@ struct PointGradientNormals {
   float iso;
   const NormalOptions& opt;
   Mesh& out;
-  std::vector<PointGradient>& cache;  // 2 point layers of the box: px * py each
+  PointGradient* cache;               // 2 point layers of the box, px * py each; null: none
   Index3 lo;                          // the box's first point
   std::size_t px, py;
   std::uint64_t sweep;                // this sweep's number, << 32
@@ -241,10 +241,20 @@ struct PointGradientNormals {
     return ((g.valid.words()[q >> 6] >> (q & 63)) & 1u) && finite_bit(g.values[q]);
   }
 
-  const PointGradient& at(const Index3& X, std::size_t p) {
+  // The gradient at grid point X (index p): kept for the other cut edges
+  // that end there (1.7-1.9 per point) when the sweep has a cache, else
+  // computed afresh for each (see point_gradient_visitor). Always inlined:
+  // returned out of line, the array goes through memory (store forwarding).
+  [[gnu::always_inline]] PointGradient at(const Index3& X, std::size_t p) {
+    if (!cache) return gradient(X, p, 0);
     PointGradient& e = cache[(std::size_t(X[2] & 1) * py + std::size_t(X[1] - lo[1])) * px + std::size_t(X[0] - lo[0])];
     const std::uint64_t stamp = sweep | std::uint64_t(std::uint32_t(X[2]));
-    if (e.stamp == stamp) return e;
+    if (e.stamp != stamp) e = gradient(X, p, stamp);
+    return e;
+  }
+
+  [[gnu::always_inline]] PointGradient gradient(const Index3& X, std::size_t p, std::uint64_t stamp) const {
+    PointGradient e;
     e.stamp = stamp;
     e.undefined = 0;
     const double self = g.values[p];
@@ -277,12 +287,12 @@ struct PointGradientNormals {
       ++Q[std::size_t(axis)];
       bool undefined = false;
       if (1 - t > 0) {
-        const PointGradient& a = at(P, p0);
+        const PointGradient a = at(P, p0);
         undefined |= a.undefined != 0;
         n += (1 - t) * Vec3{a.g[0], a.g[1], a.g[2]};
       }
       if (t > 0) {
-        const PointGradient& b = at(Q, q0);
+        const PointGradient b = at(Q, q0);
         undefined |= b.undefined != 0;
         n += t * Vec3{b.g[0], b.g[1], b.g[2]};
       }
@@ -304,17 +314,27 @@ struct PointGradientNormals {
   }
 };
 
-// The visitor for one sweep over `box` with a worker's cache.
+// The largest gradient cache a sweep keeps. A daemon's brick keeps two
+// layers of 17^2 points (23 KB): they stay in cache, and each gradient is
+// computed once instead of 1.7-1.9 times. A whole 256^2 grid would keep 5 MB
+// which, on Marschner-Lobb (whose surface lies along the layers), was all in
+// use at once: its misses cost more than the gradients it saved. In one
+// process, alternating, with the same normals: Marschner-Lobb 256^3 central
+// 57 -> 39 ms (median) at 1 thread and 58 -> 40 ms at 2 (with the cache,
+// two threads were no faster than one); mri_head 105 -> 89 and 77 -> 75 ms;
+// the sphere 30 -> 28 and 22 -> 19 ms.
+constexpr std::size_t kMaxGradientCacheBytes = std::size_t(256) << 10;
+
+// The visitor for one sweep over `box`, with the worker's cache if it fits.
 PointGradientNormals point_gradient_visitor(const Grid& g, const Classes& cls, float iso, const NormalOptions& opt,
                                             const CellBox& box, Mesh& out, PointGradientCache& cache,
                                             NormalStats* st, std::vector<std::uint8_t>* marks) {
   const std::size_t px = std::size_t(box.hi[0] - box.lo[0] + 1), py = std::size_t(box.hi[1] - box.lo[1] + 1);
-  if (cache.entries.size() < 2 * px * py) {
-    reserve_advised(cache.entries, 2 * px * py);
-    cache.entries.resize(2 * px * py, PointGradient{{0, 0, 0}, ~std::uint64_t{0}, 0});
-  }
+  if (2 * px * py * sizeof(PointGradient) > kMaxGradientCacheBytes)
+    return PointGradientNormals{g, cls, iso, opt, out, nullptr, box.lo, px, py, 0, st, marks};
+  if (cache.entries.size() < 2 * px * py) cache.entries.resize(2 * px * py, PointGradient{{0, 0, 0}, ~std::uint64_t{0}, 0});
   const std::uint64_t sweep = ++cache.sweeps << 32;
-  return PointGradientNormals{g, cls, iso, opt, out, cache.entries, box.lo, px, py, sweep, st, marks};
+  return PointGradientNormals{g, cls, iso, opt, out, cache.entries.data(), box.lo, px, py, sweep, st, marks};
 }
 
 // The mean of a vertex's cell terms, below-plane sum first, as one sweep adds them.

@@ -12,9 +12,10 @@
 // here that order is fixed by the grid, so the result does not depend on
 // `threads`.
 //
-// Central and auto are evaluated as the sweep creates each vertex, from
-// per-point gradients computed once per grid point (see PointGradient): the
-// same arithmetic as the per-vertex path, so the same bits. A vertex whose
+// Central and auto are evaluated as the sweep creates each vertex, from the
+// gradients at its edge's two endpoints (kept per point for a small box, see
+// PointGradient): the same arithmetic as the per-vertex path, so the same
+// bits. A vertex whose
 // auto normal needs the spline term (no neighbour across some axis) or whose
 // blend vanishes is handed to the per-vertex path. LSN runs extract() then
 // estimate_mesh_normals().
@@ -43,9 +44,11 @@ struct alignas(kCacheLineBytes) CellTermSums {
 };
 
 // Central and auto are computed as each vertex is created, from gradients
-// at its two edge endpoints; a grid point's gradient is computed once and
-// kept for the other cut edges that end there (1.7-1.9 edges per point on
-// the benchmark surfaces). One entry per point of two point layers.
+// at its two edge endpoints. In a small box (a daemon's brick) a grid
+// point's gradient is computed once and kept for the other cut edges that
+// end there (1.7-1.9 edges per point on the benchmark surfaces), one entry
+// per point of two point layers; a box whose two layers take more than
+// 256 KiB computes each afresh (extract_normals.cpp says why).
 struct PointGradient {
   double g[3];
   std::uint64_t stamp;     // (sweep number << 32) | z of the layer it holds
