@@ -186,13 +186,38 @@ void register_extract(const Options& o) {
 // ratios is the figure; min and max show the spread.
 
 struct Paired {
-  double ratio_median = 0, ratio_min = 0, ratio_max = 0, ours_ms = 0, vtk_ms = 0;
+  double ratio_median = 0, ratio_min = 0, ratio_max = 0;
+  double ours_ms = 0, vtk_ms = 0;  // medians of the two sides (for the speed-up: 1 thread, N threads)
 };
 
 double median_of(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const std::size_t n = v.size();
   return n == 0 ? 0 : (n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]));
+}
+
+// One warm-up run of each, then `pairs` pairs of a() and b() (ms), which goes
+// first alternating; the ratio a/b is taken per pair.
+template <class A, class B>
+Paired alternate(int pairs, A&& a, B&& b) {
+  a();  // first touches, VTK's TBB start-up
+  b();
+  std::vector<double> ratios, ta, tb;
+  for (int i = 0; i < pairs; ++i) {
+    double x, y;
+    if (i % 2 == 0) x = a(), y = b();
+    else y = b(), x = a();
+    ratios.push_back(x / y);
+    ta.push_back(x);
+    tb.push_back(y);
+  }
+  Paired r;
+  r.ratio_median = median_of(ratios);
+  r.ratio_min = *std::min_element(ratios.begin(), ratios.end());
+  r.ratio_max = *std::max_element(ratios.begin(), ratios.end());
+  r.ours_ms = median_of(ta);
+  r.vtk_ms = median_of(tb);
+  return r;
 }
 
 Paired run_paired_case(const Case& c, Estimator est, bool fresh, int threads, int pairs) {
@@ -224,24 +249,7 @@ Paired run_paired_case(const Case& c, Estimator est, bool fresh, int threads, in
     benchmark::DoNotOptimize(tris);
     return std::chrono::duration<double, std::milli>(clock::now() - t0).count();
   };
-  ours();  // warm-up: first touches, VTK's TBB start-up
-  theirs();
-  std::vector<double> ratios, a, b;
-  for (int i = 0; i < pairs; ++i) {
-    double x, y;
-    if (i % 2 == 0) x = ours(), y = theirs();
-    else y = theirs(), x = ours();
-    ratios.push_back(x / y);
-    a.push_back(x);
-    b.push_back(y);
-  }
-  Paired r;
-  r.ratio_median = median_of(ratios);
-  r.ratio_min = *std::min_element(ratios.begin(), ratios.end());
-  r.ratio_max = *std::max_element(ratios.begin(), ratios.end());
-  r.ours_ms = median_of(a);
-  r.vtk_ms = median_of(b);
-  return r;
+  return alternate(pairs, ours, theirs);
 }
 
 // Ours at 1 thread against ours at `threads`, alternated the same way (one
@@ -264,24 +272,7 @@ Paired run_speedup_case(const Case& c, Estimator est, int threads, int pairs) {
     benchmark::DoNotOptimize(side.mesh.normals.data());
     return std::chrono::duration<double, std::milli>(clock::now() - t0).count();
   };
-  run(*one, 1);
-  run(*many, threads);
-  std::vector<double> ratios, a, b;
-  for (int i = 0; i < pairs; ++i) {
-    double x, y;
-    if (i % 2 == 0) x = run(*one, 1), y = run(*many, threads);
-    else y = run(*many, threads), x = run(*one, 1);
-    ratios.push_back(x / y);
-    a.push_back(x);
-    b.push_back(y);
-  }
-  Paired r;
-  r.ratio_median = median_of(ratios);
-  r.ratio_min = *std::min_element(ratios.begin(), ratios.end());
-  r.ratio_max = *std::max_element(ratios.begin(), ratios.end());
-  r.ours_ms = median_of(a);
-  r.vtk_ms = median_of(b);
-  return r;
+  return alternate(pairs, [&] { return run(*one, 1); }, [&] { return run(*many, threads); });
 }
 
 void run_paired(const Options& o) {
