@@ -243,19 +243,24 @@ struct PointGradientNormals {
 
   // The gradient at grid point X (index p): kept for the other cut edges
   // that end there (1.7-1.9 per point) when the sweep has a cache, else
-  // computed afresh for each (see point_gradient_visitor). Always inlined:
-  // returned out of line, the array goes through memory (store forwarding).
-  [[gnu::always_inline]] PointGradient at(const Index3& X, std::size_t p) {
-    if (!cache) return gradient(X, p, 0);
+  // computed afresh into `scratch` for each (see point_gradient_visitor).
+  // Computed in place and always inlined, as before the cache became
+  // optional: a result returned out of line goes through memory and stalls
+  // on store forwarding.
+  [[gnu::always_inline]] const PointGradient& at(const Index3& X, std::size_t p, PointGradient& scratch) {
+    if (!cache) {
+      gradient(X, p, scratch);
+      return scratch;
+    }
     PointGradient& e = cache[(std::size_t(X[2] & 1) * py + std::size_t(X[1] - lo[1])) * px + std::size_t(X[0] - lo[0])];
     const std::uint64_t stamp = sweep | std::uint64_t(std::uint32_t(X[2]));
-    if (e.stamp != stamp) e = gradient(X, p, stamp);
+    if (e.stamp == stamp) return e;
+    e.stamp = stamp;
+    gradient(X, p, e);
     return e;
   }
 
-  [[gnu::always_inline]] PointGradient gradient(const Index3& X, std::size_t p, std::uint64_t stamp) const {
-    PointGradient e;
-    e.stamp = stamp;
+  [[gnu::always_inline]] void gradient(const Index3& X, std::size_t p, PointGradient& e) const {
     e.undefined = 0;
     const double self = g.values[p];
     const bool automatic = opt.method == Estimator::Auto;
@@ -272,7 +277,6 @@ struct PointGradientNormals {
       else e.undefined |= std::uint8_t(1u << d);
       e.g[d] = v;
     }
-    return e;
   }
 
   void vertex(int X, int Y, int Z, int axis, std::size_t p0, double t) {
@@ -287,12 +291,14 @@ struct PointGradientNormals {
       ++Q[std::size_t(axis)];
       bool undefined = false;
       if (1 - t > 0) {
-        const PointGradient a = at(P, p0);
+        PointGradient scratch;
+        const PointGradient& a = at(P, p0, scratch);
         undefined |= a.undefined != 0;
         n += (1 - t) * Vec3{a.g[0], a.g[1], a.g[2]};
       }
       if (t > 0) {
-        const PointGradient b = at(Q, q0);
+        PointGradient scratch;
+        const PointGradient& b = at(Q, q0, scratch);
         undefined |= b.undefined != 0;
         n += t * Vec3{b.g[0], b.g[1], b.g[2]};
       }
@@ -395,7 +401,7 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
   std::vector<OwnLines<std::vector<std::uint8_t>>> marks(normal_stats ? std::size_t(slabs) : 0);
   auto visitor = [&](std::size_t s, int worker, const CellBox& box, Mesh& mesh) {
     return point_gradient_visitor(grid, cls, iso, opt, box, mesh, buffers.point_gradients[std::size_t(worker)],
-                                  normal_stats ? &part_stats[s].value : nullptr, normal_stats ? &marks[s].value : nullptr);
+                                  normal_stats ? &part_stats[s] : nullptr, normal_stats ? &marks[s] : nullptr);
   };
   if (slabs == 1) {
     out.clear();
@@ -424,14 +430,14 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
   if (normal_stats) {
     // A vertex two slabs share was estimated by both; count it once.
     NormalStats total;
-    for (const OwnLines<NormalStats>& s : part_stats) total.add(s.value);
+    for (const NormalStats& s : part_stats) total.add(s);
     if (slabs > 1)
       for (std::size_t s = 1; s < std::size_t(slabs); ++s)
         for (std::size_t v = 0; v < eb.parts[s].keys.size(); ++v)
           if (eb.local[s][v] < 0) {
             --total.vertices;
-            total.undefined -= marks[s].value[v] & 1u;
-            total.spline_terms -= marks[s].value[v] >> 1;
+            total.undefined -= marks[s][v] & 1u;
+            total.spline_terms -= marks[s][v] >> 1;
           }
     normal_stats->add(total);
   }

@@ -400,7 +400,7 @@ std::vector<BrickChange> LiveSurface::remesh(int threads) {
   const bool flags = fills();
   const BitMask* held = missing_.policy == MissingPolicy::Hold ? &held_ : nullptr;
   const std::size_t n = dirty_list_.size();
-  std::vector<Mesh> meshes(n);
+  std::vector<OwnLines<Mesh>> meshes(n);  // built side by side by the workers (cache_line.hpp)
   std::vector<std::array<std::uint64_t, 2>> hashes(n);
   const int workers = std::max(1, threads);
   std::vector<ExtractWorkspace> ws(static_cast<std::size_t>(workers));

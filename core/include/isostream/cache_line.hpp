@@ -12,12 +12,17 @@ namespace iso {
 // line, the line moves between the cores on every append (false sharing).
 // Whether it did depended only on where the heap had put the array: the same
 // two-thread slab sweep of Marschner-Lobb 256^3 took 13.4 or 22.4 ms (median)
-// for two such arrays in one process. Types built that way are aligned to
-// this (Mesh, CellTermSums); other per-worker values go in OwnLines.
+// for two such arrays in one process.
+//
+// Such arrays hold OwnLines<T>: a T (it converts to T& wherever one is
+// expected) that starts a cache line and fills whole lines. The types
+// themselves stay unaligned: aligning Mesh everywhere made every array of
+// meshes an aligned allocation, and the daemon's one-brick frame, whose fill
+// allocates its scratch per frame, lost a point or two of its estimation
+// share to the changed heap (three alternating runs: 21/20/20 % against
+// 18/19/18 % unaligned).
 inline constexpr std::size_t kCacheLineBytes = 64;
 template <class T>
-struct alignas(kCacheLineBytes) OwnLines {
-  T value{};
-};
+struct alignas(kCacheLineBytes) OwnLines : T {};
 
 }  // namespace iso

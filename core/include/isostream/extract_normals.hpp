@@ -32,9 +32,8 @@ namespace iso {
 // Per vertex of one z slab: the sums and counts of the cell terms from cells
 // below and above the plane of the vertex's lower endpoint (a z edge's cells
 // are all "above"), kept apart so that two slabs meeting at a plane combine
-// exactly as one sweep would. Slabs fill an array of these side by side, so
-// each starts a cache line (cache_line.hpp).
-struct alignas(kCacheLineBytes) CellTermSums {
+// exactly as one sweep would.
+struct CellTermSums {
   std::vector<Vec3> below, above;
   std::vector<std::uint8_t> n_below, n_above;
   std::vector<std::uint8_t> undefined;  // an edge endpoint has no value, or f(P) == f(Q)
@@ -65,7 +64,7 @@ struct PointGradientCache {
 // point gradients per worker.
 struct ExtractNormalsBuffers {
   ExtractBuffers extract;
-  std::vector<CellTermSums> parts;
+  std::vector<OwnLines<CellTermSums>> parts;  // filled side by side (cache_line.hpp)
   std::vector<PointGradientCache> point_gradients;
 };
 

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "isostream/cache_line.hpp"
 #include "isostream/grid.hpp"
 #include "isostream/mc_table.hpp"
 #include "isostream/mesh.hpp"
@@ -44,7 +45,7 @@ void extract_box(const Grid& grid, const Classes& cls, float iso, CellBox box, M
 // Per-call scratch of the whole-grid extraction; keep one alive across calls
 // (the daemon, benchmarks) so no memory is touched for the first time.
 struct ExtractBuffers {
-  std::vector<Mesh> parts;
+  std::vector<OwnLines<Mesh>> parts;  // filled side by side by the workers (cache_line.hpp)
   std::vector<ExtractWorkspace> workspaces;
   std::vector<ExtractStats> stats;
   std::vector<std::vector<std::int64_t>> local;  // per slab: own index or ~index in the previous slab

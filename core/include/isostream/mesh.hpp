@@ -5,15 +5,11 @@
 #include <cstdint>
 #include <vector>
 
-#include "isostream/cache_line.hpp"
 #include "isostream/vec.hpp"
 
 namespace iso {
 
-// Aligned to a cache line (cache_line.hpp): workers fill arrays of meshes
-// side by side, and two meshes on one line would make every append of one
-// invalidate the other's line.
-struct alignas(kCacheLineBytes) Mesh {
+struct Mesh {
   std::vector<std::uint64_t> keys;      // vertex_key(p0, axis), one per vertex
   std::vector<Vec3f> positions;         // world coordinates
   std::vector<Vec3f> normals;           // gradient direction (raw, may be zero = undefined)
