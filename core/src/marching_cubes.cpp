@@ -17,8 +17,9 @@
 // runs of 64 cells without a surface cost a few instructions, and only the
 // cells with a surface are visited (in x order, by their set bits). The
 // vertex ids of the x/y edges of both point layers and of the z edges
-// between them live in flat arrays reused across layers; only the rows a
-// layer wrote are reset, so no per-vertex allocation or full clear happens.
+// between them live in flat arrays reused across layers and never cleared
+// between them: an entry older than the layers a table now serves has an id
+// below their first, so no per-vertex allocation or clear happens.
 //
 // extract (whole grid) runs in three passes on `threads` workers: z slabs
 // extracted independently, the vertices two slabs share on their common

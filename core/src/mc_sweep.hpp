@@ -97,12 +97,6 @@ inline std::size_t reserve_for_sweep(const Grid& grid, const Classes& cls, const
   return v;
 }
 
-// Clears the rows of an id table marked dirty (rows of `width` entries).
-inline void clear_dirty_rows(std::vector<std::int32_t>& table, int width, int rows, std::vector<std::uint8_t>& dirty) {
-  for (int r = 0; r < rows; ++r)
-    if (dirty[std::size_t(r)]) std::fill_n(table.begin() + std::ptrdiff_t(r) * width, width, -1);
-}
-
 // A visitor that wants nothing: plain extraction.
 struct NoCellVisitor {
   static constexpr bool kCells = false, kVertices = false;
@@ -136,10 +130,8 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
     ws.below[l].resize(std::size_t(row_words) * py);
     ws.xe[l].assign(std::size_t(cx) * py, -1);
     ws.ye[l].assign(std::size_t(px) * cy, -1);
-    ws.dirty[l].assign(std::size_t(py), 0);
   }
   ws.ze.assign(std::size_t(px) * py, -1);
-  ws.zdirty.assign(std::size_t(py), 0);
   load_layer_bits(grid, cls, box, box.lo[2], row_words, ws.known[0], ws.below[0]);
 
   // Per local edge: which id table it lives in (0 x-bottom, 1 x-top, 2
@@ -156,17 +148,23 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   const std::size_t strides[3] = {grid.stride(0), grid.stride(1), grid.stride(2)};
 
   ExtractStats local;
+  // The id tables are not cleared between layers. Ids grow as vertices are
+  // created, so an entry is current exactly when it is at least the first id
+  // its table can hold now: the bottom x/y tables hold point layer k, written
+  // from cell layer k - 1 on; the top ones and the z table are written from
+  // cell layer k on. Anything older is below that layer's first id (-1, the
+  // initial value, is below every id). Clearing the rows each layer wrote
+  // instead cost 4-8 % of a whole-grid sweep (one process, alternating, the
+  // same output: Marschner-Lobb and mri_head 256^3, 1 and 2 threads).
+  std::int32_t layer_first = std::int32_t(out.keys.size()), previous_first = layer_first;
   for (int k = box.lo[2]; k < box.hi[2]; ++k) {
     const int bot = (k - box.lo[2]) & 1, top = bot ^ 1;
     load_layer_bits(grid, cls, box, k + 1, row_words, ws.known[top], ws.below[top]);
-    // The top tables still hold the ids of two layers ago: clear what was written.
-    clear_dirty_rows(ws.xe[top], cx, py, ws.dirty[top]);
-    clear_dirty_rows(ws.ye[top], px, cy, ws.dirty[top]);
-    std::fill(ws.dirty[top].begin(), ws.dirty[top].end(), 0);
-    clear_dirty_rows(ws.ze, px, py, ws.zdirty);
-    std::fill(ws.zdirty.begin(), ws.zdirty.end(), 0);
+    previous_first = layer_first;
+    layer_first = std::int32_t(out.keys.size());
     std::int32_t* tables[5] = {ws.xe[bot].data(), ws.xe[top].data(), ws.ye[bot].data(), ws.ye[top].data(),
                                ws.ze.data()};
+    const std::int32_t current[5] = {previous_first, layer_first, previous_first, layer_first, layer_first};
 
     for (int j = 0; j < cy; ++j) {
       // The four point rows around cell row j: bottom j, j+1, top j, j+1.
@@ -178,7 +176,6 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
                                     &ws.below[bot][std::size_t(j + 1) * row_words],
                                     &ws.below[top][std::size_t(j) * row_words],
                                     &ws.below[top][std::size_t(j + 1) * row_words]};
-      bool row_touched = false;
       for (int w = 0; w < cell_words; ++w) {
         // Bit i of a word is cell 64w + i; its corners are points i and i+1
         // of the four rows ("0" and "1" below).
@@ -199,7 +196,6 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
         // popcount is a library call, and most words have no hole.)
         if (const std::uint64_t holes = mixed & ~all_known) local.hole_cells += std::size_t(__builtin_popcountll(holes));
         std::uint64_t active = mixed & all_known;
-        if (active) row_touched = true;
         for (; active; active &= active - 1) {
           const int bit = __builtin_ctzll(active), i = w * 64 + bit;
           auto at = [bit](const std::uint64_t* x, int r) { return int((x[r] >> bit) & 1u); };
@@ -212,7 +208,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
           for (int t = 0; t < 3 * mc.ntri; ++t) {
             const int e = mc.tri[std::size_t(t)];
             std::int32_t* slot = tables[edge_table[e]] + entry[edge_table[e]] + edge_delta[e];
-            if (*slot < 0) {
+            if (*slot < current[edge_table[e]]) {
               const int axis = edge_axis(e);
               const auto o = edge_origin(e);
               const int X = gi + o[0], Y = gj + o[1], Z = k + o[2];
@@ -241,11 +237,6 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
             on_cell(gi, gj, k, cs, vid);
           }
         }
-      }
-      if (row_touched) {
-        // Cell row j writes id rows j and j+1 of the x and z tables, row j of the y tables.
-        for (int l = 0; l < 2; ++l) ws.dirty[l][std::size_t(j)] = ws.dirty[l][std::size_t(j + 1)] = 1;
-        ws.zdirty[std::size_t(j)] = ws.zdirty[std::size_t(j + 1)] = 1;
       }
     }
   }

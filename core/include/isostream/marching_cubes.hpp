@@ -32,9 +32,8 @@ struct ExtractStats {
 
 // Reusable scratch arrays; keep one per thread to avoid allocation per call.
 struct ExtractWorkspace {
-  std::vector<std::int32_t> xe[2], ye[2], ze;      // vertex id per edge, -1 = none yet
+  std::vector<std::int32_t> xe[2], ye[2], ze;      // vertex id per edge (current if >= the layer's first id)
   std::vector<std::uint64_t> known[2], below[2];   // class bits of two point layers, per row
-  std::vector<std::uint8_t> dirty[2], zdirty;      // id-table rows written since the last clear
 };
 
 // Appends the triangles of the cells in `box` to `out` (vertices created on
