@@ -109,16 +109,33 @@ long minor_faults() {
   return u.ru_minflt;
 }
 
+// The two analytic fields at n^3 and, at full size, the real volume: a T1
+// MRI head at its skin isovalue (eval's mri-head case), when --data has it.
+std::vector<Case> extract_cases(const Options& o, int n, const char* section) {
+  const std::string size = std::to_string(n);
+  std::vector<Case> cases = {{"marschner-lobb-" + size, Field::MarschnerLobb, n}, {"sphere-" + size, Field::Sphere, n}};
+  if (n < 256) return cases;
+  const auto mri = std::filesystem::path(o.data) / "mri_head_vispy_256x256x256_uint8.nhdr";
+  if (std::filesystem::exists(mri)) cases.push_back({"mri-head-256", Field::Sphere, 256, mri.string(), 40});
+  else std::printf("%s: %s not found (--data DIR), the real-volume case is skipped\n", section, mri.string().c_str());
+  return cases;
+}
+
+// Classification + extraction with normals into warm (or just emptied)
+// buffers, as `isostream extract` runs it: the time in ms.
+double timed_extraction(const Grid& g, float iso, const NormalOptions& opt, int threads, Classes& cls, Mesh& mesh,
+                        ExtractNormalsBuffers& buf) {
+  const auto t0 = std::chrono::steady_clock::now();
+  classify(g, iso, cls, threads);
+  extract_with_normals(g, cls, iso, opt, threads, mesh, buf);
+  benchmark::DoNotOptimize(mesh.normals.data());
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
 void register_extract(const Options& o) {
-  std::vector<Case> cases = {{"marschner-lobb-128", Field::MarschnerLobb, 128}, {"sphere-128", Field::Sphere, 128}};
-  if (!o.quick) {
-    cases.push_back({"marschner-lobb-256", Field::MarschnerLobb, 256});
-    cases.push_back({"sphere-256", Field::Sphere, 256});
-    // A real volume: T1 MRI head at its skin isovalue (eval's mri-head case).
-    const auto mri = std::filesystem::path(o.data) / "mri_head_vispy_256x256x256_uint8.nhdr";
-    if (std::filesystem::exists(mri)) cases.push_back({"mri-head-256", Field::Sphere, 256, mri.string(), 40});
-    else std::printf("extract: %s not found (--data DIR), the real-volume case is skipped\n", mri.string().c_str());
-  }
+  std::vector<Case> cases = extract_cases(o, 128, "extract");
+  if (!o.quick)
+    for (Case& c : extract_cases(o, 256, "extract")) cases.push_back(std::move(c));
   for (const Case& c : cases) {
     for (const char* est : {"central", "lsn", "spline", "edge-trilinear", "auto"})
       for (bool fresh : {false, true}) {
@@ -187,7 +204,7 @@ void register_extract(const Options& o) {
 
 struct Paired {
   double ratio_median = 0, ratio_min = 0, ratio_max = 0;
-  double ours_ms = 0, vtk_ms = 0;  // medians of the two sides (for the speed-up: 1 thread, N threads)
+  double a_ms = 0, b_ms = 0;  // medians of the two sides (ours and VTK's; for the speed-up, 1 and N threads)
 };
 
 double median_of(std::vector<double> v) {
@@ -215,8 +232,8 @@ Paired alternate(int pairs, A&& a, B&& b) {
   r.ratio_median = median_of(ratios);
   r.ratio_min = *std::min_element(ratios.begin(), ratios.end());
   r.ratio_max = *std::max_element(ratios.begin(), ratios.end());
-  r.ours_ms = median_of(ta);
-  r.vtk_ms = median_of(tb);
+  r.a_ms = median_of(ta);
+  r.b_ms = median_of(tb);
   return r;
 }
 
@@ -236,11 +253,7 @@ Paired run_paired_case(const Case& c, Estimator est, bool fresh, int threads, in
       buf = std::make_unique<ExtractNormalsBuffers>();
       malloc_trim(0);
     }
-    const auto t0 = clock::now();
-    classify(*g, c.iso, *cls, threads);
-    extract_with_normals(*g, *cls, c.iso, opt, threads, *mesh, *buf);
-    benchmark::DoNotOptimize(mesh->normals.data());
-    return std::chrono::duration<double, std::milli>(clock::now() - t0).count();
+    return timed_extraction(*g, c.iso, opt, threads, *cls, *mesh, *buf);
   };
   auto theirs = [&] {
     if (fresh) malloc_trim(0);
@@ -255,7 +268,6 @@ Paired run_paired_case(const Case& c, Estimator est, bool fresh, int threads, in
 // Ours at 1 thread against ours at `threads`, alternated the same way (one
 // process, so the figure VTK's fixed thread count cannot give): the speed-up.
 Paired run_speedup_case(const Case& c, Estimator est, int threads, int pairs) {
-  using clock = std::chrono::steady_clock;
   const auto g = grid_for(c);
   NormalOptions opt;
   opt.method = est;
@@ -265,13 +277,7 @@ Paired run_speedup_case(const Case& c, Estimator est, int threads, int pairs) {
     ExtractNormalsBuffers buf;
   };
   auto one = std::make_unique<Side>(), many = std::make_unique<Side>();  // warm buffers each
-  auto run = [&](Side& side, int t) {
-    const auto t0 = clock::now();
-    classify(*g, c.iso, side.cls, t);
-    extract_with_normals(*g, side.cls, c.iso, opt, t, side.mesh, side.buf);
-    benchmark::DoNotOptimize(side.mesh.normals.data());
-    return std::chrono::duration<double, std::milli>(clock::now() - t0).count();
-  };
+  auto run = [&](Side& side, int t) { return timed_extraction(*g, c.iso, opt, t, side.cls, side.mesh, side.buf); };
   return alternate(pairs, [&] { return run(*one, 1); }, [&] { return run(*many, threads); });
 }
 
@@ -280,12 +286,7 @@ void run_paired(const Options& o) {
     std::printf("paired: VTK is not available, nothing to compare\n");
     return;
   }
-  std::vector<Case> cases = {{"marschner-lobb-256", Field::MarschnerLobb, o.quick ? 128 : 256},
-                             {"sphere-256", Field::Sphere, o.quick ? 128 : 256}};
-  if (o.quick) cases[0].name = "marschner-lobb-128", cases[1].name = "sphere-128";
-  const auto mri = std::filesystem::path(o.data) / "mri_head_vispy_256x256x256_uint8.nhdr";
-  if (std::filesystem::exists(mri)) cases.push_back({"mri-head-256", Field::Sphere, 256, mri.string(), 40});
-  else std::printf("paired: %s not found (--data DIR), the real-volume case is skipped\n", mri.string().c_str());
+  const std::vector<Case> cases = extract_cases(o, o.quick ? 128 : 256, "paired");
   const int pairs = o.quick ? 5 : 9;
   std::printf("\n== paired (threads=%d): isostream / VTK FlyingEdges3D+normals per pair, %d alternating pairs ==\n",
               o.threads, pairs);
@@ -295,7 +296,7 @@ void run_paired(const Options& o) {
         const Paired r = run_paired_case(c, est, fresh, o.threads, pairs);
         std::printf("paired/%s/%s/%s  isostream/VTK median %.2f (pairs %.2f-%.2f); medians: isostream %.1f ms, VTK %.1f ms%s\n",
                     c.name.c_str(), std::string(estimator_name(est)).c_str(), fresh ? "fresh" : "warm", r.ratio_median,
-                    r.ratio_min, r.ratio_max, r.ours_ms, r.vtk_ms, r.ratio_median <= 0.75 ? "  (target <= 0.75 met)" : "");
+                    r.ratio_min, r.ratio_max, r.a_ms, r.b_ms, r.ratio_median <= 0.75 ? "  (target <= 0.75 met)" : "");
       }
   if (o.threads < 2) return;
   std::printf("\n== paired speed-up: isostream at 1 thread / at %d threads per pair, warm, %d alternating pairs ==\n",
@@ -305,7 +306,7 @@ void run_paired(const Options& o) {
       const Paired r = run_speedup_case(c, est, o.threads, pairs);
       std::printf("speedup/%s/%s  %.2fx median (pairs %.2f-%.2f); medians: 1 thread %.1f ms, %d threads %.1f ms%s\n",
                   c.name.c_str(), std::string(estimator_name(est)).c_str(), r.ratio_median, r.ratio_min, r.ratio_max,
-                  r.ours_ms, o.threads, r.vtk_ms, r.ratio_median >= 1.7 ? "  (target >= 1.7 met)" : "");
+                  r.a_ms, o.threads, r.b_ms, r.ratio_median >= 1.7 ? "  (target >= 1.7 met)" : "");
     }
 }
 
