@@ -15,12 +15,12 @@ namespace iso {
 // for two such arrays in one process.
 //
 // Such arrays hold OwnLines<T>: a T (it converts to T& wherever one is
-// expected) that starts a cache line and fills whole lines. The types
-// themselves stay unaligned: aligning Mesh everywhere made every array of
-// meshes an aligned allocation, and the daemon's one-brick frame, whose fill
-// allocates its scratch per frame, lost a point or two of its estimation
-// share to the changed heap (three alternating runs: 21/20/20 % against
-// 18/19/18 % unaligned).
+// expected) that starts a cache line and fills whole lines. Only they pay for
+// the alignment; the types stay plain. With Mesh itself aligned, everything
+// holding a mesh was an over-aligned allocation (every BrickChange, every
+// store of meshes), and the daemon's one-brick frame read 21/20/20 % for its
+// estimation share against 18/19/18 % in three alternating runs: within
+// this VM's noise, but nothing needed those allocations aligned.
 inline constexpr std::size_t kCacheLineBytes = 64;
 template <class T>
 struct alignas(kCacheLineBytes) OwnLines : T {};
