@@ -821,6 +821,21 @@ void run_stages(const Options& o) {
     std::printf("  extract's %d slabs: sweeps %.1f ms, shared-vertex matching %.1f ms, stitch %.1f ms\n", slabs,
                 phase[0], phase[1], phase[2]);
   }
+  {
+    // The whole-grid fill (start-up, `isostream extract --dropout`): in
+    // slabs, on 1 thread and on o.threads, alternated (`alternate`).
+    const Grid dropped = dropout_d2(g, 0.05, 7);
+    auto fill = [&](int threads) {
+      const auto t0 = Clock::now();
+      BitMask est;
+      const Grid f = fill_missing(dropped, kDefaultEstimateRadius, &est, threads);
+      benchmark::DoNotOptimize(f.values.data());
+      return ms(Clock::now() - t0).count();
+    };
+    const Paired r = alternate(5, [&] { return fill(1); }, [&] { return fill(o.threads); });
+    std::printf("  whole-grid fill, 5 %% dropouts: 1 thread %.1f ms, %d threads %.1f ms (speed-up %.2fx, median of 5 alternating pairs)\n",
+                r.a_ms, o.threads, r.b_ms, r.ratio_median);
+  }
   double compute = 1e9, memory = 1e9;
   std::vector<float> big(std::size_t(1) << 26, 1.0f);
   for (int r = 0; r < 5; ++r) {

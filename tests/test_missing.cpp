@@ -7,9 +7,11 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <limits>
 #include <optional>
+#include <string>
 
 #include "isostream/fields.hpp"
 #include "isostream/kriging.hpp"
@@ -474,6 +476,41 @@ TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
       EXPECT_EQ(changed, want) << "step " << k;
     }
   }
+}
+
+// The whole-grid fill runs in slabs of z layers, on several threads: the
+// result must be that of one box over the whole grid, bit for bit, whatever
+// the slab count, the thread count or where the slabs' 64-sample alignment
+// puts their boundaries; with dropouts dense enough that chains of rounds 2
+// and 3 cross those boundaries.
+TEST(FillMissing, TheWholeGridFilledInSlabsOnAnyThreadCountEqualsOneBoxOverIt) {
+  // Layers of 128 samples (slabs of 32 layers), 143 (64) and 63 (64, with a
+  // last slab of 2 layers).
+  for (const Index3 dims : {Index3{16, 8, 75}, Index3{13, 11, 75}, Index3{9, 7, 130}})
+    for (const double p : {0.3, 0.6})
+      for (const int radius : {1, 2, 3}) {
+        const Grid data = dropout_d2(
+            grid_of(dims, [](int x, int y, int z) { return std::sin(0.4 * x) * std::cos(0.3 * y) + 0.05 * z + 0.001 * z * z; }),
+            p, 11);
+        Grid one = data;
+        BitMask est_one(data.size(), false);
+        fill_missing(data, PointBox{{0, 0, 0}, data.dims}, radius, KrigingModel(data.spacing), one, est_one);
+        ASSERT_GT(est_one.count(), 0u);
+        for (const int threads : {1, 2, 3}) {
+          BitMask est;
+          const Grid slabs = fill_missing(data, radius, &est, threads);
+          const std::string what = "dims " + std::to_string(dims[0]) + "x" + std::to_string(dims[1]) + "x" +
+                                   std::to_string(dims[2]) + " p " + std::to_string(p) + " radius " +
+                                   std::to_string(radius) + " threads " + std::to_string(threads);
+          ASSERT_TRUE(slabs.valid == one.valid) << what;
+          ASSERT_TRUE(est == est_one) << what;
+          for (std::size_t q = 0; q < data.size(); ++q)
+            if (one.valid.get(q)) {
+              ASSERT_EQ(std::bit_cast<std::uint32_t>(slabs.values[q]), std::bit_cast<std::uint32_t>(one.values[q]))
+                  << what << " sample " << q;
+            }
+        }
+      }
 }
 
 TEST(FillMissing, PolicyNamesRoundTrip) {

@@ -1,5 +1,6 @@
 // missing.cpp: the outward fill of missing.hpp.
 #include "isostream/missing.hpp"
+#include "isostream/parallel.hpp"
 
 #include <algorithm>
 #include <array>
@@ -8,6 +9,7 @@
 #include <cstring>
 #include <limits>
 #include <memory>
+#include <numeric>
 
 namespace iso {
 
@@ -31,6 +33,9 @@ std::vector<std::string> missing_policy_names() { return {"hole", "hold", "estim
 namespace {
 
 constexpr std::uint8_t kNone = 0xFF;
+// The whole-grid fill's slab thickness (rounded up to whole mask words):
+// its window adds 2 * estimate_reach layers, 25 % of 32 at the default radius.
+constexpr int kFillSlabLayers = 32;
 
 // The working window: `box` grown by estimate_reach(radius) and clamped to the grid, with
 // a level per point (0 = data, r = estimated in round r, kNone = no value).
@@ -296,7 +301,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   return changed;
 }
 
-Grid fill_missing(const Grid& data, int radius, BitMask* estimated) {
+Grid fill_missing(const Grid& data, int radius, BitMask* estimated, int threads) {
   // The box version reads valid samples as data: a valid sample that is not
   // finite is made missing first (on a copy, and only if there is one).
   const Grid* source = &data;
@@ -309,7 +314,21 @@ Grid fill_missing(const Grid& data, int radius, BitMask* estimated) {
     }
   Grid filled = *source;
   BitMask est(data.size(), false);
-  fill_missing(*source, PointBox{{0, 0, 0}, data.dims}, radius, KrigingModel(data.spacing), filled, est);
+  // In slabs of z layers, each filled as a box: a box's result equals the
+  // whole-grid pass's there (missing.hpp), and a slab's window is a few
+  // megabytes where the whole grid's would be four arrays of the grid's
+  // size. Slabs start on a 64-sample boundary, so no two workers write one
+  // word of the validity and estimated masks.
+  const KrigingModel model(data.spacing);
+  const std::size_t layer = std::size_t(data.dims[0]) * std::size_t(data.dims[1]);
+  const int align = int(64 / std::gcd<std::size_t>(layer, 64));  // layers per 64-sample boundary
+  const int thick = std::max(align, (kFillSlabLayers + align - 1) / align * align);
+  const int slabs = (data.dims[2] + thick - 1) / thick;
+  parallel_for(std::size_t(slabs), threads, [&](std::size_t k, int) {
+    const int z0 = int(k) * thick;
+    const PointBox slab{{0, 0, z0}, {data.dims[0], data.dims[1], std::min(thick, data.dims[2] - z0)}};
+    fill_missing(*source, slab, radius, model, filled, est);
+  });
   if (estimated) *estimated = std::move(est);
   return filled;
 }

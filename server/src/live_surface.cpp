@@ -15,7 +15,7 @@
 
 namespace iso::server {
 
-LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size, MissingOptions missing)
+LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size, MissingOptions missing, int threads)
     : grid_(std::move(grid)), kriging_(grid_.spacing), iso_(iso), options_(options), missing_(missing), brick_(brick_size) {
   if (brick_ < 1) throw std::invalid_argument("brick size must be at least 1");
   for (int a = 0; a < 3; ++a) {
@@ -31,7 +31,7 @@ LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_
       grid_.values[p] = std::numeric_limits<float>::quiet_NaN();
     }
   if (fills()) {
-    filled_ = fill_missing(grid_, missing_.estimate_radius, &estimated_);
+    filled_ = fill_missing(grid_, missing_.estimate_radius, &estimated_, threads);
     estimated_count_ = estimated_.count();
   }
   if (missing_.policy == MissingPolicy::Hold) held_.assign(grid_.size(), false);

@@ -112,7 +112,7 @@ int serve(const ServeArgs& a) {
   missing.policy = a.missing.parsed();
   missing.estimate_radius = a.missing.radius;
   missing.hold_ms = a.hold_ms;
-  iso::server::LiveSurface surface(std::move(grid), iso, opt, a.brick, missing);
+  iso::server::LiveSurface surface(std::move(grid), iso, opt, a.brick, missing, a.cfg.threads);
   surface.restore_held(held, std::chrono::duration_cast<std::chrono::milliseconds>(
                                  std::chrono::steady_clock::now().time_since_epoch()).count());
   iso::server::Metrics metrics;

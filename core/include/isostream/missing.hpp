@@ -74,7 +74,9 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
                          const PointBox* source = nullptr, std::ptrdiff_t* estimated_change = nullptr);
 
 // The whole grid: a copy of `data` with missing samples estimated. A valid
-// sample that is not finite counts as missing (and is estimated).
-Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr);
+// sample that is not finite counts as missing (and is estimated). Filled in
+// slabs of z layers on up to `threads` threads; the result does not depend
+// on the thread count.
+Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr, int threads = 1);
 
 }  // namespace iso

@@ -70,7 +70,9 @@ struct MissingOptions {
 
 class LiveSurface {
  public:
-  LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size, MissingOptions missing = {});
+  // `threads` bounds the start-up work (the whole-grid fill); remesh()
+  // takes its own count.
+  LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size, MissingOptions missing = {}, int threads = 1);
 
   // The data: measured and held samples (valid), NaN elsewhere.
   const Grid& grid() const { return grid_; }
