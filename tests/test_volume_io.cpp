@@ -306,5 +306,81 @@ TEST_F(Malformed, GoodFilesRoundTrip) {
   EXPECT_EQ(d.grid.values[6], g.values[6]);
 }
 
+// ITK's MetaImage: attached (.mha) and detached (.mhd), raw and zlib data,
+// either byte order, HeaderSize -1; the same samples, spacing and origin as
+// the NRRD file that says the same. And each kind of bad header has its own
+// error.
+TEST_F(Malformed, MetaImageLoadsLikeItsNrrdTwin) {
+  std::string data;
+  for (int i = 0; i < 24; ++i) data.push_back(char(i));
+  const Volume nrrd = load_volume(write("twin.nrrd", kHdr + "spacings: 0.5 2 3\n\n" + data));
+  const std::string head = "ObjectType = Image\nNDims = 3\nDimSize = 4 3 2\nElementSpacing = 0.5 2 3\n"
+                           "Offset = -1 0.5 7\nElementType = MET_UCHAR\n";
+  const Volume local = load_volume(write("a.mha", head + "ElementDataFile = LOCAL\n" + data));
+  EXPECT_EQ(local.grid.dims, (Index3{4, 3, 2}));
+  EXPECT_EQ(local.grid.values, nrrd.grid.values);
+  EXPECT_EQ(local.grid.spacing, nrrd.grid.spacing);
+  EXPECT_EQ(local.grid.origin, (std::array<double, 3>{-1, 0.5, 7}));
+  EXPECT_EQ(local.dtype, DType::U8);
+
+  write("d.raw", data);
+  EXPECT_EQ(load_volume(write("d.mhd", head + "ElementDataFile = d.raw\n")).grid.values, nrrd.grid.values);
+  write("skip.raw", "some header bytes" + data);
+  EXPECT_EQ(load_volume(write("skip.mhd", head + "HeaderSize = -1\nElementDataFile = skip.raw\n")).grid.values,
+            nrrd.grid.values);
+  // zlib (not gzip), as ITK writes CompressedData.
+  std::string z(compressBound(uLong(data.size())), '\0');
+  uLongf zn = uLongf(z.size());
+  ASSERT_EQ(compress2(reinterpret_cast<Bytef*>(z.data()), &zn, reinterpret_cast<const Bytef*>(data.data()), uLong(data.size()), 9), Z_OK);
+  z.resize(zn);
+  EXPECT_EQ(load_volume(write("z.mha", head + "CompressedData = True\nCompressedDataSize = " + std::to_string(zn) +
+                                           "\nElementDataFile = LOCAL\n" + z)).grid.values,
+            nrrd.grid.values);
+  // Big-endian int16 with a negative sample, in a 4-D header whose 4th axis has size 1.
+  std::string be;
+  for (int i = 0; i < 24; ++i) {
+    const std::int16_t v = std::int16_t(i * 100 - 1000);
+    be.push_back(char((std::uint16_t(v) >> 8) & 0xFF));
+    be.push_back(char(std::uint16_t(v) & 0xFF));
+  }
+  const Volume b = load_volume(write("be.mha", "NDims = 4\nDimSize = 4 3 2 1\nElementType = MET_SHORT\n"
+                                               "BinaryDataByteOrderMSB = True\nElementDataFile = LOCAL\n" + be));
+  EXPECT_EQ(b.grid.values[0], -1000.0f);
+  EXPECT_EQ(b.grid.values[23], 1300.0f);
+  EXPECT_EQ(b.dtype, DType::I16);
+
+  expect_error(write("nofile.mha", head), "no ElementDataFile");
+  expect_error(write("notype.mha", "DimSize = 4 3 2\nElementDataFile = LOCAL\n" + data), "no ElementType");
+  expect_error(write("rgb.mha", head + "ElementNumberOfChannels = 3\nElementDataFile = LOCAL\n" + data),
+               "only scalar volumes");
+  expect_error(write("long.mha", "DimSize = 4 3 2\nElementType = MET_LONG\nElementDataFile = LOCAL\n" + data),
+               "unsupported MetaImage ElementType 'MET_LONG'");
+  expect_error(write("fourd.mha", "NDims = 4\nDimSize = 4 3 2 5\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n" + data),
+               "only 3-dimensional");
+  expect_error(write("ascii.mha", head + "BinaryData = False\nElementDataFile = LOCAL\n" + data), "ASCII MetaImage");
+  expect_error(write("list.mhd", head + "ElementDataFile = LIST\n"), "multi-file MetaImage");
+  expect_error(write("trunc.mha", head + "ElementDataFile = LOCAL\n" + data.substr(0, 20)), "data is truncated");
+  expect_error(write("ztrunc.mha", head + "CompressedData = True\nElementDataFile = LOCAL\n" + z.substr(0, z.size() / 2)),
+               "data is truncated");
+  expect_error(write("garbage.mha", head + "this line has no equals sign\n"), "malformed MetaImage header line");
+  expect_error(write("gone.mhd", head + "ElementDataFile = nowhere.raw\n"), "no such file");
+  expect_error(write("nan.mha", "DimSize = 4 3 2\nElementSpacing = 1 nan 1\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n" + data),
+               "malformed MetaImage ElementSpacing");
+}
+
+// A MetaImage header beside one of the shared volumes' raw files reads the
+// same samples as the NRRD header that ships with it.
+TEST_F(Malformed, AMetaImageHeaderOnASharedVolumeReadsWhatItsNrrdHeaderReads) {
+  const fs::path data = test::data_dir();
+  if (!fs::exists(data / "headsq_quarter_64x64x93_int16.raw")) GTEST_SKIP() << "shared data not found at " << data;
+  const Volume nrrd = load_volume((data / "headsq_quarter_64x64x93_int16.nhdr").string());
+  const Volume meta = load_volume(write("headsq.mhd", "ObjectType = Image\nNDims = 3\nDimSize = 64 64 93\n"
+                                                      "ElementSpacing = 3.2 3.2 1.5\nElementType = MET_SHORT\n"
+                                                      "ElementDataFile = " + (data / "headsq_quarter_64x64x93_int16.raw").string() + "\n"));
+  EXPECT_EQ(meta.grid.dims, nrrd.grid.dims);
+  EXPECT_EQ(meta.grid.spacing, nrrd.grid.spacing);
+  EXPECT_EQ(meta.grid.values, nrrd.grid.values);
+}
+
 }  // namespace
 }  // namespace iso

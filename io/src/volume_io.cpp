@@ -1,7 +1,8 @@
-// volume_io.cpp: raw / NRRD / NIfTI-1 readers. NRRD: attached (.nrrd) and
-// detached (.nhdr) headers, raw and gzip encodings, spacings or space
-// directions. NIfTI-1: .nii and .nii.gz, spacing from pixdim, no orientation
-// matrix applied, origin 0 (as our issue specifies).
+// volume_io.cpp: raw / NRRD / NIfTI-1 / MetaImage readers. NRRD: attached
+// (.nrrd) and detached (.nhdr) headers, raw and gzip encodings, spacings or
+// space directions. NIfTI-1: .nii and .nii.gz, spacing from pixdim, no
+// orientation matrix applied, origin 0 (as our issue specifies). MetaImage:
+// .mha and .mhd, raw or zlib data, spacing and offset, no orientation.
 #include "isostream/io/volume_io.hpp"
 
 #include <zlib.h>
@@ -46,9 +47,11 @@ bool ends_with(std::string_view s, std::string_view suffix) {
 // more than `limit`), and zlib's 32-bit avail_out is fed in chunks, so
 // payloads beyond 4 GiB work. More data than `limit`: an error, unless
 // `prefix_only`, which returns the first `limit` bytes.
-std::string gunzip(const std::string& path, const std::string& in, std::size_t limit, bool prefix_only = false) {
+// `zlib_too` also accepts a zlib stream (MetaImage's CompressedData).
+std::string gunzip(const std::string& path, const std::string& in, std::size_t limit, bool prefix_only = false,
+                   bool zlib_too = false) {
   z_stream zs{};
-  if (inflateInit2(&zs, 15 + 16) != Z_OK) fail(path, "zlib initialisation failed");
+  if (inflateInit2(&zs, 15 + (zlib_too ? 32 : 16)) != Z_OK) fail(path, "zlib initialisation failed");
   std::string out;
   out.resize(std::min(limit, std::max<std::size_t>(in.size() * 4, 1 << 16)) + 1);  // +1: see an overrun
   std::size_t fed = 0, produced = 0;
@@ -349,6 +352,134 @@ Volume load_nifti(const std::string& path) {
   return v;
 }
 
+std::optional<DType> metaimage_type(const std::string& s) {
+  if (s == "MET_UCHAR") return DType::U8;
+  if (s == "MET_CHAR") return DType::I8;
+  if (s == "MET_USHORT") return DType::U16;
+  if (s == "MET_SHORT") return DType::I16;
+  if (s == "MET_UINT") return DType::U32;
+  if (s == "MET_INT") return DType::I32;
+  if (s == "MET_FLOAT") return DType::F32;
+  if (s == "MET_DOUBLE") return DType::F64;
+  return std::nullopt;
+}
+
+// MetaImage (ITK's .mha with the data attached, .mhd with a data file):
+// "Key = value" lines up to ElementDataFile, which must come last. Scalar
+// images of 3 dimensions (more, if the extra ones have size 1); x fastest,
+// as MetaImage stores them. Orientation (TransformMatrix) is not applied,
+// as for NIfTI.
+Volume load_metaimage(const std::string& path) {
+  const std::string file = read_file_bytes(path, false);
+  std::optional<DType> type;
+  Index3 dims{0, 0, 0};
+  bool have_dims = false, big = false, compressed = false, have_spacing = false;
+  std::array<double, 3> spacing{1, 1, 1}, origin{0, 0, 0};
+  std::string data_file;
+  long long header_size = 0;
+  std::size_t pos = 0;
+  auto three = [&](const std::string& key, const std::string& val, std::array<double, 3>& out) {
+    std::istringstream vs(val);
+    if (!(vs >> out[0] >> out[1] >> out[2])) fail(path, "malformed MetaImage " + key + " '" + val + "'");
+  };
+  auto truth = [&](const std::string& key, std::string val) {
+    std::transform(val.begin(), val.end(), val.begin(), ::tolower);
+    if (val == "true" || val == "1") return true;
+    if (val == "false" || val == "0") return false;
+    fail(path, "MetaImage " + key + " must be True or False, got '" + val + "'");
+  };
+  while (data_file.empty()) {
+    if (pos >= file.size()) fail(path, "MetaImage header has no ElementDataFile line");
+    std::size_t eol = file.find('\n', pos);
+    if (eol == std::string::npos) eol = file.size();
+    std::string line = file.substr(pos, eol - pos);
+    pos = std::min(file.size(), eol + 1);
+    if (line.size() > 4096) fail(path, "MetaImage header line longer than 4096 bytes (not a MetaImage?)");
+    line = trim(line);
+    if (line.empty() || line[0] == '#') continue;
+    const auto eq = line.find('=');
+    if (eq == std::string::npos) fail(path, "malformed MetaImage header line: '" + line + "'");
+    std::string key = trim(line.substr(0, eq)), val = trim(line.substr(eq + 1));
+    std::string lkey = key;
+    std::transform(lkey.begin(), lkey.end(), lkey.begin(), ::tolower);
+    std::istringstream vs(val);
+    if (lkey == "objecttype") {
+      if (val != "Image") fail(path, "MetaImage ObjectType is '" + val + "', not Image");
+    } else if (lkey == "ndims") {
+      int n = 0;
+      if (!(vs >> n) || n < 3 || n > 8) fail(path, "MetaImage NDims " + val + ": a volume needs 3");
+    } else if (lkey == "dimsize") {
+      if (!(vs >> dims[0] >> dims[1] >> dims[2])) fail(path, "malformed MetaImage DimSize '" + val + "'");
+      for (long long extra; vs >> extra;)
+        if (extra != 1) fail(path, "MetaImage DimSize '" + val + "': only 3-dimensional volumes are supported");
+      have_dims = true;
+    } else if (lkey == "elementtype") {
+      type = metaimage_type(val);
+      if (!type) fail(path, "unsupported MetaImage ElementType '" + val + "'");
+    } else if (lkey == "elementnumberofchannels") {
+      if (val != "1") fail(path, "MetaImage ElementNumberOfChannels " + val + ": only scalar volumes are supported");
+    } else if (lkey == "binarydata") {
+      if (!truth(key, val)) fail(path, "ASCII MetaImage data (BinaryData = False) is not supported");
+    } else if (lkey == "binarydatabyteordermsb" || lkey == "elementbyteordermsb") {
+      big = truth(key, val);
+    } else if (lkey == "compresseddata") {
+      compressed = truth(key, val);
+    } else if (lkey == "elementspacing") {
+      three(key, val, spacing);
+      have_spacing = true;
+    } else if (lkey == "elementsize") {
+      if (!have_spacing) three(key, val, spacing);
+    } else if (lkey == "offset" || lkey == "position" || lkey == "origin") {
+      three(key, val, origin);
+    } else if (lkey == "headersize") {
+      if (!(vs >> header_size) || header_size < -1) fail(path, "malformed MetaImage HeaderSize '" + val + "'");
+      if (header_size > (long long)kMaxFileBytes) fail(path, "MetaImage HeaderSize " + val + " is beyond any file we read");
+    } else if (lkey == "elementdatafile") {
+      if (val.empty()) fail(path, "MetaImage ElementDataFile is empty");
+      data_file = val;
+    }
+  }
+  for (int a = 0; a < 3; ++a)
+    if (!std::isfinite(spacing[a]) || !std::isfinite(origin[a]))
+      fail(path, "MetaImage spacing and origin must be finite (axis " + std::to_string(a) + ")");
+  for (double& h : spacing) h = std::fabs(h);
+  if (!type) fail(path, "MetaImage header has no ElementType");
+  if (!have_dims) fail(path, "MetaImage header has no DimSize");
+  const std::size_t volume_bytes = expected_bytes(path, dims, *type, 0) - 1;
+  std::string payload, source = path;
+  if (data_file == "LOCAL") {
+    payload = file.substr(pos);
+  } else {
+    if (data_file.rfind("LIST", 0) == 0 || data_file.find('%') != std::string::npos)
+      fail(path, "multi-file MetaImage data ('" + data_file + "') is not supported");
+    std::filesystem::path df(data_file);
+    if (df.is_relative()) df = std::filesystem::path(path).parent_path() / df;
+    source = df.string();
+    // HeaderSize -1: the data is the file's last bytes, after a header of
+    // any length.
+    const bool any_length = compressed || header_size == -1;
+    try {
+      payload = read_file_bytes(source, false,
+                                any_length ? kMaxFileBytes : volume_bytes + std::size_t(header_size) + 1);
+    } catch (const VolumeError& e) {
+      fail(path, std::string("data file ") + e.what());
+    }
+  }
+  if (compressed) {
+    if (header_size > 0) payload.erase(0, std::min(payload.size(), std::size_t(header_size)));
+    payload = gunzip(source, payload, volume_bytes, false, true);
+    header_size = 0;
+  } else if (header_size == -1) {
+    if (payload.size() < volume_bytes) header_size = 0;  // decode() names the shortfall
+    else header_size = (long long)(payload.size() - volume_bytes);
+  }
+  Volume v;
+  v.dtype = *type;
+  v.grid = decode(source, payload, std::size_t(header_size), dims, *type, big, spacing);
+  v.grid.origin = origin;
+  return v;
+}
+
 Volume load_raw(const std::string& path, const RawOptions& opt) {
   RawOptions o = opt;
   if (!o.dims || !o.dtype) {
@@ -438,6 +569,7 @@ std::string read_file_bytes(const std::string& path, bool gunzip_if_gz, std::siz
 Volume load_volume(const std::string& path, const RawOptions& raw) {
   if (ends_with(path, ".nrrd") || ends_with(path, ".nhdr")) return load_nrrd(path);
   if (ends_with(path, ".nii") || ends_with(path, ".nii.gz")) return load_nifti(path);
+  if (ends_with(path, ".mha") || ends_with(path, ".mhd")) return load_metaimage(path);
   return load_raw(path, raw);
 }
 

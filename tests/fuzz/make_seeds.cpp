@@ -110,7 +110,8 @@ int main(int argc, char** argv) {
     put(d, "ack", u8(9) + proto::encode_ack({"gw1", 0, 41, 41, true, false}));
     put(d, "header", u8(10) + proto::encode_header(proto::make_header(proto::Kind::Brick, 99, 5)));
   }
-  // Volumes: selector byte (0 nrrd, 1 nhdr, 2 nii, 3 nii.gz, 4 raw 8x8x4 uint8, 5 raw.gz 4x4x4 int16).
+  // Volumes: selector byte (0 nrrd, 1 nhdr, 2 nii, 3 nii.gz, 4 raw 8x8x4 uint8, 5 raw.gz 4x4x4 int16,
+  // 6 mha, 7 mhd).
   {
     const fs::path d = out / "fuzz_volume_reader";
     Grid grid;
@@ -132,6 +133,11 @@ int main(int argc, char** argv) {
     std::string raw16;
     for (int i = 0; i < 64; ++i) raw16 += pod(std::int16_t(i * 100 - 3000));
     put(d, "raw_gz", u8(5) + gzip(raw16));
+    put(d, "mha", u8(6) + "ObjectType = Image\nNDims = 3\nDimSize = 4 3 2\nElementSpacing = 1 2 3\n"
+                          "ElementType = MET_SHORT\nBinaryDataByteOrderMSB = False\nElementDataFile = LOCAL\n" +
+                          raw16.substr(0, 48));
+    put(d, "mhd", u8(7) + "ObjectType = Image\nNDims = 3\nDimSize = 2 2 2\nElementType = MET_UCHAR\n"
+                          "HeaderSize = -1\nElementDataFile = v.raw\n");
     // The real headers of the shared volumes (their data files stay behind).
     if (argc > 2)
       for (const auto& e : fs::directory_iterator(argv[2]))

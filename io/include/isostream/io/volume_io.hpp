@@ -1,4 +1,4 @@
-// volume_io.hpp: loading scanned volumes (raw, NRRD, NIfTI-1) into a Grid.
+// volume_io.hpp: loading scanned volumes (raw, NRRD, NIfTI-1, MetaImage) into a Grid.
 // Every failure throws VolumeError whose message names the file and what is
 // wrong; a volume is never returned silently truncated or reinterpreted.
 #pragma once
@@ -32,7 +32,7 @@ struct Volume {
   DType dtype = DType::F32;
 };
 
-// Picks the reader from the extension: .nrrd/.nhdr, .nii/.nii.gz, else raw
+// Picks the reader from the extension: .nrrd/.nhdr, .nii/.nii.gz, .mha/.mhd, else raw
 // (.raw, .raw.gz). Raw needs dims and dtype from `raw`, or from a file name of
 // the form NAME_XxYxZ_DTYPE.raw[.gz].
 Volume load_volume(const std::string& path, const RawOptions& raw = {});
