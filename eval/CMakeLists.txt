@@ -7,6 +7,7 @@ add_library(isostream_eval
   src/report.cpp
   src/run_all.cpp
   src/streaming.cpp
+  src/volume_study.cpp
 )
 target_include_directories(isostream_eval PUBLIC include)
 target_link_libraries(isostream_eval PUBLIC isostream_core isostream_io)

@@ -9,6 +9,9 @@
 #include "isostream/eval/experiments.hpp"
 #include "isostream/eval/prediction_floor.hpp"
 #include "isostream/eval/report.hpp"
+#include "isostream/eval/streaming.hpp"
+#include "isostream/eval/volume_study.hpp"
+#include "isostream/fields.hpp"
 #include "isostream/io/volume_io.hpp"
 #include "isostream/missing.hpp"
 #include "isostream/random.hpp"
@@ -161,6 +164,86 @@ TEST(Eval, NoEstimateFromNeighboursBeatsTheNoiseOfTheMissingSample) {
       EXPECT_LT(r_oracle, 1.6 * sigma) << "but it does not add much to it";
     }
   }
+}
+
+// `isostream eval --volume`: the streaming measurement on files it was not
+// built for. Two volumes whose names collide stay apart; the rows are those
+// streaming_study gives the same case (so the seed and isovalues reach it);
+// estimation keeps more of the surface than holes; auto is never undefined;
+// the report has a section per volume.
+TEST(Eval, TheVolumeStudyMeasuresAnyVolumeFileLikeTheStreamingSection) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("isostream_volume_study_" + std::to_string(::getpid()));
+  fs::create_directories(dir / "a");
+  fs::create_directories(dir / "b");
+  // An 8-bit ball with a bumpy rim: integer data, a closed surface.
+  Grid g = sample_field(Field::Sphere, 24);
+  for (std::size_t p = 0; p < g.size(); ++p) {
+    const Index3 c = g.coords(p);
+    g.values[p] = std::round(std::clamp(128.0 - 160.0 * g.values[p] + 6.0 * std::sin(0.9 * c[0] + 0.4 * c[1]), 0.0, 255.0));
+  }
+  save_nrrd(g, (dir / "a" / "ball.nrrd").string());
+  save_nrrd(g, (dir / "b" / "ball.nrrd").string());
+  const Grid loaded = load_volume((dir / "a" / "ball.nrrd").string()).grid;
+
+  const std::vector<float> isos = volume_study_isovalues(loaded);
+  ASSERT_EQ(isos.size(), 3u);
+  EXPECT_TRUE(isos[0] < isos[1] && isos[1] < isos[2]);
+  for (float v : isos) {
+    EXPECT_EQ(v, std::round(v));
+    EXPECT_GT(v, 0.0f);
+    EXPECT_LT(v, 255.0f);
+  }
+  EXPECT_EQ(volume_study_name("x/y/scan.nii.gz"), "scan");
+  EXPECT_EQ(volume_study_name("lobster_kvs_120x120x34_uint8.raw.gz"), "lobster_kvs_120x120x34_uint8");
+
+  VolumeStudyConfig cfg;
+  cfg.files = {(dir / "a" / "ball.nrrd").string(), (dir / "b" / "ball.nrrd").string()};
+  cfg.dropouts = {0.1};
+  cfg.seed = 9;
+  cfg.oracle = false;
+  cfg.pictures = false;
+  cfg.out_dir = (dir / "out").string();
+  const Results r = run_volume_study(cfg);
+
+  Results direct;
+  streaming_study(loaded, StreamingCase{"ball", isos[1], 0.1, 9, -1, false},
+                  {{MissingPolicy::Hole, Estimator::Spline}, {MissingPolicy::Estimate, Estimator::Spline},
+                   {MissingPolicy::Estimate, Estimator::Auto}},
+                  direct);
+  std::size_t matched = 0;
+  for (const Row& d : direct.rows()) {
+    for (const char* name : {"ball", "ball-2"}) {
+      const double v = r.get("streaming", name, d.param, d.method, d.metric);
+      if (std::isnan(d.value)) EXPECT_TRUE(std::isnan(v)) << name << " " << d.method << " " << d.metric;
+      else EXPECT_EQ(v, d.value) << name << " " << d.param << " " << d.method << " " << d.metric;
+      ++matched;
+    }
+  }
+  EXPECT_GT(matched, 20u);
+  for (float iso : isos) {
+    std::size_t found = 0;
+    for (const Row& row : r.rows())
+      if (row.dataset == "ball" && row.metric == "crossings_kept" && row.method == "estimate/auto" &&
+          row.param.rfind("iso=", 0) == 0 && std::stof(row.param.substr(4)) == iso)
+        ++found;
+    EXPECT_EQ(found, 1u) << "isovalue " << iso;
+  }
+  for (const Row& row : r.rows()) {
+    if (row.method == "estimate/auto" && row.metric == "undefined") {
+      EXPECT_EQ(row.value, 0) << row.param;
+    }
+    if (row.metric == "crossings_kept" && row.method == "estimate/auto") {
+      const double hole = r.get("streaming", row.dataset, row.param, "hole/spline", "crossings_kept");
+      EXPECT_GT(row.value, hole) << row.dataset << " " << row.param;
+    }
+  }
+  std::ifstream md(dir / "out" / "RESULTS.md");
+  const std::string text((std::istreambuf_iterator<char>(md)), {});
+  EXPECT_NE(text.find("### ball\n"), std::string::npos);
+  EXPECT_NE(text.find("### ball-2\n"), std::string::npos);
+  EXPECT_TRUE(fs::exists(dir / "out" / "results.tsv"));
+  fs::remove_all(dir);
 }
 
 }  // namespace
