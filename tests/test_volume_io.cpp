@@ -129,7 +129,20 @@ TEST_F(Malformed, EachKindHasItsOwnError) {
   expect_error(write("trunc.nrrd", kHdr + "\n" + data24.substr(0, 20)), "data is truncated: need 24 bytes");
   expect_error(write("long.nrrd", kHdr + "\n" + data24 + "xx"), "longer than the header says");
   expect_error(write("type.nrrd", "NRRD0004\ntype: block\ndimension: 3\nsizes: 4 3 2\n\n"), "unsupported NRRD type 'block'");
-  expect_error(write("dim.nrrd", "NRRD0004\ntype: uint8\ndimension: 4\nsizes: 4 3 2 1\n\n"), "only 3-dimensional");
+  expect_error(write("dim.nrrd", "NRRD0004\ntype: uint8\ndimension: 5\nsizes: 4 3 2 1 1\n\n"), "only 3-dimensional");
+  expect_error(write("dim4.nrrd", "NRRD0004\ntype: uint8\ndimension: 4\nsizes: 4 3 2 5\n\n"), "needs an axis of size 1");
+  // Fewer space directions than axes (fuzz_volume_reader found this reading past the list).
+  expect_error(write("dirs4.nrrd", "NRRD0004\ntype: uint8\ndimension: 4\nsizes: 2 5 2 1\nspace directions: (1,0,0) (0,1,0)\n\n"),
+               "space directions has the wrong number of entries");
+  expect_error(write("dimsizes.nrrd", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3\n\n"), "sizes has 2 entries");
+  expect_error(write("text.nrrd", kHdr.substr(0, kHdr.find("encoding")) + "encoding: ascii\n\n1 2 3"), "need 24 ascii samples, have 3");
+  {
+    const std::string text_hdr = kHdr.substr(0, kHdr.find("encoding")) + "encoding: ascii\n\n";
+    std::string ones;
+    for (int k = 0; k < 25; ++k) ones += "1 ";
+    expect_error(write("textlong.nrrd", text_hdr + ones), "longer than the header says");
+    expect_error(write("textbad.nrrd", text_hdr + "1 2 x3"), "sample 2 is not a number");
+  }
   expect_error(write("nosizes.nrrd", "NRRD0004\ntype: uint8\ndimension: 3\n\n"), "no sizes");
   expect_error(write("enc.nrrd", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3 2\nencoding: bzip2\n\n"), "unsupported NRRD encoding 'bzip2'");
   expect_error(write("notgz.nrrd", "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 3 2\nencoding: gzip\n\n" + data24), "not gzip");
@@ -293,6 +306,23 @@ TEST_F(Malformed, GoodFilesRoundTrip) {
   EXPECT_DOUBLE_EQ(b.grid.spacing[0], 0.5);
   const Volume c = load_volume(write("vol_4x3x2_uint8.raw", data));
   EXPECT_EQ(c.grid.values, a.grid.values);
+  // A scalar volume saved with a vector axis of size 1 (4-D, "none" direction, nan spacing), and as ascii.
+  const Volume v4 = load_volume(write("v4.nrrd", "NRRD0004\ntype: uint8\ndimension: 4\nsizes: 1 4 3 2\n"
+                                                 "space directions: none (0.5,0,0) (0,2,0) (0,0,3)\nencoding: raw\n\n" + data));
+  EXPECT_EQ(v4.grid.dims, (Index3{4, 3, 2}));
+  EXPECT_EQ(v4.grid.values, a.grid.values);
+  EXPECT_EQ(v4.grid.spacing, a.grid.spacing);
+  const Volume v4s = load_volume(write("v4s.nrrd", "NRRD0004\ntype: uint8\ndimension: 4\nsizes: 4 3 2 1\n"
+                                                   "spacings: 0.5 2 3 nan\nencoding: raw\n\n" + data));
+  EXPECT_EQ(v4s.grid.values, a.grid.values);
+  EXPECT_EQ(v4s.grid.spacing, a.grid.spacing);
+  std::string text;
+  for (int i = 0; i < 24; ++i) text += std::to_string(i) + (i % 4 == 3 ? "\n" : " ");
+  const Volume t = load_volume(write("t.nrrd", kHdr.substr(0, kHdr.find("encoding")) + "spacings: 0.5 2 3\nencoding: ascii\n\n" + text));
+  EXPECT_EQ(t.grid.values, a.grid.values);
+  const Volume tn = load_volume(write("tn.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 1 1\nencoding: text\n\n-1.5e2 nan\n"));
+  EXPECT_EQ(tn.grid.values[0], -150.0f);
+  EXPECT_FALSE(tn.grid.valid.get(1));  // a NaN in the text is a dropout
   Grid g = a.grid;
   g.origin = {-1.25, 0.5, 3};
   g.valid.set(5, false);

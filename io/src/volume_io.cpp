@@ -1,6 +1,6 @@
 // volume_io.cpp: raw / NRRD / NIfTI-1 / MetaImage readers. NRRD: attached
-// (.nrrd) and detached (.nhdr) headers, raw and gzip encodings, spacings or
-// space directions. NIfTI-1: .nii and .nii.gz, spacing from pixdim, no
+// (.nrrd) and detached (.nhdr) headers, raw, gzip and ascii encodings,
+// spacings or space directions, 3-D or 4-D with an axis of size 1. NIfTI-1: .nii and .nii.gz, spacing from pixdim, no
 // orientation matrix applied, origin 0 (as our issue specifies). MetaImage:
 // .mha and .mhd, raw or zlib data, spacing and offset, no orientation.
 #include "isostream/io/volume_io.hpp"
@@ -8,6 +8,8 @@
 #include <zlib.h>
 
 #include <algorithm>
+#include <charconv>
+#include <cctype>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -150,6 +152,40 @@ Grid decode(const std::string& path, const std::string& bytes, std::size_t offse
   return g;
 }
 
+// NRRD's ascii encoding: the samples as numbers separated by white space
+// ("nan" is a dropout, as in float data).
+Grid decode_text(const std::string& path, const std::string& text, std::size_t offset, Index3 dims,
+                 std::array<double, 3> spacing) {
+  std::size_t n = 0;
+  try {
+    n = checked_grid_size(dims);
+  } catch (const std::length_error& e) {
+    fail(path, e.what());
+  }
+  for (int a = 0; a < 3; ++a)
+    if (!(spacing[a] > 0) || !std::isfinite(spacing[a])) fail(path, "spacing must be positive and finite");
+  Grid g = make_grid(dims, spacing, {0, 0, 0});
+  const char* p = text.data() + std::min(offset, text.size());
+  const char* end = text.data() + text.size();
+  auto skip_space = [&] {
+    while (p < end && (*p == ' ' || *p == '\t' || *p == '\n' || *p == '\r' || *p == ',')) ++p;
+  };
+  std::size_t i = 0;
+  for (skip_space(); p < end && i < n; skip_space(), ++i) {
+    double v = 0;
+    const auto r = std::from_chars(p, end, v);
+    if (r.ec == std::errc::result_out_of_range) v = std::numeric_limits<double>::infinity();  // a dropout, below
+    else if (r.ec != std::errc() || (r.ptr < end && !std::isspace(static_cast<unsigned char>(*r.ptr)) && *r.ptr != ','))
+      fail(path, "ascii data: sample " + std::to_string(i) + " is not a number");
+    p = r.ptr;
+    g.values[i] = float(v);
+    if (!std::isfinite(g.values[i])) g.valid.set(i, false);
+  }
+  if (i < n) fail(path, "data is truncated: need " + std::to_string(n) + " ascii samples, have " + std::to_string(i));
+  if (p < end) fail(path, "data is longer than the header says: more than " + std::to_string(n) + " ascii samples");
+  return g;
+}
+
 std::string trim(std::string s) {
   const auto b = s.find_first_not_of(" \t\r\n");
   const auto e = s.find_last_not_of(" \t\r\n");
@@ -178,9 +214,14 @@ Volume load_nrrd(const std::string& path) {
   if (pos == std::string::npos) fail(path, "NRRD header has no end");
   ++pos;
   std::optional<DType> type;
-  Index3 dims{0, 0, 0};
-  bool have_sizes = false, big = false, gz = false;
-  std::array<double, 3> spacing{1, 1, 1}, origin{0, 0, 0};
+  // Axes as the header lists them: 3, or 4 with one of size 1 (a scalar
+  // volume saved with a vector axis), which is dropped below.
+  int ndim = 3;
+  std::vector<long long> sizes;
+  std::vector<double> axis_spacing;      // "spacings", per axis (nan for a non-spatial one)
+  std::vector<std::string> directions;   // "space directions", per axis ("none" for a non-spatial one)
+  bool big = false, gz = false, ascii = false;
+  std::array<double, 3> origin{0, 0, 0};
   std::string data_file;
   long byte_skip = 0;
   bool header_ended = false;
@@ -202,24 +243,40 @@ Volume load_nrrd(const std::string& path) {
       type = nrrd_type(val);
       if (!type) fail(path, "unsupported NRRD type '" + val + "'");
     } else if (key == "dimension") {
-      if (val != "3") fail(path, "only 3-dimensional NRRD is supported, got dimension " + val);
+      if (val != "3" && val != "4")
+        fail(path, "only 3-dimensional NRRD (or 4 with an axis of size 1) is supported, got dimension " + val);
+      ndim = val[0] - '0';
     } else if (key == "sizes") {
-      if (!(vs >> dims[0] >> dims[1] >> dims[2])) fail(path, "malformed NRRD sizes '" + val + "'");
-      have_sizes = true;
+      sizes.clear();
+      for (std::string t; vs >> t;) {
+        std::size_t used = 0;
+        long long n = -1;
+        try {
+          n = std::stoll(t, &used);
+        } catch (const std::exception&) {
+          used = 0;
+        }
+        if (used != t.size()) fail(path, "malformed NRRD sizes '" + val + "'");
+        sizes.push_back(n);
+      }
     } else if (key == "spacings") {
-      if (!(vs >> spacing[0] >> spacing[1] >> spacing[2])) fail(path, "malformed NRRD spacings '" + val + "'");
+      axis_spacing.clear();
+      for (std::string t; vs >> t;) {
+        std::transform(t.begin(), t.end(), t.begin(), ::tolower);
+        if (t == "nan") {
+          axis_spacing.push_back(std::nan(""));
+          continue;
+        }
+        std::istringstream ts(t);
+        double h;
+        if (!(ts >> h) || !ts.eof()) fail(path, "malformed NRRD spacings '" + val + "'");
+        axis_spacing.push_back(h);
+      }
     } else if (key == "space directions") {
-      // "(a,b,c) (d,e,f) (g,h,i)": the spacing of axis k is the norm of vector k.
-      std::string flat = val;
-      std::replace_if(flat.begin(), flat.end(), [](char c) { return c == '(' || c == ')' || c == ','; }, ' ');
-      std::istringstream fs(flat);
-      double v[9];
-      int got = 0;
-      while (got < 9 && fs >> v[got]) ++got;
-      if (got != 9 || std::count(val.begin(), val.end(), '(') != 3)
-        fail(path, "malformed NRRD space directions '" + val + "'");
-      for (int a = 0; a < 3; ++a)
-        spacing[a] = std::sqrt(v[3 * a] * v[3 * a] + v[3 * a + 1] * v[3 * a + 1] + v[3 * a + 2] * v[3 * a + 2]);
+      // "(a,b,c) (d,e,f) (g,h,i)", "none" for a non-spatial axis: the spacing
+      // of axis k is the norm of vector k.
+      directions.clear();
+      for (std::string t; vs >> t;) directions.push_back(t);
     } else if (key == "space origin") {
       std::string flat = val;
       std::replace_if(flat.begin(), flat.end(), [](char c) { return c == '(' || c == ')' || c == ','; }, ' ');
@@ -230,7 +287,8 @@ Volume load_nrrd(const std::string& path) {
       else if (val != "little") fail(path, "unknown NRRD endian '" + val + "'");
     } else if (key == "encoding") {
       if (val == "gzip" || val == "gz") gz = true;
-      else if (val != "raw") fail(path, "unsupported NRRD encoding '" + val + "' (raw and gzip are)");
+      else if (val == "ascii" || val == "text" || val == "txt") ascii = true;
+      else if (val != "raw") fail(path, "unsupported NRRD encoding '" + val + "' (raw, gzip and ascii are)");
     } else if (key == "data file" || key == "datafile") {
       data_file = val;
     } else if (key == "byte skip" || key == "byteskip") {
@@ -240,11 +298,44 @@ Volume load_nrrd(const std::string& path) {
       if (std::uint64_t(byte_skip) > kMaxFileBytes) fail(path, "NRRD byte skip " + val + " is beyond any file we read");
     }
   }
+  if (!type) fail(path, "NRRD header has no type");
+  if (sizes.empty()) fail(path, "NRRD header has no sizes");
+  if (int(sizes.size()) != ndim)
+    fail(path, "NRRD sizes has " + std::to_string(sizes.size()) + " entries for dimension " + std::to_string(ndim));
+  if (!axis_spacing.empty() && int(axis_spacing.size()) != ndim) fail(path, "NRRD spacings has the wrong number of entries");
+  if (!directions.empty() && int(directions.size()) != ndim) fail(path, "NRRD space directions has the wrong number of entries");
+  // The spatial axes: all three, or the three besides a 4-D file's axis of size 1.
+  std::vector<int> axes;
+  for (int a = 0; a < ndim; ++a) axes.push_back(a);
+  if (ndim == 4) {
+    int drop = -1;
+    for (int a = 0; a < 4 && drop < 0; ++a)
+      if (sizes[std::size_t(a)] == 1 && (directions.empty() || directions[std::size_t(a)] == "none")) drop = a;
+    if (drop < 0) fail(path, "4-dimensional NRRD needs an axis of size 1 (a scalar volume); only scalar volumes are supported");
+    axes.erase(axes.begin() + drop);
+  }
+  Index3 dims{0, 0, 0};
+  std::array<double, 3> spacing{1, 1, 1};
+  for (int k = 0; k < 3; ++k) {
+    const std::size_t a = std::size_t(axes[std::size_t(k)]);
+    if (sizes[a] < 1 || sizes[a] > std::numeric_limits<int>::max())
+      fail(path, "NRRD sizes '" + std::to_string(sizes[a]) + "': every dimension must be at least 1");
+    dims[std::size_t(k)] = int(sizes[a]);
+    if (!axis_spacing.empty()) spacing[std::size_t(k)] = axis_spacing[a];
+    if (!directions.empty()) {
+      const std::string& d = directions[a];
+      std::string flat = d;
+      std::replace_if(flat.begin(), flat.end(), [](char c) { return c == '(' || c == ')' || c == ','; }, ' ');
+      std::istringstream fs(flat);
+      double v[3];
+      if (d.front() != '(' || d.back() != ')' || !(fs >> v[0] >> v[1] >> v[2]) || (fs >> std::ws, !fs.eof()))
+        fail(path, "malformed NRRD space directions entry '" + d + "'");
+      spacing[std::size_t(k)] = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    }
+  }
   for (int a = 0; a < 3; ++a)
     if (!std::isfinite(spacing[a]) || !std::isfinite(origin[a]))
       fail(path, "NRRD spacing and origin must be finite (axis " + std::to_string(a) + ")");
-  if (!type) fail(path, "NRRD header has no type");
-  if (!have_sizes) fail(path, "NRRD header has no sizes");
   std::string payload;
   std::string source = path;
   if (!data_file.empty()) {
@@ -254,7 +345,7 @@ Volume load_nrrd(const std::string& path) {
     if (df.is_relative()) df = std::filesystem::path(path).parent_path() / df;
     source = df.string();
     try {
-      payload = read_file_bytes(source, false, gz ? kMaxFileBytes : expected_bytes(path, dims, *type, byte_skip));
+      payload = read_file_bytes(source, false, gz || ascii ? kMaxFileBytes : expected_bytes(path, dims, *type, byte_skip));
     } catch (const VolumeError& e) {
       fail(path, std::string("data file ") + e.what());
     }
@@ -273,7 +364,8 @@ Volume load_nrrd(const std::string& path) {
   }
   Volume v;
   v.dtype = *type;
-  v.grid = decode(source, payload, std::size_t(byte_skip), dims, *type, big, spacing);
+  v.grid = ascii ? decode_text(source, payload, std::size_t(byte_skip), dims, spacing)
+                 : decode(source, payload, std::size_t(byte_skip), dims, *type, big, spacing);
   v.grid.origin = origin;
   return v;
 }
