@@ -963,7 +963,7 @@ int main(int argc, char** argv) {
       std::printf("incremental/1brick at 5 %% dropouts: hole %.3f ms (%.1f bricks), estimate %.3f ms (%.1f bricks)\n",
                   h->second, hbr, e->second, ebr);
       std::printf("  the estimation step: %.3f ms = %.0f %% of the estimate frame (target <= 20 %%); per brick "
-                  "re-extracted: hole %.3f ms, estimate %.3f ms (+%.0f %%)\n",
+                  "re-extracted: hole %.3f ms, estimate %.3f ms (%+.0f %%)\n",
                   refill, 100 * refill / e->second, h->second / hbr, e->second / ebr,
                   100 * ((e->second / ebr) / (h->second / hbr) - 1));
     }

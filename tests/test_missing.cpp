@@ -478,6 +478,75 @@ TEST(FillMissing, ABoxReestimatedAloneEqualsAWholeGridPass) {
   }
 }
 
+// A frame's re-estimation (fill_missing told the source) takes a path of its
+// own when every point without data near the source has data beside it:
+// estimates straight from the grid, no window. It must give what the general
+// path gives (the same call without the source) bit for bit: values,
+// validity, estimated bits, the changed points, and the estimated count's
+// change. Frames as the daemon's (12^3 boxes, re-estimated
+// within the reach), at the grid's faces too, at dropout rates where that
+// path is taken nearly always (5 %) and about half the time (25 %).
+TEST(FillMissing, AFramesFastPathEqualsTheGeneralPath) {
+  for (const double rate : {0.05, 0.25}) {
+    const Index3 dims{40, 36, 33};
+    Grid data = dropout_d2(grid_of(dims, [](int x, int y, int z) { return std::sin(0.3 * x) * std::cos(0.2 * y) + 0.03 * z * z; }),
+                           rate, 21);
+    const int radius = 2, reach = estimate_reach(radius);
+    const KrigingModel model(data.spacing);
+    BitMask est;
+    Grid filled = fill_missing(data, radius, &est);
+    for (std::uint64_t k = 0; k < 40; ++k) {
+      PointBox source;
+      for (int a = 0; a < 3; ++a) {
+        source.size[a] = 12;
+        source.lo[a] = int(uniform01(31, std::uint64_t(a), k) * (dims[a] + 8)) - 8;  // some past a face
+      }
+      for (int z = std::max(0, source.lo[2]); z < std::min(dims[2], source.lo[2] + 12); ++z)
+        for (int y = std::max(0, source.lo[1]); y < std::min(dims[1], source.lo[1] + 12); ++y)
+          for (int x = std::max(0, source.lo[0]); x < std::min(dims[0], source.lo[0] + 12); ++x) {
+            const std::size_t p = data.index(x, y, z);
+            const double u = uniform01(31, 7, k * 100000 + p);
+            if (u < rate) drop(data, p);
+            else {
+              data.values[p] = float(std::sin(0.3 * x) * std::cos(0.2 * y) + 0.03 * z * z + 0.1 * u);
+              data.valid.set(p, true);
+            }
+          }
+      PointBox box;
+      for (int a = 0; a < 3; ++a) {
+        box.lo[a] = source.lo[a] - reach;
+        box.size[a] = source.size[a] + 2 * reach;
+      }
+      Grid a = filled, b = filled;
+      BitMask ea = est, eb = est;
+      std::vector<std::size_t> ca, cb;
+      std::ptrdiff_t da = 0, db = 0;
+      const std::size_t na = fill_missing(data, box, radius, model, a, ea, &ca, &source, &da);
+      const std::size_t nb = fill_missing(data, box, radius, model, b, eb, &cb, nullptr, &db);
+      ASSERT_EQ(na, ca.size());
+      ASSERT_EQ(nb, cb.size());
+      // Without the source the general path rewrites the box's unchanged
+      // estimates too (the same values), in the box's scan order: the
+      // changed points are the same set.
+      std::sort(ca.begin(), ca.end());
+      std::sort(cb.begin(), cb.end());
+      ASSERT_EQ(ca, cb) << "rate " << rate << " frame " << k;
+      ASSERT_EQ(da, db) << "rate " << rate << " frame " << k;
+      ASSERT_TRUE(a.valid == b.valid && ea == eb) << "rate " << rate << " frame " << k;
+      for (std::size_t q = 0; q < data.size(); ++q)
+        if (a.valid.get(q)) {
+          ASSERT_EQ(std::bit_cast<std::uint32_t>(a.values[q]), std::bit_cast<std::uint32_t>(b.values[q]))
+              << "rate " << rate << " frame " << k << " sample " << q;
+        }
+      filled = std::move(a);
+      est = std::move(ea);
+    }
+    BitMask est_full;
+    const Grid full = fill_missing(data, radius, &est_full);
+    ASSERT_TRUE(full.valid == filled.valid && est_full == est) << "rate " << rate;
+  }
+}
+
 // The whole-grid fill runs in slabs of z layers, on several threads: the
 // result must be that of one box over the whole grid, bit for bit, whatever
 // the slab count, the thread count or where the slabs' 64-sample alignment

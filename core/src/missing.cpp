@@ -60,6 +60,140 @@ bool within(const Index3& lo, const Index3& hi, int x, int y, int z) {
   return x >= lo[0] && x < hi[0] && y >= lo[1] && y < hi[1] && z >= lo[2] && z < hi[2];
 }
 
+// One point's new state written to `filled` and `estimated`. Its index is
+// always stored at `next` and kept (next advances) only if its value or
+// validity changed: the comparison reads cold memory, so it is branch-free.
+struct WriteBack {
+  Grid& filled;
+  BitMask& estimated;
+  std::size_t* next;
+  std::ptrdiff_t est_change = 0;
+  void operator()(std::size_t p, bool valid, float v, bool now_estimated) {
+    if (!valid) v = std::numeric_limits<float>::quiet_NaN();
+    std::uint32_t new_bits, old_bits;
+    std::memcpy(&new_bits, &v, sizeof v);
+    std::memcpy(&old_bits, &filled.values[p], sizeof v);
+    const bool differs = (valid != filled.valid.get(p)) | (valid & (new_bits != old_bits));
+    *next = p;
+    next += differs;
+    filled.values[p] = v;
+    filled.valid.set(p, valid);
+    est_change += std::ptrdiff_t(now_estimated) - std::ptrdiff_t(estimated.get(p));
+    estimated.set(p, now_estimated);
+  }
+};
+
+// The daemon's frame in its common case: every point of the box without data
+// within 2 * radius of `source` has data among its 6 neighbours. Then all of
+// them get their value in round 1, from data taps only, and those that can
+// depend on `source` lie within 2 of it; the rest of the box keeps its
+// values (the general path would rewrite points without any value, and they
+// already have none). So they are estimated straight from `data`: no window,
+// no levels, no copy. Same values and the same changed points as the
+// general path (tests/test_missing.cpp compares the two).
+// Returns false, having written nothing, when the case does not hold.
+bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, const PointBox& source, int radius,
+                      const KrigingModel& model, Grid& filled, BitMask& estimated, std::vector<std::size_t>& out,
+                      std::ptrdiff_t& est_change, std::size_t& changed) {
+  const auto& taps = kriging_taps();
+  Index3 slo, shi, clo, chi, wlo, whi;  // source; points checked (within 2r of it, in the box); written (in it)
+  for (int a = 0; a < 3; ++a) {
+    slo[a] = source.lo[a];
+    shi[a] = source.lo[a] + source.size[a];
+    clo[a] = std::max(blo[a], slo[a] - 2 * radius);
+    chi[a] = std::max(clo[a], std::min(bhi[a], shi[a] + 2 * radius));
+    wlo[a] = std::clamp(slo[a], blo[a], bhi[a]);
+    whi[a] = std::clamp(shi[a], wlo[a], bhi[a]);
+  }
+  struct Need {
+    std::size_t p;
+    int x, y, z;
+    float value;
+  };
+  std::vector<Need> need;
+  const std::size_t strides[3] = {1, data.stride(1), data.stride(2)};
+  for (int z = clo[2]; z < chi[2]; ++z)
+    for (int y = clo[1]; y < chi[1]; ++y) {
+      const std::size_t row = data.index(0, y, z);
+      // The taps' values are read below: requested now (2 lines a row).
+      for (int x = clo[0]; x < chi[0]; x += 16) __builtin_prefetch(&data.values[row + std::size_t(x)]);
+      if (chi[0] > clo[0]) __builtin_prefetch(&data.values[row + std::size_t(chi[0] - 1)]);
+      for (int x0 = clo[0]; x0 < chi[0]; x0 += 64) {
+        const int len = std::min(64, chi[0] - x0);
+        const std::uint64_t in_chunk = len == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << len) - 1;
+        for (std::uint64_t none = ~data.valid.bits(row + std::size_t(x0), len) & in_chunk; none; none &= none - 1) {
+          const int x = x0 + std::countr_zero(none);
+          const std::size_t p = row + std::size_t(x);
+          const int c[3] = {x, y, z};
+          bool gate = false;
+          for (int a = 0; a < 3 && !gate; ++a)
+            gate = (c[a] > 0 && data.valid.get(p - strides[a])) || (c[a] + 1 < data.dims[a] && data.valid.get(p + strides[a]));
+          if (!gate) return false;  // a value from round 2 or later, or none: the general path
+          if (x >= slo[0] - 2 && x < shi[0] + 2 && y >= slo[1] - 2 && y < shi[1] + 2 && z >= slo[2] - 2 && z < shi[2] + 2)
+            need.push_back({p, x, y, z, 0.0f});
+        }
+      }
+    }
+  // The write-back's lines of `filled` and `estimated` are cold: requested
+  // now, so that their misses overlap the estimates (as the general path).
+  for (int z = wlo[2]; z < whi[2]; ++z)
+    for (int y = wlo[1]; y < whi[1]; ++y) {
+      const std::size_t p = data.index(wlo[0], y, z);
+      for (int x = wlo[0]; x < whi[0]; x += 16) {
+        __builtin_prefetch(&filled.values[p + std::size_t(x - wlo[0])], 1);
+        __builtin_prefetch(&filled.valid.words()[(p + std::size_t(x - wlo[0])) >> 6], 1);
+        __builtin_prefetch(&estimated.words()[(p + std::size_t(x - wlo[0])) >> 6], 1);
+      }
+    }
+  // The estimates: the taps with data (those off the grid are absent).
+  std::ptrdiff_t tap_offset[kKrigingTaps];
+  for (int t = 0; t < kKrigingTaps; ++t) {
+    const auto& o = taps[std::size_t(t)];
+    tap_offset[t] = o[0] + o[1] * std::ptrdiff_t(strides[1]) + o[2] * std::ptrdiff_t(strides[2]);
+  }
+  for (Need& n : need) {
+    std::uint32_t present = 0;
+    double values[kKrigingTaps];
+    const bool interior = n.x >= 2 && n.y >= 2 && n.z >= 2 && n.x + 2 < data.dims[0] && n.y + 2 < data.dims[1] &&
+                          n.z + 2 < data.dims[2];
+    for (int t = 0; t < kKrigingTaps; ++t) {
+      const auto& o = taps[std::size_t(t)];
+      const int x = n.x + o[0], y = n.y + o[1], z = n.z + o[2];
+      const bool inside = interior || (x >= 0 && y >= 0 && z >= 0 && x < data.dims[0] && y < data.dims[1] && z < data.dims[2]);
+      const std::size_t q = inside ? std::size_t(std::ptrdiff_t(n.p) + tap_offset[t]) : n.p;
+      const bool has = inside && data.valid.get(q);
+      present |= std::uint32_t(has) << t;
+      values[t] = has ? double(data.values[q]) : 0.0;
+    }
+    double v = 0;
+    model.estimate(present, values, v);  // the gate guarantees a present tap
+    n.value = float(std::clamp(v, double(-std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())));
+  }
+  // Write back: every point of the source (data or a needed estimate), then
+  // the needed estimates outside it, each in scan order.
+  const std::size_t out0 = out.size();
+  std::size_t outside = 0;
+  for (const Need& n : need) outside += !within(wlo, whi, n.x, n.y, n.z);
+  out.resize(out0 + std::size_t(whi[0] - wlo[0]) * std::size_t(whi[1] - wlo[1]) * std::size_t(whi[2] - wlo[2]) + outside);
+  WriteBack write{filled, estimated, out.data() + out0};
+  std::size_t k = 0;  // the next needed estimate, in scan order
+  for (int z = wlo[2]; z < whi[2]; ++z)
+    for (int y = wlo[1]; y < whi[1]; ++y) {
+      std::size_t p = data.index(wlo[0], y, z);
+      for (int x = wlo[0]; x < whi[0]; ++x, ++p) {
+        while (k < need.size() && need[k].p < p) ++k;
+        if (data.valid.get(p)) write(p, true, data.values[p], false);
+        else write(p, true, need[k].value, true);  // within the source: always needed
+      }
+    }
+  for (const Need& n : need)
+    if (!within(wlo, whi, n.x, n.y, n.z)) write(n.p, true, n.value, true);
+  changed = std::size_t(write.next - (out.data() + out0));
+  out.resize(out0 + changed);
+  est_change = write.est_change;
+  return true;
+}
+
 }  // namespace
 
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
@@ -78,6 +212,16 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   }
   if (estimated_change) *estimated_change = 0;
   if (bhi[0] <= blo[0] || bhi[1] <= blo[1] || bhi[2] <= blo[2]) return 0;
+  if (source && radius >= 1) {
+    std::vector<std::size_t> local;
+    std::ptrdiff_t est_change = 0;
+    std::size_t changed = 0;
+    if (fill_near_source(data, blo, bhi, *source, radius, model, filled, estimated,
+                         changed_points ? *changed_points : local, est_change, changed)) {
+      if (estimated_change) *estimated_change = est_change;
+      return changed;
+    }
+  }
   const std::size_t count = std::size_t(w.n[0]) * w.n[1] * w.n[2];
   w.value.reset(new float[count]);
   w.level.assign(count, 0);
@@ -263,22 +407,10 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   std::vector<std::size_t>& out = changed_points ? *changed_points : local_changed;
   const std::size_t out0 = out.size();
   out.resize(out0 + std::size_t(bhi[0] - blo[0]) * std::size_t(bhi[1] - blo[1]) * std::size_t(bhi[2] - blo[2]));
-  std::size_t* next = out.data() + out0;
-  std::ptrdiff_t est_change = 0;
+  WriteBack write_back{filled, estimated, out.data() + out0};
   auto write = [&](std::size_t p, std::size_t q) {
     const bool valid = w.level[q] != kNone;
-    const float v = valid ? w.value[q] : std::numeric_limits<float>::quiet_NaN();
-    std::uint32_t new_bits, old_bits;
-    std::memcpy(&new_bits, &v, sizeof v);
-    std::memcpy(&old_bits, &filled.values[p], sizeof v);
-    const bool differs = (valid != filled.valid.get(p)) | (valid & (new_bits != old_bits));
-    *next = p;
-    next += differs;
-    filled.values[p] = v;
-    filled.valid.set(p, valid);
-    const bool now_estimated = valid && w.level[q] > 0;
-    est_change += std::ptrdiff_t(now_estimated) - std::ptrdiff_t(estimated.get(p));
-    estimated.set(p, now_estimated);
+    write_back(p, valid, valid ? w.value[q] : 0.0f, valid && w.level[q] > 0);  // no value read where none was set
   };
   // What can change: every point where `data` changed (all of the box
   // without `source`), and elsewhere the points without data whose value can
@@ -295,9 +427,9 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     }
   for (const Open& o : outside)
     if (w.level[o.q] == kNone || need[o.q]) write(data.index(w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z), o.q);
-  const std::size_t changed = std::size_t(next - (out.data() + out0));
+  const std::size_t changed = std::size_t(write_back.next - (out.data() + out0));
   out.resize(out0 + changed);
-  if (estimated_change) *estimated_change = est_change;
+  if (estimated_change) *estimated_change = write_back.est_change;
   return changed;
 }
 
