@@ -33,6 +33,9 @@ std::vector<std::string> missing_policy_names() { return {"hole", "hold", "estim
 namespace {
 
 constexpr std::uint8_t kNone = 0xFF;
+// The largest region (points) whose cold lines fill_near_source requests
+// ahead: a frame's (20^3 at the default radius) and then some.
+constexpr std::size_t kRequestedPoints = std::size_t(1) << 16;
 // The whole-grid fill's slab thickness (rounded up to whole mask words):
 // its window adds 2 * estimate_reach layers, 25 % of 32 at the default radius.
 constexpr int kFillSlabLayers = 32;
@@ -111,13 +114,19 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
     float value;
   };
   std::vector<Need> need;
+  // The cold-line requests below pay for a frame's box; a whole-grid slab's
+  // lines would be evicted before they are read.
+  const bool request = std::size_t(chi[0] - clo[0]) * std::size_t(chi[1] - clo[1]) * std::size_t(chi[2] - clo[2]) <=
+                       kRequestedPoints;
   const std::size_t strides[3] = {1, data.stride(1), data.stride(2)};
   for (int z = clo[2]; z < chi[2]; ++z)
     for (int y = clo[1]; y < chi[1]; ++y) {
       const std::size_t row = data.index(0, y, z);
       // The taps' values are read below: requested now (2 lines a row).
-      for (int x = clo[0]; x < chi[0]; x += 16) __builtin_prefetch(&data.values[row + std::size_t(x)]);
-      if (chi[0] > clo[0]) __builtin_prefetch(&data.values[row + std::size_t(chi[0] - 1)]);
+      if (request) {
+        for (int x = clo[0]; x < chi[0]; x += 16) __builtin_prefetch(&data.values[row + std::size_t(x)]);
+        if (chi[0] > clo[0]) __builtin_prefetch(&data.values[row + std::size_t(chi[0] - 1)]);
+      }
       for (int x0 = clo[0]; x0 < chi[0]; x0 += 64) {
         const int len = std::min(64, chi[0] - x0);
         const std::uint64_t in_chunk = len == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << len) - 1;
@@ -136,7 +145,7 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
     }
   // The write-back's lines of `filled` and `estimated` are cold: requested
   // now, so that their misses overlap the estimates (as the general path).
-  for (int z = wlo[2]; z < whi[2]; ++z)
+  for (int z = wlo[2]; z < whi[2] && request; ++z)
     for (int y = wlo[1]; y < whi[1]; ++y) {
       const std::size_t p = data.index(wlo[0], y, z);
       for (int x = wlo[0]; x < whi[0]; x += 16) {
@@ -459,7 +468,9 @@ Grid fill_missing(const Grid& data, int radius, BitMask* estimated, int threads)
   parallel_for(std::size_t(slabs), threads, [&](std::size_t k, int) {
     const int z0 = int(k) * thick;
     const PointBox slab{{0, 0, z0}, {data.dims[0], data.dims[1], std::min(thick, data.dims[2] - z0)}};
-    fill_missing(*source, slab, radius, model, filled, est);
+    // The slab is where `filled` differs from a fill of `data` (it holds no
+    // estimates yet): told so, the fill takes its fast path where it holds.
+    fill_missing(*source, slab, radius, model, filled, est, nullptr, &slab);
   });
   if (estimated) *estimated = std::move(est);
   return filled;
