@@ -113,7 +113,7 @@ long minor_faults() {
 // MRI head at its skin isovalue (eval's mri-head case), when --data has it.
 std::vector<Case> extract_cases(const Options& o, int n, const char* section) {
   const std::string size = std::to_string(n);
-  std::vector<Case> cases = {{"marschner-lobb-" + size, Field::MarschnerLobb, n}, {"sphere-" + size, Field::Sphere, n}};
+  std::vector<Case> cases = {{"marschner-lobb-" + size, Field::MarschnerLobb, n, "", 0}, {"sphere-" + size, Field::Sphere, n, "", 0}};
   if (n < 256) return cases;
   const auto mri = std::filesystem::path(o.data) / "mri_head_vispy_256x256x256_uint8.nhdr";
   if (std::filesystem::exists(mri)) cases.push_back({"mri-head-256", Field::Sphere, 256, mri.string(), 40});

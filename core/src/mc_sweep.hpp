@@ -153,9 +153,10 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   // its table can hold now: the bottom x/y tables hold point layer k, written
   // from cell layer k - 1 on; the top ones and the z table are written from
   // cell layer k on. Anything older is below that layer's first id (-1, the
-  // initial value, is below every id). Clearing the rows each layer wrote
-  // instead cost 4-8 % of a whole-grid sweep (one process, alternating, the
-  // same output: Marschner-Lobb and mri_head 256^3, 1 and 2 threads).
+  // initial value, is below every id). This removes the clear of every row
+  // a layer wrote, and its bookkeeping; the 4-8 % it measured came from two
+  // copies of this file in one program, a method whose margin is wider
+  // (docs/PERFORMANCE.md, "Copies of one function").
   std::int32_t layer_first = std::int32_t(out.keys.size()), previous_first = layer_first;
   for (int k = box.lo[2]; k < box.hi[2]; ++k) {
     const int bot = (k - box.lo[2]) & 1, top = bot ^ 1;

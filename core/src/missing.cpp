@@ -63,6 +63,23 @@ bool within(const Index3& lo, const Index3& hi, int x, int y, int z) {
   return x >= lo[0] && x < hi[0] && y >= lo[1] && y < hi[1] && z >= lo[2] && z < hi[2];
 }
 
+// The linear offsets of the kriging taps in an array with row stride `sy`
+// and layer stride `sz` (the grid's, or a window's).
+std::array<std::ptrdiff_t, kKrigingTaps> tap_offsets(std::ptrdiff_t sy, std::ptrdiff_t sz) {
+  std::array<std::ptrdiff_t, kKrigingTaps> off{};
+  for (int t = 0; t < kKrigingTaps; ++t) {
+    const auto& o = kriging_taps()[std::size_t(t)];
+    off[std::size_t(t)] = o[0] + o[1] * sy + o[2] * sz;
+  }
+  return off;
+}
+
+// An estimate as stored: accepted data may be any finite float, and an
+// estimate near the range's ends must not round to infinity.
+float stored_estimate(double v) {
+  return float(std::clamp(v, double(-std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())));
+}
+
 // One point's new state written to `filled` and `estimated`. Its index is
 // always stored at `next` and kept (next advances) only if its value or
 // validity changed: the comparison reads cold memory, so it is branch-free.
@@ -155,11 +172,7 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
       }
     }
   // The estimates: the taps with data (those off the grid are absent).
-  std::ptrdiff_t tap_offset[kKrigingTaps];
-  for (int t = 0; t < kKrigingTaps; ++t) {
-    const auto& o = taps[std::size_t(t)];
-    tap_offset[t] = o[0] + o[1] * std::ptrdiff_t(strides[1]) + o[2] * std::ptrdiff_t(strides[2]);
-  }
+  const auto tap_offset = tap_offsets(std::ptrdiff_t(strides[1]), std::ptrdiff_t(strides[2]));
   for (Need& n : need) {
     std::uint32_t present = 0;
     double values[kKrigingTaps];
@@ -169,14 +182,14 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
       const auto& o = taps[std::size_t(t)];
       const int x = n.x + o[0], y = n.y + o[1], z = n.z + o[2];
       const bool inside = interior || (x >= 0 && y >= 0 && z >= 0 && x < data.dims[0] && y < data.dims[1] && z < data.dims[2]);
-      const std::size_t q = inside ? std::size_t(std::ptrdiff_t(n.p) + tap_offset[t]) : n.p;
+      const std::size_t q = inside ? std::size_t(std::ptrdiff_t(n.p) + tap_offset[std::size_t(t)]) : n.p;
       const bool has = inside && data.valid.get(q);
       present |= std::uint32_t(has) << t;
       values[t] = has ? double(data.values[q]) : 0.0;
     }
     double v = 0;
     model.estimate(present, values, v);  // the gate guarantees a present tap
-    n.value = float(std::clamp(v, double(-std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())));
+    n.value = stored_estimate(v);
   }
   // Write back: every point of the source (data or a needed estimate), then
   // the needed estimates outside it, each in scan order.
@@ -352,11 +365,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       if (distance(o, blo, bhi) == 0 && (!source || distance(o, slo, shi) <= 2 * r)) need[o.q] = 1;
   // The taps' offsets in the window; a point at least 2 from every window
   // face has all 32 inside, the rest check each tap.
-  std::ptrdiff_t tap_offset[kKrigingTaps];
-  for (int t = 0; t < kKrigingTaps; ++t) {
-    const auto& o = taps[std::size_t(t)];
-    tap_offset[t] = o[0] * stride[0] + o[1] * stride[1] + o[2] * stride[2];
-  }
+  const auto tap_offset = tap_offsets(stride[1], stride[2]);
   auto tap_inside = [&](const Open& c, int t) {
     const auto& o = taps[std::size_t(t)];
     const int x = c.x + o[0], y = c.y + o[1], z = c.z + o[2];
@@ -371,7 +380,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       const bool all_inside = interior(o);
       for (int t = 0; t < kKrigingTaps; ++t) {
         if (!all_inside && !tap_inside(o, t)) continue;
-        const std::size_t nq = std::size_t(std::ptrdiff_t(o.q) + tap_offset[t]);
+        const std::size_t nq = std::size_t(std::ptrdiff_t(o.q) + tap_offset[std::size_t(t)]);
         if (w.level[nq] >= 1 && w.level[nq] < r) need[nq] = 1;
       }
     }
@@ -391,7 +400,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       const bool all_copied = copied(o.x - 2, o.y - 2, o.z - 2) && copied(o.x + 2, o.y + 2, o.z + 2);
       for (int t = 0; t < kKrigingTaps; ++t) {
         const bool inside = all_inside || tap_inside(o, t);
-        const std::size_t nq = inside ? std::size_t(std::ptrdiff_t(o.q) + tap_offset[t]) : o.q;
+        const std::size_t nq = inside ? std::size_t(std::ptrdiff_t(o.q) + tap_offset[std::size_t(t)]) : o.q;
         const bool has = inside && w.level[nq] < r;
         present |= std::uint32_t(has) << t;
         float v = has ? w.value[nq] : 0.0f;
@@ -404,9 +413,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       }
       double v = 0;
       model.estimate(present, values, v);  // the gate guarantees a present tap
-      // Accepted data may be any finite float; an estimate near the range's
-      // ends must not round to infinity.
-      w.value[o.q] = float(std::clamp(v, double(-std::numeric_limits<float>::max()), double(std::numeric_limits<float>::max())));
+      w.value[o.q] = stored_estimate(v);
     }
 
   // Write back the box (the window's margin only fed it). The comparison
