@@ -1,8 +1,9 @@
 // volume_io.cpp: raw / NRRD / NIfTI-1 / MetaImage readers. NRRD: attached
 // (.nrrd) and detached (.nhdr) headers, raw, gzip and ascii encodings,
-// spacings or space directions, 3-D or 4-D with an axis of size 1. NIfTI-1: .nii and .nii.gz, spacing from pixdim, no
-// orientation matrix applied, origin 0 (as our issue specifies). MetaImage:
-// .mha and .mhd, raw or zlib data, spacing and offset, no orientation.
+// spacings or space directions, 3-D or 4-D with an axis of size 1.
+// NIfTI-1: .nii and .nii.gz, spacing from pixdim, no orientation matrix
+// applied, origin 0 (as our issue specifies). MetaImage: .mha and .mhd, raw
+// or zlib data, spacing and offset, no orientation.
 #include "isostream/io/volume_io.hpp"
 
 #include <zlib.h>
@@ -110,8 +111,9 @@ template <class T> T load_le(const unsigned char* p, bool swap) {
   return v;
 }
 
-Grid decode(const std::string& path, const std::string& bytes, std::size_t offset, Index3 dims,
-            DType t, bool big_endian, std::array<double, 3> spacing) {
+// The samples a grid of `dims` holds, and its spacing checked: the decoders'
+// common start.
+std::size_t checked_samples(const std::string& path, const Index3& dims, const std::array<double, 3>& spacing) {
   for (int a = 0; a < 3; ++a)
     if (dims[a] < 1) fail(path, "dimension " + std::to_string(a) + " is " + std::to_string(dims[a]));
   std::size_t n = 0;
@@ -120,6 +122,14 @@ Grid decode(const std::string& path, const std::string& bytes, std::size_t offse
   } catch (const std::length_error& e) {
     fail(path, e.what());
   }
+  for (int a = 0; a < 3; ++a)
+    if (!(spacing[a] > 0) || !std::isfinite(spacing[a])) fail(path, "spacing must be positive and finite");
+  return n;
+}
+
+Grid decode(const std::string& path, const std::string& bytes, std::size_t offset, Index3 dims,
+            DType t, bool big_endian, std::array<double, 3> spacing) {
+  const std::size_t n = checked_samples(path, dims, spacing);
   const std::size_t need = n * dtype_size(t);
   if (offset > bytes.size() || bytes.size() - offset < need)
     fail(path, "data is truncated: need " + std::to_string(need) + " bytes for " +
@@ -129,8 +139,6 @@ Grid decode(const std::string& path, const std::string& bytes, std::size_t offse
   if (bytes.size() - offset > need)
     fail(path, "data is longer than the header says: " + std::to_string(bytes.size() - offset) +
                    " bytes, expected " + std::to_string(need));
-  for (int a = 0; a < 3; ++a)
-    if (!(spacing[a] > 0) || !std::isfinite(spacing[a])) fail(path, "spacing must be positive and finite");
   Grid g = make_grid(dims, spacing, {0, 0, 0});
   const auto* p = reinterpret_cast<const unsigned char*>(bytes.data()) + offset;
   const bool swap = big_endian;  // this build is little-endian (checked in CMake)
@@ -156,14 +164,7 @@ Grid decode(const std::string& path, const std::string& bytes, std::size_t offse
 // ("nan" is a dropout, as in float data).
 Grid decode_text(const std::string& path, const std::string& text, std::size_t offset, Index3 dims,
                  std::array<double, 3> spacing) {
-  std::size_t n = 0;
-  try {
-    n = checked_grid_size(dims);
-  } catch (const std::length_error& e) {
-    fail(path, e.what());
-  }
-  for (int a = 0; a < 3; ++a)
-    if (!(spacing[a] > 0) || !std::isfinite(spacing[a])) fail(path, "spacing must be positive and finite");
+  const std::size_t n = checked_samples(path, dims, spacing);
   Grid g = make_grid(dims, spacing, {0, 0, 0});
   const char* p = text.data() + std::min(offset, text.size());
   const char* end = text.data() + text.size();
@@ -205,6 +206,40 @@ std::optional<DType> nrrd_type(std::string s) {
   if (s == "float") return DType::F32;
   if (s == "double") return DType::F64;
   return std::nullopt;
+}
+
+// A detached header's data file: `name` relative to the header's folder
+// unless absolute, read whole up to `max_bytes`; its errors name the header
+// too. Sets `source` to the file read.
+std::string read_data_file(const std::string& header, const std::string& name, std::size_t max_bytes,
+                           std::string& source) {
+  std::filesystem::path df(name);
+  if (df.is_relative()) df = std::filesystem::path(header).parent_path() / df;
+  source = df.string();
+  try {
+    return read_file_bytes(source, false, max_bytes);
+  } catch (const VolumeError& e) {
+    fail(header, std::string("data file ") + e.what());
+  }
+}
+
+// A token of a header's number list, whole, as a T (from_chars: "nan" and
+// "inf" are doubles too).
+template <class T>
+bool parse_number(const std::string& token, T& out) {
+  const char* b = token.data() + (token.size() > 1 && token[0] == '+');  // from_chars takes no '+'
+  const auto r = std::from_chars(b, token.data() + token.size(), out);
+  return r.ec == std::errc() && r.ptr == token.data() + token.size();
+}
+
+// The first three numbers of an NRRD vector "(a,b,c)" (parentheses and
+// commas as separators). False when there are fewer.
+bool parse_vector(const std::string& text, std::array<double, 3>& v, bool exactly_three = false) {
+  std::string flat = text;
+  std::replace_if(flat.begin(), flat.end(), [](char c) { return c == '(' || c == ')' || c == ','; }, ' ');
+  std::istringstream fs(flat);
+  if (!(fs >> v[0] >> v[1] >> v[2])) return false;
+  return !exactly_three || (fs >> std::ws).eof();
 }
 
 Volume load_nrrd(const std::string& path) {
@@ -249,27 +284,15 @@ Volume load_nrrd(const std::string& path) {
     } else if (key == "sizes") {
       sizes.clear();
       for (std::string t; vs >> t;) {
-        std::size_t used = 0;
         long long n = -1;
-        try {
-          n = std::stoll(t, &used);
-        } catch (const std::exception&) {
-          used = 0;
-        }
-        if (used != t.size()) fail(path, "malformed NRRD sizes '" + val + "'");
+        if (!parse_number(t, n)) fail(path, "malformed NRRD sizes '" + val + "'");
         sizes.push_back(n);
       }
     } else if (key == "spacings") {
       axis_spacing.clear();
       for (std::string t; vs >> t;) {
-        std::transform(t.begin(), t.end(), t.begin(), ::tolower);
-        if (t == "nan") {
-          axis_spacing.push_back(std::nan(""));
-          continue;
-        }
-        std::istringstream ts(t);
-        double h;
-        if (!(ts >> h) || !ts.eof()) fail(path, "malformed NRRD spacings '" + val + "'");
+        double h = 0;
+        if (!parse_number(t, h)) fail(path, "malformed NRRD spacings '" + val + "'");
         axis_spacing.push_back(h);
       }
     } else if (key == "space directions") {
@@ -278,10 +301,7 @@ Volume load_nrrd(const std::string& path) {
       directions.clear();
       for (std::string t; vs >> t;) directions.push_back(t);
     } else if (key == "space origin") {
-      std::string flat = val;
-      std::replace_if(flat.begin(), flat.end(), [](char c) { return c == '(' || c == ')' || c == ','; }, ' ');
-      std::istringstream fs(flat);
-      if (!(fs >> origin[0] >> origin[1] >> origin[2])) fail(path, "malformed NRRD space origin '" + val + "'");
+      if (!parse_vector(val, origin)) fail(path, "malformed NRRD space origin '" + val + "'");
     } else if (key == "endian") {
       if (val == "big") big = true;
       else if (val != "little") fail(path, "unknown NRRD endian '" + val + "'");
@@ -324,11 +344,8 @@ Volume load_nrrd(const std::string& path) {
     if (!axis_spacing.empty()) spacing[std::size_t(k)] = axis_spacing[a];
     if (!directions.empty()) {
       const std::string& d = directions[a];
-      std::string flat = d;
-      std::replace_if(flat.begin(), flat.end(), [](char c) { return c == '(' || c == ')' || c == ','; }, ' ');
-      std::istringstream fs(flat);
-      double v[3];
-      if (d.front() != '(' || d.back() != ')' || !(fs >> v[0] >> v[1] >> v[2]) || (fs >> std::ws, !fs.eof()))
+      std::array<double, 3> v;
+      if (d.front() != '(' || d.back() != ')' || !parse_vector(d, v, true))
         fail(path, "malformed NRRD space directions entry '" + d + "'");
       spacing[std::size_t(k)] = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
     }
@@ -341,14 +358,8 @@ Volume load_nrrd(const std::string& path) {
   if (!data_file.empty()) {
     if (data_file == "LIST" || data_file.find('%') != std::string::npos)
       fail(path, "multi-file NRRD data is not supported");
-    std::filesystem::path df(data_file);
-    if (df.is_relative()) df = std::filesystem::path(path).parent_path() / df;
-    source = df.string();
-    try {
-      payload = read_file_bytes(source, false, gz || ascii ? kMaxFileBytes : expected_bytes(path, dims, *type, byte_skip));
-    } catch (const VolumeError& e) {
-      fail(path, std::string("data file ") + e.what());
-    }
+    payload = read_data_file(path, data_file, gz || ascii ? kMaxFileBytes : expected_bytes(path, dims, *type, byte_skip),
+                             source);
   } else {
     if (!header_ended) fail(path, "attached NRRD has no blank line before the data");
     payload = file.substr(std::min(pos, file.size()));
@@ -525,7 +536,7 @@ Volume load_metaimage(const std::string& path) {
       three(key, val, origin);
     } else if (lkey == "headersize") {
       if (!(vs >> header_size) || header_size < -1) fail(path, "malformed MetaImage HeaderSize '" + val + "'");
-      if (header_size > (long long)kMaxFileBytes) fail(path, "MetaImage HeaderSize " + val + " is beyond any file we read");
+      if (header_size > static_cast<long long>(kMaxFileBytes)) fail(path, "MetaImage HeaderSize " + val + " is beyond any file we read");
     } else if (lkey == "elementdatafile") {
       if (val.empty()) fail(path, "MetaImage ElementDataFile is empty");
       data_file = val;
@@ -544,18 +555,11 @@ Volume load_metaimage(const std::string& path) {
   } else {
     if (data_file.rfind("LIST", 0) == 0 || data_file.find('%') != std::string::npos)
       fail(path, "multi-file MetaImage data ('" + data_file + "') is not supported");
-    std::filesystem::path df(data_file);
-    if (df.is_relative()) df = std::filesystem::path(path).parent_path() / df;
-    source = df.string();
     // HeaderSize -1: the data is the file's last bytes, after a header of
     // any length.
     const bool any_length = compressed || header_size == -1;
-    try {
-      payload = read_file_bytes(source, false,
-                                any_length ? kMaxFileBytes : volume_bytes + std::size_t(header_size) + 1);
-    } catch (const VolumeError& e) {
-      fail(path, std::string("data file ") + e.what());
-    }
+    payload = read_data_file(path, data_file, any_length ? kMaxFileBytes : volume_bytes + std::size_t(header_size) + 1,
+                             source);
   }
   if (compressed) {
     if (header_size > 0) payload.erase(0, std::min(payload.size(), std::size_t(header_size)));
@@ -563,7 +567,7 @@ Volume load_metaimage(const std::string& path) {
     header_size = 0;
   } else if (header_size == -1) {
     if (payload.size() < volume_bytes) header_size = 0;  // decode() names the shortfall
-    else header_size = (long long)(payload.size() - volume_bytes);
+    else header_size = static_cast<long long>(payload.size() - volume_bytes);
   }
   Volume v;
   v.dtype = *type;
