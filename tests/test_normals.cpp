@@ -123,18 +123,29 @@ TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
       o.tet_unit_average = v == 4;
       variants.push_back(o);
     }
-  for (Estimator e : {Estimator::Central, Estimator::Auto, Estimator::Lsn})
+  for (Estimator e : {Estimator::Central, Estimator::Auto})
     for (bool one_sided : {false, true}) {
       NormalOptions o = with(e);
       o.central_one_sided = one_sided;
       variants.push_back(o);
     }
-  for (int kind = 0; kind < 3; ++kind) {
+  for (LsnFaceRule rule : {LsnFaceRule::IsolateAbove, LsnFaceRule::IsolateBelow, LsnFaceRule::Asymptotic})
+    for (LsnAverage average : {LsnAverage::Unit, LsnAverage::Raw}) {
+      NormalOptions o = with(Estimator::Lsn);
+      o.lsn_face_rule = rule;
+      o.lsn_average = average;
+      variants.push_back(o);
+    }
+  for (int kind = 0; kind < 4; ++kind) {
     const Grid full = sample_field(kind == 1 ? Field::Flower : Field::MarschnerLobb, 37);
     Grid g;
     Classes c;
     if (kind == 0) {
       g = add_noise(full, 0.02, 5);  // a rough surface: ties and many case types
+      c = classify(g, 0);
+    } else if (kind == 3) {
+      g = full;  // values on a coarse step, as 8-bit data: samples at the isovalue, degenerate perps
+      for (float& v : g.values) v = std::round(v * 6) / 6;
       c = classify(g, 0);
     } else if (kind == 1) {
       SparseGrid sp = sparse_convert(full, 0);
@@ -157,7 +168,9 @@ TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
     for (const NormalOptions& o : variants) {
       const std::string what = "kind " + std::to_string(kind) + " " + std::string(estimator_name(o.method)) +
                                " tie " + std::to_string(int(o.tet_tie)) + " eq8 " +
-                               std::to_string(int(o.tet_derivative)) + " unit " + std::to_string(o.tet_unit_average);
+                               std::to_string(int(o.tet_derivative)) + " unit " + std::to_string(o.tet_unit_average) +
+                               " lsn rule " + std::to_string(int(o.lsn_face_rule)) + " average " +
+                               std::to_string(int(o.lsn_average));
       Mesh ref = plain;
       NormalStats want;
       estimate_mesh_normals(g, c, 0, ref, o, 1, &want);
@@ -179,11 +192,12 @@ TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
           }
           ASSERT_LE(norm(a - b), 1e-6 * norm(b)) << what << " vertex " << v;
         }
-        // Central, auto and LSN do the per-vertex arithmetic: the same bits.
+        // Central, auto and LSN do the per-vertex arithmetic in its order: the same bits.
         if (!(o.method == Estimator::Spline || o.method == Estimator::EdgeTrilinear) && !m.normals.empty())
           EXPECT_EQ(std::memcmp(m.normals.data(), ref.normals.data(), m.normals.size() * sizeof(Vec3f)), 0) << what;
         EXPECT_EQ(got.spline_terms, want.spline_terms) << what;
         EXPECT_EQ(got.zero_perps, want.zero_perps) << what;
+        if (kind == 3 && o.method == Estimator::Lsn) EXPECT_GT(want.zero_perps, 100u) << what;  // the case is met
         EXPECT_EQ(got.vertices, want.vertices) << what;
         EXPECT_EQ(got.undefined, want.undefined) << what;
         EXPECT_EQ(got.cell_incidences, want.cell_incidences) << what;

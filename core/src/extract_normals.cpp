@@ -32,6 +32,7 @@ void CellTermSums::resize(std::size_t n) {
   n_below.resize(n);
   n_above.resize(n);
   undefined.resize(n);
+  if (counts_cells) seen.resize(n);
 }
 
 void CellTermSums::reserve(std::size_t n) {
@@ -40,13 +41,14 @@ void CellTermSums::reserve(std::size_t n) {
   n_below.reserve(n);
   n_above.reserve(n);
   undefined.reserve(n);
+  if (counts_cells) seen.reserve(n);
 }
 
-bool estimated_in_sweep(const NormalOptions& opt) { return opt.method != Estimator::Lsn; }
+bool estimated_in_sweep(const NormalOptions&) { return true; }
 
 namespace {
 bool cell_terms(const NormalOptions& opt) {
-  return opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear;
+  return opt.method == Estimator::Spline || opt.method == Estimator::EdgeTrilinear || opt.method == Estimator::Lsn;
 }
 }  // namespace
 
@@ -58,6 +60,10 @@ struct EdgeCorners {
   int a, b, c;
   int P, Q, Pb, Pc, Qb, Qc;
   int sb, sc;
+  // The other edges of the cell's faces along b (k = 0) and c (k = 1) that
+  // contain this one: from P to Pd, from Q to Qd, and from Pd to Qd (LSN).
+  int near_p[2], near_q[2], far[2];
+  std::array<int, 3> origin;  // the edge's lower corner P within the cell
 };
 
 const std::array<EdgeCorners, 12>& edge_corners() {
@@ -86,7 +92,83 @@ const std::array<EdgeCorners, 12>& edge_corners() {
       x.Qc = corner(flip(q, x.c));
       x.sb = p[std::size_t(x.b)] == 0 ? 1 : -1;
       x.sc = p[std::size_t(x.c)] == 0 ? 1 : -1;
+      x.origin = p;
+      // The cell edge from corner u to corner u + e_d or u - e_d.
+      auto edge_from = [](std::array<int, 3> u, int d) {
+        u[std::size_t(d)] = 0;
+        return local_edge(u[0], u[1], u[2], d);
+      };
+      for (int k = 0; k < 2; ++k) {
+        const int d = k ? x.c : x.b;
+        x.near_p[k] = edge_from(p, d);
+        x.near_q[k] = edge_from(q, d);
+        x.far[k] = edge_from(flip(p, d), x.a);
+      }
     }
+    return t;
+  }();
+  return table;
+}
+
+// The cell visitors' sums, grown geometrically ahead of the vertex count:
+// one resize per new vertex would cost five calls and five single-element
+// fills per cell.
+[[gnu::always_inline]] inline void grow_sums(CellTermSums& sums, const Mesh& out) {
+  if (sums.below.size() >= out.keys.size()) return;
+  std::size_t n = std::max<std::size_t>({out.keys.size(), 2 * sums.below.size(), 4096});
+  if (sums.below.capacity() >= out.keys.size()) n = std::min(n, sums.below.capacity());  // stay in the reserve
+  sums.resize(n);
+}
+
+// The values of cell (X, Y, Z)'s corners (Bourke order) into f; returns the
+// corners with a finite value as bits.
+[[gnu::always_inline]] inline unsigned load_corners(const Grid& g, int X, int Y, int Z, double* f) {
+  const std::size_t s1 = g.stride(1), s2 = g.stride(2);
+  const std::size_t p0 = g.index(X, Y, Z);
+  const std::size_t q[8] = {p0, p0 + 1, p0 + s1 + 1, p0 + s1, p0 + s2, p0 + s2 + 1, p0 + s2 + s1 + 1, p0 + s2 + s1};
+  const float* v = g.values.data();
+  const std::uint64_t* valid = g.valid.words().data();
+  unsigned ok = 0;
+  for (int k = 0; k < 8; ++k) {
+    const float x = v[q[k]];
+    f[k] = x;
+    ok |= (unsigned((valid[q[k] >> 6] >> (q[k] & 63)) & 1u) & finite_bit(x)) << k;
+  }
+  return ok;
+}
+
+// LSN's face neighbours per cell case (spec §5.2 step 1): for each local
+// edge e and each face of the cell that contains it (k = 0: along b, 1:
+// along c), the cut edge holding W, under isolate_above (r = 0) and
+// isolate_below (r = 1). The two differ exactly on ambiguous faces, where the
+// asymptotic rule decides from the values. Entries of uncut edges are unused.
+struct LsnFaces {
+  std::int8_t w[12][2][2];
+};
+
+const std::array<LsnFaces, 256>& lsn_faces() {
+  static const std::array<LsnFaces, 256> table = [] {
+    std::array<LsnFaces, 256> t{};
+    const auto& ec = edge_corners();
+    for (int cs = 0; cs < 256; ++cs)
+      for (int e = 0; e < 12; ++e)
+        for (int k = 0; k < 2; ++k)
+          for (int r = 0; r < 2; ++r) {
+            const EdgeCorners& x = ec[std::size_t(e)];
+            const int Pd = k ? x.Pc : x.Pb, Qd = k ? x.Qc : x.Qb;
+            const bool bP = (cs >> x.P) & 1, bQ = (cs >> x.Q) & 1, bPd = (cs >> Pd) & 1, bQd = (cs >> Qd) & 1;
+            const bool ip = bP != bPd, iq = bQ != bQd, ifar = bPd != bQd;
+            int w = x.far[k];
+            if (ip && iq && ifar) {
+              const bool useP = r == 0 ? !bP : bP;  // cut off whichever of P, Q is isolated
+              w = useP ? x.near_p[k] : x.near_q[k];
+            } else if (ip) {
+              w = x.near_p[k];
+            } else if (iq) {
+              w = x.near_q[k];
+            }
+            t[std::size_t(cs)].w[e][k][r] = std::int8_t(w);
+          }
     return t;
   }();
   return table;
@@ -134,25 +216,9 @@ struct SplineCellTerms {
   }
 
   void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {
-    // Grown geometrically ahead of the vertex count: one resize per new
-    // vertex would cost five calls and five single-element fills per cell.
-    if (sums.below.size() < out.keys.size()) {
-      std::size_t n = std::max<std::size_t>({out.keys.size(), 2 * sums.below.size(), 4096});
-      if (sums.below.capacity() >= out.keys.size()) n = std::min(n, sums.below.capacity());  // stay in the reserve
-      sums.resize(n);
-    }
-    const std::size_t s1 = g.stride(1), s2 = g.stride(2);
-    const std::size_t p0 = g.index(X, Y, Z);
-    const std::size_t q[8] = {p0, p0 + 1, p0 + s1 + 1, p0 + s1, p0 + s2, p0 + s2 + 1, p0 + s2 + s1 + 1, p0 + s2 + s1};
-    const float* v = g.values.data();
-    const std::uint64_t* valid = g.valid.words().data();
+    grow_sums(sums, out);
     double f[8];
-    unsigned ok = 0;
-    for (int k = 0; k < 8; ++k) {
-      const float x = v[q[k]];
-      f[k] = x;
-      ok |= (unsigned((valid[q[k] >> 6] >> (q[k] & 63)) & 1u) & finite_bit(x)) << k;
-    }
+    const unsigned ok = load_corners(g, X, Y, Z, f);
     const McCase& mc = mc_table().cases[std::size_t(cs)];
     // Cut edges in groups of one axis and one side (Bourke: x edges 0 2 4 6,
     // y edges 1 3 5 7, z edges 8-11), so axis and side are constants in each
@@ -209,6 +275,136 @@ struct SplineCellTerms {
     }
   }
 };
+
+// The sweep's visitor for LSN (normals.cpp's lsn(), spec §5.2). In a cell
+// with a surface, the virtual triangle at the vertex V on a cut edge is
+// (V, W_b, W_c): W_d is the contour's other vertex on the cell's face along
+// d that contains the edge, and lies on another of the cell's cut edges. So
+// each cut edge's vertex is placed once per cell (as normals.cpp's
+// block_vertex() places it, so the same bits), and each cut edge takes the
+// perp of its triangle, flipped to point along the edge's rise, into the
+// sums below or above its plane (as SplineCellTerms; lsn() adds them in the
+// same order). `seen` counts the cells, so that finish_lsn() knows a vertex
+// some of whose cells were not swept.
+struct LsnCellTerms {
+  static constexpr bool kCells = true, kVertices = false;
+  const Grid& g;
+  float iso;
+  const NormalOptions& opt;
+  const Mesh& out;
+  CellTermSums& sums;
+  double eps;  // a perp no longer than this is degenerate (lsn()'s)
+  const EdgeCorners* ec = edge_corners().data();
+  const LsnFaces* faces = lsn_faces().data();
+
+  void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {
+    grow_sums(sums, out);
+    double f[8];
+    const unsigned ok = load_corners(g, X, Y, Z, f);
+    const unsigned cut = mc_table().cases[std::size_t(cs)].edge_mask;
+    // The cell's corner coordinates, as Grid::position computes them.
+    const int at[3] = {X, Y, Z};
+    double lo[3], hi[3];
+    for (int d = 0; d < 3; ++d) {
+      lo[d] = g.origin[std::size_t(d)] + at[d] * g.spacing[std::size_t(d)];
+      hi[d] = g.origin[std::size_t(d)] + (at[d] + 1) * g.spacing[std::size_t(d)];
+    }
+    // The vertex on every cut edge whose ends have values (left
+    // uninitialised elsewhere: clearing 12 of them per cell cost more than
+    // placing the few that are used).
+    double px[12], py[12], pz[12];
+    unsigned placed = 0;
+    for (unsigned m = cut; m; m &= m - 1) {
+      const int e = __builtin_ctz(m);
+      const EdgeCorners& x = ec[e];
+      if (!((ok >> x.P) & (ok >> x.Q) & 1u)) continue;
+      placed |= 1u << e;
+      const double d = edge_t(float(f[x.P]), float(f[x.Q]), iso) * g.spacing[std::size_t(x.a)];
+      const double bx = x.origin[0] ? hi[0] : lo[0], by = x.origin[1] ? hi[1] : lo[1], bz = x.origin[2] ? hi[2] : lo[2];
+      px[e] = x.a == 0 ? bx + d : bx;
+      py[e] = x.a == 1 ? by + d : by;
+      pz[e] = x.a == 2 ? bz + d : bz;
+    }
+    const bool unit = opt.lsn_average == LsnAverage::Unit;
+    const int rule = opt.lsn_face_rule == LsnFaceRule::IsolateBelow ? 1 : 0;
+    const LsnFaces& cell = faces[cs];
+    for (unsigned m = cut; m; m &= m - 1) {
+      const int e = __builtin_ctz(m);
+      const EdgeCorners& x = ec[e];
+      const std::size_t id = std::size_t(vid[e]);
+      if (!((placed >> e) & 1u) || f[x.P] == f[x.Q]) {
+        sums.undefined[id] = 1;  // as lsn(): no estimate without two different edge values
+        continue;
+      }
+      ++sums.seen[id];
+      int w[2];
+      for (int k = 0; k < 2; ++k) {
+        w[k] = cell.w[e][k][rule];
+        if (opt.lsn_face_rule == LsnFaceRule::Asymptotic && w[k] != cell.w[e][k][1]) w[k] = saddle_neighbour(x, k, cs, f, ok);
+      }
+      if (!((placed >> w[0]) & (placed >> w[1]) & 1u)) continue;
+      // (W_i - V) x (W_{i+1} - V) with F_i, F_{i+1} in lsn()'s cyclic order (+b, +c, -b, -c).
+      const int i = x.sb * x.sc > 0 ? w[0] : w[1], j = x.sb * x.sc > 0 ? w[1] : w[0];
+      const Vec3 V{px[e], py[e], pz[e]};
+      Vec3 n = cross(Vec3{px[i], py[i], pz[i]} - V, Vec3{px[j], py[j], pz[j]} - V);
+      const double sigma = f[x.Q] > f[x.P] ? 1 : -1;
+      if (sigma * n[x.a] < 0) n = -1.0 * n;
+      const bool above = e < 4 || e >= 8;  // bottom-face and z edges: the cell lies above their plane
+      ++(above ? sums.n_above[id] : sums.n_below[id]);
+      const double len = norm(n);
+      if (len <= eps) {
+        sums.seen[id] = std::uint8_t(sums.seen[id] + 16);
+        continue;
+      }
+      (above ? sums.above[id] : sums.below[id]) += unit ? (1.0 / len) * n : n;
+    }
+  }
+
+  // The asymptotic rule on an ambiguous face along b (k = 0) or c (k = 1):
+  // lsn()'s, from the bilinear saddle value.
+  int saddle_neighbour(const EdgeCorners& x, int k, int cs, const double* f, unsigned ok) const {
+    const int Pd = k ? x.Pc : x.Pb, Qd = k ? x.Qc : x.Qb;
+    const double vPd = ((ok >> Pd) & 1u) ? f[Pd] : 0, vQd = ((ok >> Qd) & 1u) ? f[Qd] : 0;
+    const double den = f[x.P] + vQd - f[x.Q] - vPd;
+    bool isolate_above = true;
+    if (den != 0) isolate_above = (f[x.P] * vQd - f[x.Q] * vPd) / den < iso;
+    const bool bP = (cs >> x.P) & 1;
+    const bool useP = isolate_above ? !bP : bP;  // cut off whichever of P, Q is isolated
+    return useP ? x.near_p[k] : x.near_q[k];
+  }
+};
+
+// The cells around grid edge `key` that lie in the grid (4, or 2 or 1 on its faces).
+int cells_around(const Grid& g, std::uint64_t key) {
+  const int a = key_axis(key);
+  const Index3 P = g.coords(key_point(key));
+  int n = 1;
+  for (int d : {(a + 1) % 3, (a + 2) % 3}) n *= int(P[std::size_t(d)] > 0) + int(P[std::size_t(d)] + 1 < g.dims[std::size_t(d)]);
+  return n;
+}
+
+// LSN's normal at vertex v (grid edge `key`) from its cells' perps, counted
+// into st as lsn() counts. A vertex with fewer swept cells than the grid has
+// around its edge is next to a cell with a corner of no class; lsn() still
+// uses the two faces such a cell shares with the edge, so it answers.
+Vec3 finish_lsn(const Grid& g, const Classes& cls, float iso, const NormalOptions& opt, const CellTermSums& s,
+                std::size_t v, std::uint64_t key, NormalStats& st) {
+  if (s.undefined[v]) {
+    ++st.vertices;
+    ++st.undefined;
+    return {};
+  }
+  const int seen = s.seen[v] & 15;
+  if (seen < 4 && seen < cells_around(g, key)) return estimate_normal(g, cls, iso, key, opt, &st);
+  const int nb = s.n_below[v], na = s.n_above[v], n = nb + na;
+  st.cell_incidences += std::size_t(n);
+  st.zero_perps += std::size_t(s.seen[v] >> 4);
+  const Vec3 sum = nb && na ? s.below[v] + s.above[v] : (nb ? s.below[v] : s.above[v]);
+  const Vec3 r = opt.lsn_average == LsnAverage::Unit ? normalized(sum) : (n ? (1.0 / n) * sum : Vec3{});
+  ++st.vertices;
+  if (!(norm(r) > 0) || !std::isfinite(r.x + r.y + r.z)) ++st.undefined;
+  return r;
+}
 
 // The sweep's visitor for central and auto: each vertex's normal as it is
 // created, (1 - t) g(P) + t g(Q) from per-point gradients. Per axis d at a
@@ -359,25 +555,22 @@ void clear_sums(CellTermSums& s) {
   s.stats = NormalStats{};
 }
 
-// out.normals from per-vertex sums; vertices and undefined counted into st.
-void finish_normals(const CellTermSums& sums, const double* h, Mesh& out, int threads, NormalStats* st) {
+// out.normals from per-vertex sums, finish(sums, v, key, stats) giving each
+// vertex's normal and counting it into the stats.
+template <class Finish>
+void finish_normals(const CellTermSums& sums, Mesh& out, int threads, NormalStats* st, Finish&& finish) {
   const std::size_t n = out.keys.size(), chunk = 16384;
   out.normals.resize(n);
   const std::size_t chunks = (n + chunk - 1) / chunk;
-  std::vector<std::size_t> undefined(chunks, 0);
+  std::vector<NormalStats> part(chunks);
   parallel_for(chunks, threads, [&](std::size_t c, int) {
-    std::size_t count = 0;  // stored once: the counters of two workers share a line
-    for (std::size_t v = c * chunk; v < std::min(n, (c + 1) * chunk); ++v) {
-      const Vec3 m = mean_term(sums, v, h);
-      out.normals[v] = direction_to_f(m);
-      count += !(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z);
-    }
-    undefined[c] = count;
+    NormalStats local;  // stored once: the counters of two workers share a line
+    for (std::size_t v = c * chunk; v < std::min(n, (c + 1) * chunk); ++v)
+      out.normals[v] = direction_to_f(finish(sums, v, out.keys[v], local));
+    part[c] = local;
   });
-  if (st) {
-    st->vertices += n;
-    for (std::size_t u : undefined) st->undefined += u;
-  }
+  if (st)
+    for (const NormalStats& p : part) st->add(p);
 }
 
 }  // namespace
@@ -464,18 +657,15 @@ void extract_box_with_normals(const Grid& grid, const Classes& cls, float iso, C
                                              normal_stats ? &marks : nullptr));
 }
 
-void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const NormalOptions& opt, int threads,
-                          Mesh& out, ExtractNormalsBuffers& buffers, ExtractStats* extract_stats,
-                          NormalStats* normal_stats) {
-  if (!estimated_in_sweep(opt)) {
-    extract(grid, cls, iso, threads, out, buffers.extract, extract_stats);
-    estimate_mesh_normals(grid, cls, iso, out, opt, threads, normal_stats);
-    return;
-  }
-  if (!cell_terms(opt)) {
-    point_gradient_normals(grid, cls, iso, opt, threads, out, buffers, extract_stats, normal_stats);
-    return;
-  }
+namespace {
+
+// Spline, edge-trilinear and LSN: the sweep's visitor adds each cell's terms
+// into per-slab sums (make_visitor(mesh, sums)); finish(sums, v, key, stats)
+// turns a vertex's sums into its normal.
+template <class MakeVisitor, class Finish>
+void cell_term_normals(const Grid& grid, const Classes& cls, float iso, int threads, bool counts_cells, Mesh& out,
+                       ExtractNormalsBuffers& buffers, ExtractStats* extract_stats, NormalStats* normal_stats,
+                       MakeVisitor&& make_visitor, Finish&& finish) {
   const CellBox all = all_cells(grid);
   if (all.empty()) {
     out.clear();
@@ -485,23 +675,23 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
   const int slabs = detail::slab_count(threads, all.hi[2]);
   eb.workspaces.resize(std::size_t(std::max(1, threads)));
   buffers.parts.resize(std::size_t(slabs));
-  for (CellTermSums& s : buffers.parts) clear_sums(s);
-  const bool count = normal_stats != nullptr;
-  const double* h = opt.tet_unit_average ? nullptr : grid.spacing.data();  // see term()
+  for (CellTermSums& s : buffers.parts) {
+    s.counts_cells = counts_cells;
+    if (!counts_cells) s.seen = {};
+    clear_sums(s);
+  }
   if (slabs == 1) {
     out.clear();
     CellTermSums& sums = buffers.parts[0];
     if (const std::size_t v = detail::reserve_for_sweep(grid, cls, all, out, false)) sums.reserve(v);
-    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats,
-                        SplineCellTerms{grid, iso, opt, out, sums, count});
+    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, make_visitor(out, sums));
     sums.resize(out.keys.size());
-    finish_normals(sums, h, out, threads, normal_stats);
+    finish_normals(sums, out, threads, normal_stats, finish);
     if (normal_stats) normal_stats->add(sums.stats);
     return;
   }
-  detail::extract_slabs(grid, cls, iso, threads, slabs, eb, [&](std::size_t s) {
-    return SplineCellTerms{grid, iso, opt, eb.parts[s], buffers.parts[s], count};
-  });
+  detail::extract_slabs(grid, cls, iso, threads, slabs, eb,
+                        [&](std::size_t s) { return make_visitor(eb.parts[s], buffers.parts[s]); });
   detail::find_shared_plane_vertices(grid, threads, slabs, eb);
   const std::vector<std::size_t> vbase = detail::stitch_slabs(threads, slabs, eb, out, true);
   if (extract_stats)
@@ -529,29 +719,59 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
       add(prev.below[f], prev.n_below[f], p.below[v], p.n_below[v]);
       add(prev.above[f], prev.n_above[f], p.above[v], p.n_above[v]);
       prev.undefined[f] |= p.undefined[v];
+      if (counts_cells) prev.seen[f] = std::uint8_t(prev.seen[f] + p.seen[v]);
     }
   });
   // Then every slab's own vertices, straight into place (stitch_slabs sized out.normals).
-  std::vector<std::size_t> undefined(std::size_t(slabs), 0);
+  std::vector<OwnLines<NormalStats>> part_stats(static_cast<std::size_t>(slabs));
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
     const CellTermSums& p = buffers.parts[s];
-    std::size_t count = 0;  // stored once: the counters of two workers share a line
+    const Mesh& m = eb.parts[s];
+    NormalStats local;  // stored once: the counters of two workers share a line
     for (std::size_t v = 0; v < p.below.size(); ++v) {
       const std::int64_t own = eb.local[s][v];
       if (own < 0) continue;
-      const Vec3 m = mean_term(p, v, h);
-      out.normals[vbase[s] + std::size_t(own)] = direction_to_f(m);
-      count += !(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z);
+      out.normals[vbase[s] + std::size_t(own)] = direction_to_f(finish(p, v, m.keys[v], local));
     }
-    undefined[s] = count;
+    static_cast<NormalStats&>(part_stats[s]) = local;
   });
-  if (normal_stats) {
-    normal_stats->vertices += out.keys.size();
+  if (normal_stats)
     for (int s = 0; s < slabs; ++s) {
-      normal_stats->undefined += undefined[std::size_t(s)];
+      normal_stats->add(part_stats[std::size_t(s)]);
       normal_stats->add(buffers.parts[std::size_t(s)].stats);
     }
+}
+
+}  // namespace
+
+void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const NormalOptions& opt, int threads,
+                          Mesh& out, ExtractNormalsBuffers& buffers, ExtractStats* extract_stats,
+                          NormalStats* normal_stats) {
+  if (!cell_terms(opt)) {
+    point_gradient_normals(grid, cls, iso, opt, threads, out, buffers, extract_stats, normal_stats);
+    return;
   }
+  if (opt.method == Estimator::Lsn) {
+    const double h = grid.min_spacing(), eps = 1e-12 * h * h;  // lsn()'s
+    cell_term_normals(
+        grid, cls, iso, threads, true, out, buffers, extract_stats, normal_stats,
+        [&](const Mesh& m, CellTermSums& sums) { return LsnCellTerms{grid, iso, opt, m, sums, eps}; },
+        [&](const CellTermSums& s, std::size_t v, std::uint64_t key, NormalStats& st) {
+          return finish_lsn(grid, cls, iso, opt, s, v, key, st);
+        });
+    return;
+  }
+  const bool count = normal_stats != nullptr;
+  const double* h = opt.tet_unit_average ? nullptr : grid.spacing.data();  // see term()
+  cell_term_normals(
+      grid, cls, iso, threads, false, out, buffers, extract_stats, normal_stats,
+      [&](const Mesh& m, CellTermSums& sums) { return SplineCellTerms{grid, iso, opt, m, sums, count}; },
+      [&](const CellTermSums& s, std::size_t v, std::uint64_t, NormalStats& st) {
+        const Vec3 m = mean_term(s, v, h);
+        ++st.vertices;
+        if (!(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z)) ++st.undefined;
+        return m;
+      });
 }
 
 }  // namespace iso

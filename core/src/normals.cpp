@@ -479,24 +479,33 @@ Vec3 lsn(const Grid& g, const Edge& e, float iso, const NormalOptions& opt, Norm
   const double sigma = e.fQ > e.fP ? 1 : -1;
   const double h = g.min_spacing();
   const double eps = 1e-12 * h * h;
-  Vec3 sum{};
-  int cells = 0;
-  for (int i = 0; i < 4; ++i) {
-    const int j = (i + 1) % 4;
+  // The cells' perps are summed in the order the extraction sweep meets the
+  // cells (extract_normals.cpp's LsnCellTerms): those below the point layer
+  // of P first, then those in it, row by row, each group from zero, and the
+  // groups added last. So the sweep's sums are these bits. Cell i lies
+  // between F_i and F_{i+1}: quadrant (+b,+c), (-b,+c), (-b,-c), (+b,-c).
+  static constexpr int kOrder[3][4] = {{2, 3, 1, 0}, {2, 1, 3, 0}, {2, 3, 1, 0}};
+  static constexpr int kBelowCount[3] = {2, 2, 0};  // a z edge's cells all lie in P's layer
+  Vec3 group[2]{};
+  int cells[2] = {0, 0};
+  for (int o = 0; o < 4; ++o) {
+    const int i = kOrder[e.a][o], j = (i + 1) % 4, in = o < kBelowCount[e.a] ? 0 : 1;
     if (!have[std::size_t(i)] || !have[std::size_t(j)]) continue;
     Vec3 n = cross(W[std::size_t(i)] - V, W[std::size_t(j)] - V);
     if (sigma * n[e.a] < 0) n = -1.0 * n;
-    ++cells;
+    ++cells[in];
     const double len = norm(n);
     if (len <= eps) {
       if (st) ++st->zero_perps;
       continue;
     }
-    sum += opt.lsn_average == LsnAverage::Unit ? (1.0 / len) * n : n;
+    group[in] += opt.lsn_average == LsnAverage::Unit ? (1.0 / len) * n : n;
   }
-  if (st) st->cell_incidences += std::size_t(cells);
+  const int total = cells[0] + cells[1];
+  if (st) st->cell_incidences += std::size_t(total);
+  const Vec3 sum = cells[0] && cells[1] ? group[0] + group[1] : (cells[0] ? group[0] : group[1]);
   if (opt.lsn_average == LsnAverage::Unit) return normalized(sum);
-  return cells ? (1.0 / cells) * sum : Vec3{};
+  return total ? (1.0 / total) * sum : Vec3{};
 }
 
 }  // namespace

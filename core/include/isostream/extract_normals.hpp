@@ -12,13 +12,19 @@
 // here that order is fixed by the grid, so the result does not depend on
 // `threads`.
 //
+// LSN is evaluated the same way: a cell's virtual triangle at a vertex is
+// made of vertices on the cell's own cut edges (spec §5.2), so each cell
+// with a surface adds its perp to every vertex on its cut edges, in the
+// order the per-vertex path sums them, so the same bits. A vertex next to a
+// cell that was not swept although it lies in the grid (a corner without a
+// class, a hole) is handed to the per-vertex path, which still uses the
+// faces that cell shares with the vertex's edge.
+//
 // Central and auto are evaluated as the sweep creates each vertex, from the
 // gradients at its edge's two endpoints (kept per point for a small box, see
 // PointGradient): the same arithmetic as the per-vertex path, so the same
-// bits. A vertex whose
-// auto normal needs the spline term (no neighbour across some axis) or whose
-// blend vanishes is handed to the per-vertex path. LSN runs extract() then
-// estimate_mesh_normals().
+// bits. A vertex whose auto normal needs the spline term (no neighbour
+// across some axis) or whose blend vanishes is handed to the per-vertex path.
 #pragma once
 #include <cstdint>
 #include <vector>
@@ -37,6 +43,10 @@ struct CellTermSums {
   std::vector<Vec3> below, above;
   std::vector<std::uint8_t> n_below, n_above;
   std::vector<std::uint8_t> undefined;  // an edge endpoint has no value, or f(P) == f(Q)
+  // LSN only (counts_cells): the cells swept around the vertex's edge (low
+  // four bits) and, of their perps, the degenerate ones (high four bits).
+  std::vector<std::uint8_t> seen;
+  bool counts_cells = false;
   NormalStats stats;
   void resize(std::size_t n);
   void reserve(std::size_t n);
@@ -68,7 +78,7 @@ struct ExtractNormalsBuffers {
   std::vector<PointGradientCache> point_gradients;
 };
 
-// True when `opt` selects an estimator computed inside the sweep (all but LSN).
+// True when `opt` selects an estimator computed inside the sweep (all of them).
 bool estimated_in_sweep(const NormalOptions& opt);
 
 // True when extract_box_with_normals computes `opt`'s normals in the sweep
