@@ -183,6 +183,7 @@ struct SplineCellTerms {
   const Mesh& out;  // the mesh the sweep appends to (for its vertex count)
   CellTermSums& sums;
   bool count;       // fill sums.stats
+  const EdgeCorners* ec = edge_corners().data();  // once per sweep: the table's guard is a call per use
 
   // One cell's term at the vertex on local edge x (axis A): the tetrahedron
   // gradient(s) and the options' combination, exactly as normals.cpp's
@@ -242,7 +243,6 @@ struct SplineCellTerms {
 
   template <int A, bool Scaled, bool Above>
   [[gnu::always_inline]] void edges(const McCase& mc, unsigned mask, const double* f, unsigned ok, const std::int32_t* vid) {
-    const auto& ec = edge_corners();
     NormalStats* st = count ? &sums.stats : nullptr;
     for (unsigned m = mask; m; m &= m - 1) {
       const int e = __builtin_ctz(m);
