@@ -3,6 +3,7 @@
 // every format, and config files like the daemon's. Rerun after a wire or
 // format change:  build-fuzz/tests/fuzz/make_seeds tests/fuzz/corpus [shared/data]
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -151,6 +152,30 @@ int main(int argc, char** argv) {
     const fs::path d = out / "fuzz_config_file";
     put(d, "toml", "# isostreamd settings\nfield = \"six-peaks\"\nn = 48\niso = 0.25\ndims = [4, 5, 6]\nstate-reset = true\n");
     put(d, "ini", "\x01\n[default]\nfield=sphere\nn=32\nframes=tcp://*:5558\n");
+  }
+  // Grids for the pipeline (fuzz_extraction.cpp's layout): a byte-valued
+  // ball with dropouts under each estimator, and raw floats with NaN,
+  // infinities, denormals, values near FLT_MAX and samples on the isovalue.
+  {
+    const fs::path d = out / "fuzz_extraction";
+    const char* names[5] = {"auto", "central", "lsn", "spline", "edge_trilinear"};
+    for (int e = 0; e < 5; ++e) {
+      // dims 8^3, spacing 1 / 0.5 / 7, estimator e, estimate with radius 2 on 2 threads, iso 0.5
+      std::string s = u8(7) + u8(7) + u8(7) + u8(0x24) + u8(e) + u8(1 | 1 << 1 | 1 << 3) + u8(128) + u8(128);
+      for (int b = 0; b < 64; ++b) s += u8(b % 5 == 0 ? 0xef : 0xff);
+      for (int z = 0; z < 8; ++z)
+        for (int y = 0; y < 8; ++y)
+          for (int x = 0; x < 8; ++x) {
+            const int r2 = (x - 4) * (x - 4) + (y - 3) * (y - 3) + (z - 4) * (z - 4);
+            s += u8(128 + std::max(-128, std::min(127, 9 - r2)));
+          }
+      put(d, std::string("ball_") + names[e], s);
+    }
+    std::string s = u8(3) + u8(3) + u8(3) + u8(0x1b) + u8(2) + u8(1 | 1 << 3 | 1 << 5) + u8(128) + u8(0);
+    s += std::string(8, '\xff');
+    const float special[] = {0.f, NAN, INFINITY, -INFINITY, 3.4e38f, -3.4e38f, 1e-45f, -1e-40f, 1.f, -1.f};
+    for (int p = 0; p < 64; ++p) s += pod(special[p % 10] * (p % 3 == 0 ? 1.f : -1.f));
+    put(d, "raw_hostile", s);
   }
   std::cout << "seeds written under " << out << "\n";
   return 0;

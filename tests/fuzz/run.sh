@@ -8,7 +8,7 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 seconds=${1:-30}
 build=${ISOSTREAM_FUZZ_BUILD_DIR:-$root/build-fuzz}
-targets=(fuzz_frame_decoder fuzz_wire_decoders fuzz_volume_reader fuzz_config_file fuzz_certificate)
+targets=(fuzz_frame_decoder fuzz_wire_decoders fuzz_volume_reader fuzz_config_file fuzz_certificate fuzz_extraction)
 
 mkdir -p "$build"
 cmake -S "$root" -B "$build" -G Ninja -DCMAKE_CXX_COMPILER="${CXX_FUZZ:-clang++-14}" -DCMAKE_BUILD_TYPE=fuzz -DISOSTREAM_FUZZ=ON \
