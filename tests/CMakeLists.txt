@@ -31,6 +31,7 @@ isostream_test(test_codec test_codec.cpp)
 set(ISOSTREAM_TEST_LIBS isostream_server)
 isostream_test(test_live_surface test_live_surface.cpp)
 isostream_test(test_frame_path test_frame_path.cpp)
+target_link_libraries(test_frame_path PRIVATE isostream_proto_schema)  # forges frames our encoder never sends
 isostream_test(test_http test_http.cpp)
 isostream_test(test_state_store test_state_store.cpp)
 

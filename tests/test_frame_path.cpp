@@ -2,8 +2,11 @@
 // the FrameSequencer's order policy, and the PublishPacer's token bucket.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstring>
 #include <limits>
 
+#include "isostream.pb.h"
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
 #include "isostream/server/frame_decoder.hpp"
@@ -14,6 +17,7 @@ namespace iso {
 namespace {
 
 using server::Reject;
+namespace v1 = ::isostream::v1;
 using namespace std::chrono_literals;
 
 struct Msg {
@@ -47,6 +51,50 @@ TEST(FrameDecoder, AcceptsAValidFrameAndReportsItsSamples) {
   EXPECT_EQ(d.frame.samples.size(), 8u);
   EXPECT_EQ(d.frame.samples[7], 4.5f);
   EXPECT_GT(d.sent_unix_ns, 0u);
+}
+
+// The decoder's promise to the grid: every sample it passes on is finite
+// within the bound or NaN. Infinities (a dropout by the protocol) and
+// samples beyond the bound (also counted) become NaN; the rest are kept bit
+// for bit. Our own encoder never sends an infinity (dense frames mark it
+// invalid, sparse ones leave it out), so the frames here are forged as a
+// hostile gateway would: dense without valid bits, sparse listing every value.
+TEST(FrameDecoder, InfinitiesAndHugeSamplesArriveAsDropouts) {
+  const float inf = std::numeric_limits<float>::infinity();
+  const std::vector<float> sent = {1.5f, inf, -inf, 2e30f, -1e30f, -0.0f, 1e-45f, std::nanf("")};
+  for (bool dense : {true, false}) {
+    v1::SensorFrame m;
+    m.set_gateway_id("gw");
+    m.set_frame_seq(1);
+    auto* b = m.mutable_box();
+    b->set_nx(2);
+    b->set_ny(2);
+    b->set_nz(2);
+    if (dense) {
+      std::string raw(sent.size() * 4, '\0');
+      std::memcpy(raw.data(), sent.data(), raw.size());
+      m.mutable_dense()->set_values_f32le(raw);
+    } else {
+      for (std::size_t i = 0; i < sent.size(); ++i) {
+        m.mutable_sparse()->add_index_delta(i == 0 ? 0 : 1);
+        m.mutable_sparse()->add_value(sent[i]);
+      }
+    }
+    const Msg msg{{proto::frame_topic("gw"), proto::encode_header(proto::make_header(proto::Kind::Frame, 0, 0)),
+                   m.SerializeAsString()}};
+    auto r = server::decode_frame(msg.views(), 3, {10, 10, 10}, 1 << 16);
+    ASSERT_TRUE(std::holds_alternative<server::DecodedFrame>(r)) << dense;
+    const auto& d = std::get<server::DecodedFrame>(r);
+    ASSERT_EQ(d.frame.samples.size(), sent.size());
+    for (std::size_t i = 0; i < sent.size(); ++i) {
+      const float got = d.frame.samples[i], want = sent[i];
+      if (std::isfinite(want) && std::fabs(want) <= server::kMaxSampleMagnitude)
+        EXPECT_EQ(std::memcmp(&got, &want, sizeof got), 0) << dense << " sample " << i;
+      else
+        EXPECT_TRUE(std::isnan(got)) << dense << " sample " << i << " = " << got;
+    }
+    EXPECT_EQ(d.out_of_range, 1u) << dense;  // 2e30 only: infinities are dropouts, not readings out of range
+  }
 }
 
 TEST(FrameDecoder, EveryMessageFaultHasItsReason) {

@@ -96,8 +96,14 @@ std::variant<DecodedFrame, Rejection> decode_frame(const std::vector<std::string
   if (parts[0] != proto::frame_topic(f.gateway_id))
     return Rejection{Reject::Topic, "topic \"" + printable_prefix(parts[0]) + "\" is not F/" + f.gateway_id};
   out.wire_bytes = bytes;
+  // Every sample leaves finite within the bound or NaN (a dropout). An
+  // infinity is a dropout as the protocol says (fuzz_frame_decoder found one
+  // passed through as it came); a finite sample beyond the bound is one too,
+  // and counted.
   for (float& v : out.frame.samples)
-    if (std::isfinite(v) && std::fabs(v) > kMaxSampleMagnitude) {
+    if (!std::isfinite(v)) {
+      v = std::numeric_limits<float>::quiet_NaN();
+    } else if (std::fabs(v) > kMaxSampleMagnitude) {
       v = std::numeric_limits<float>::quiet_NaN();
       ++out.out_of_range;
     }

@@ -34,7 +34,9 @@ struct Rejection {
 };
 
 // `parts` are the message's parts as received ([topic][header][payload]);
-// `parts_seen` is how many there were in all (parts may hold fewer).
+// `parts_seen` is how many there were in all (parts may hold fewer). An
+// accepted frame's samples are finite within kMaxSampleMagnitude or NaN:
+// infinities and samples beyond the bound arrive as NaN (dropouts).
 std::variant<DecodedFrame, Rejection> decode_frame(const std::vector<std::string_view>& parts, std::size_t parts_seen,
                                                    const Index3& dims, std::size_t max_part_bytes);
 
