@@ -22,6 +22,7 @@
 #include "isostream/mesh.hpp"
 #include "isostream/parallel.hpp"
 #include "mc_sweep.hpp"
+#include "lsn_rules.hpp"
 #include "spline_term.hpp"
 
 namespace iso {
@@ -43,8 +44,6 @@ void CellTermSums::reserve(std::size_t n) {
   undefined.reserve(n);
   if (counts_cells) seen.reserve(n);
 }
-
-bool estimated_in_sweep(const NormalOptions&) { return true; }
 
 namespace {
 bool cell_terms(const NormalOptions& opt) {
@@ -156,17 +155,11 @@ const std::array<LsnFaces, 256>& lsn_faces() {
           for (int r = 0; r < 2; ++r) {
             const EdgeCorners& x = ec[std::size_t(e)];
             const int Pd = k ? x.Pc : x.Pb, Qd = k ? x.Qc : x.Qb;
-            const bool bP = (cs >> x.P) & 1, bQ = (cs >> x.Q) & 1, bPd = (cs >> Pd) & 1, bQd = (cs >> Qd) & 1;
-            const bool ip = bP != bPd, iq = bQ != bQd, ifar = bPd != bQd;
-            int w = x.far[k];
-            if (ip && iq && ifar) {
-              const bool useP = r == 0 ? !bP : bP;  // cut off whichever of P, Q is isolated
-              w = useP ? x.near_p[k] : x.near_q[k];
-            } else if (ip) {
-              w = x.near_p[k];
-            } else if (iq) {
-              w = x.near_q[k];
-            }
+            const detail::FaceEdge which = detail::face_neighbour((cs >> x.P) & 1, (cs >> x.Q) & 1, (cs >> Pd) & 1,
+                                                                  (cs >> Qd) & 1, r == 0);
+            const int w = which == detail::FaceEdge::NearP ? x.near_p[k]
+                          : which == detail::FaceEdge::NearQ ? x.near_q[k]
+                                                             : x.far[k];
             t[std::size_t(cs)].w[e][k][r] = std::int8_t(w);
           }
     return t;
@@ -340,7 +333,7 @@ struct LsnCellTerms {
       int w[2];
       for (int k = 0; k < 2; ++k) {
         w[k] = cell.w[e][k][rule];
-        if (opt.lsn_face_rule == LsnFaceRule::Asymptotic && w[k] != cell.w[e][k][1]) w[k] = saddle_neighbour(x, k, cs, f, ok);
+        if (opt.lsn_face_rule == LsnFaceRule::Asymptotic && w[k] != cell.w[e][k][1]) w[k] = saddle_neighbour(x, e, k, cs, f, ok);
       }
       if (!((placed >> w[0]) & (placed >> w[1]) & 1u)) continue;
       // (W_i - V) x (W_{i+1} - V) with F_i, F_{i+1} in lsn()'s cyclic order (+b, +c, -b, -c).
@@ -360,17 +353,13 @@ struct LsnCellTerms {
     }
   }
 
-  // The asymptotic rule on an ambiguous face along b (k = 0) or c (k = 1):
-  // lsn()'s, from the bilinear saddle value.
-  int saddle_neighbour(const EdgeCorners& x, int k, int cs, const double* f, unsigned ok) const {
+  // The asymptotic rule on an ambiguous face along b (k = 0) or c (k = 1)
+  // of edge e: the table's entry for the rule the saddle value picks.
+  int saddle_neighbour(const EdgeCorners& x, int e, int k, int cs, const double* f, unsigned ok) const {
     const int Pd = k ? x.Pc : x.Pb, Qd = k ? x.Qc : x.Qb;
-    const double vPd = ((ok >> Pd) & 1u) ? f[Pd] : 0, vQd = ((ok >> Qd) & 1u) ? f[Qd] : 0;
-    const double den = f[x.P] + vQd - f[x.Q] - vPd;
-    bool isolate_above = true;
-    if (den != 0) isolate_above = (f[x.P] * vQd - f[x.Q] * vPd) / den < iso;
-    const bool bP = (cs >> x.P) & 1;
-    const bool useP = isolate_above ? !bP : bP;  // cut off whichever of P, Q is isolated
-    return useP ? x.near_p[k] : x.near_q[k];
+    const bool above = detail::isolates_above(LsnFaceRule::Asymptotic, f[x.P], f[x.Q], ((ok >> Pd) & 1u) ? f[Pd] : 0,
+                                              ((ok >> Qd) & 1u) ? f[Qd] : 0, iso);
+    return faces[cs].w[e][k][above ? 0 : 1];
   }
 };
 
@@ -396,11 +385,10 @@ Vec3 finish_lsn(const Grid& g, const Classes& cls, float iso, const NormalOption
   }
   const int seen = s.seen[v] & 15;
   if (seen < 4 && seen < cells_around(g, key)) return estimate_normal(g, cls, iso, key, opt, &st);
-  const int nb = s.n_below[v], na = s.n_above[v], n = nb + na;
-  st.cell_incidences += std::size_t(n);
+  const int nb = s.n_below[v], na = s.n_above[v];
+  st.cell_incidences += std::size_t(nb + na);
   st.zero_perps += std::size_t(s.seen[v] >> 4);
-  const Vec3 sum = nb && na ? s.below[v] + s.above[v] : (nb ? s.below[v] : s.above[v]);
-  const Vec3 r = opt.lsn_average == LsnAverage::Unit ? normalized(sum) : (n ? (1.0 / n) * sum : Vec3{});
+  const Vec3 r = detail::master_perp(s.below[v], s.above[v], nb, na, opt.lsn_average);
   ++st.vertices;
   if (!(norm(r) > 0) || !std::isfinite(r.x + r.y + r.z)) ++st.undefined;
   return r;

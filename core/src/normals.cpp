@@ -38,6 +38,7 @@
 #include "isostream/mc_table.hpp"
 #include "isostream/mesh.hpp"
 #include "isostream/parallel.hpp"
+#include "lsn_rules.hpp"
 #include "spline_term.hpp"
 
 namespace iso {
@@ -450,7 +451,6 @@ Vec3 lsn(const Grid& g, const Edge& e, float iso, const NormalOptions& opt, Norm
     const std::uint8_t fPd = e.flag[0][Pd[1]][Pd[2]], fQd = e.flag[1][Qd[1]][Qd[2]];
     if ((fPd & (kInside | kKnown)) != (kInside | kKnown) || (fQd & (kInside | kKnown)) != (kInside | kKnown)) continue;
     const bool bPd = fPd & kBelow, bQd = fQd & kBelow;
-    const bool ip = bP != bPd, iq = bQ != bQd, ifar = bPd != bQd;
     const bool up = f < 2;  // the face lies on the + side: P/Q are the lower endpoints
     auto between = [&](const int X[3], const int Y[3], int axis, bool x_is_lower) {
       const std::uint8_t fx = e.flag[X[0]][X[1]][X[2]], fy = e.flag[Y[0]][Y[1]][Y[2]];
@@ -459,21 +459,15 @@ Vec3 lsn(const Grid& g, const Edge& e, float iso, const NormalOptions& opt, Norm
       return true;
     };
     const int d = face_axis[f];
-    if (ip && iq && ifar) {
-      bool isolate_above = opt.lsn_face_rule != LsnFaceRule::IsolateBelow;
-      if (opt.lsn_face_rule == LsnFaceRule::Asymptotic) {
-        const double vPd = (fPd & kValid) ? e.value[0][Pd[1]][Pd[2]] : 0, vQd = (fQd & kValid) ? e.value[1][Qd[1]][Qd[2]] : 0;
-        const double den = e.fP + vQd - e.fQ - vPd;
-        if (den != 0) isolate_above = (e.fP * vQd - e.fQ * vPd) / den < iso;
-      }
-      const bool useP = isolate_above ? !bP : bP;  // cut off whichever of P, Q is isolated
-      have[std::size_t(f)] = useP ? between(P, Pd, d, up) : between(Q, Qd, d, up);
-    } else if (ip) {
-      have[std::size_t(f)] = between(P, Pd, d, up);
-    } else if (iq) {
-      have[std::size_t(f)] = between(Q, Qd, d, up);
-    } else {
-      have[std::size_t(f)] = between(Pd, Qd, e.a, true);
+    const bool ambiguous = bP != bPd && bQ != bQd && bPd != bQd;
+    const bool isolate_above =
+        !ambiguous || detail::isolates_above(opt.lsn_face_rule, e.fP, e.fQ,
+                                             (fPd & kValid) ? e.value[0][Pd[1]][Pd[2]] : 0,
+                                             (fQd & kValid) ? e.value[1][Qd[1]][Qd[2]] : 0, iso);
+    switch (detail::face_neighbour(bP, bQ, bPd, bQd, isolate_above)) {
+      case detail::FaceEdge::NearP: have[std::size_t(f)] = between(P, Pd, d, up); break;
+      case detail::FaceEdge::NearQ: have[std::size_t(f)] = between(Q, Qd, d, up); break;
+      case detail::FaceEdge::Far: have[std::size_t(f)] = between(Pd, Qd, e.a, true); break;
     }
   }
   const double sigma = e.fQ > e.fP ? 1 : -1;
@@ -501,11 +495,8 @@ Vec3 lsn(const Grid& g, const Edge& e, float iso, const NormalOptions& opt, Norm
     }
     group[in] += opt.lsn_average == LsnAverage::Unit ? (1.0 / len) * n : n;
   }
-  const int total = cells[0] + cells[1];
-  if (st) st->cell_incidences += std::size_t(total);
-  const Vec3 sum = cells[0] && cells[1] ? group[0] + group[1] : (cells[0] ? group[0] : group[1]);
-  if (opt.lsn_average == LsnAverage::Unit) return normalized(sum);
-  return total ? (1.0 / total) * sum : Vec3{};
+  if (st) st->cell_incidences += std::size_t(cells[0] + cells[1]);
+  return detail::master_perp(group[0], group[1], cells[0], cells[1], opt.lsn_average);
 }
 
 }  // namespace

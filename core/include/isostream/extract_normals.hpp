@@ -78,9 +78,6 @@ struct ExtractNormalsBuffers {
   std::vector<PointGradientCache> point_gradients;
 };
 
-// True when `opt` selects an estimator computed inside the sweep (all of them).
-bool estimated_in_sweep(const NormalOptions& opt);
-
 // True when extract_box_with_normals computes `opt`'s normals in the sweep
 // (central and auto: a vertex's normal reads only samples around its edge,
 // so a box's sweep gives exactly the whole grid's values at its vertices).
