@@ -3,6 +3,7 @@
 // (extract_normals.cpp), which runs the same sweep with a per-cell visitor.
 #pragma once
 #include <algorithm>
+#include <array>
 #include <cstdint>
 #include <type_traits>
 #include <vector>
@@ -97,6 +98,41 @@ inline std::size_t reserve_for_sweep(const Grid& grid, const Classes& cls, const
   return v;
 }
 
+// A Marching Cubes case as the sweep reads it: its triangles, and its cut
+// edges in the order the triangles first use them (the order in which a
+// cell creates its new vertices). Every cut edge is used by a triangle
+// (test_mc_table, VerticesAreExactlyTheIntersectedEdges), so `order` lists
+// all of them. 29 bytes, without McCase's per-edge tetrahedron choices.
+struct SweepCase {
+  std::uint8_t ntri = 0, nedges = 0;
+  std::array<std::int8_t, 15> tri{};
+  std::array<std::int8_t, 12> order{};
+};
+
+inline std::array<SweepCase, 256> build_sweep_cases() {
+  std::array<SweepCase, 256> out{};
+  const McTable& table = mc_table();
+  for (std::size_t cs = 0; cs < 256; ++cs) {
+    const McCase& mc = table.cases[cs];
+    SweepCase& sc = out[cs];
+    sc.ntri = mc.ntri;
+    sc.tri = mc.tri;
+    unsigned seen = 0;
+    for (int t = 0; t < 3 * mc.ntri; ++t) {
+      const int e = mc.tri[std::size_t(t)];
+      if (seen >> e & 1u) continue;
+      seen |= 1u << e;
+      sc.order[sc.nedges++] = std::int8_t(e);
+    }
+  }
+  return out;
+}
+
+inline const std::array<SweepCase, 256>& sweep_cases() {
+  static const std::array<SweepCase, 256> cases = build_sweep_cases();
+  return cases;
+}
+
 // A visitor that wants nothing: plain extraction.
 struct NoCellVisitor {
   static constexpr bool kCells = false, kVertices = false;
@@ -118,7 +154,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   constexpr bool kVertices = std::decay_t<OnCell>::kVertices;
   box = clamp_cells(grid, box);
   if (box.empty()) return;
-  const McTable& table = mc_table();
+  const SweepCase* const sweep = sweep_cases().data();
   const int cx = box.hi[0] - box.lo[0], cy = box.hi[1] - box.lo[1];
   const int px = cx + 1, py = cy + 1;
   // Point rows as bit words (+1 zero word each); cells of a row as words.
@@ -202,14 +238,23 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
           auto at = [bit](const std::uint64_t* x, int r) { return int((x[r] >> bit) & 1u); };
           const int cs = at(b0, 0) | at(b1, 0) << 1 | at(b1, 1) << 2 | at(b0, 1) << 3 | at(b0, 2) << 4 |
                          at(b1, 2) << 5 | at(b1, 3) << 6 | at(b0, 3) << 7;
-          const McCase& mc = table.cases[std::size_t(cs)];
+          const SweepCase& sc = sweep[std::size_t(cs)];
           ++local.active_cells;
           const int gi = box.lo[0] + i, gj = box.lo[1] + j;
-          const int entry[5] = {j * cx + i, j * cx + i, j * px + i, j * px + i, j * px + i};
-          for (int t = 0; t < 3 * mc.ntri; ++t) {
-            const int e = mc.tri[std::size_t(t)];
-            std::int32_t* slot = tables[edge_table[e]] + entry[edge_table[e]] + edge_delta[e];
-            if (*slot < current[edge_table[e]]) {
+          // Each table's entry for this cell; an edge's slot is at a fixed
+          // offset from its table's entry.
+          std::int32_t* const base[5] = {tables[0] + (j * cx + i), tables[1] + (j * cx + i), tables[2] + (j * px + i),
+                                         tables[3] + (j * px + i), tables[4] + (j * px + i)};
+          // The cut edges in the order the triangles first use them, so the
+          // vertices are created in the order of the definition; then the
+          // triangles from the cell's vertex ids (a branch per cut edge, not
+          // one per triangle corner).
+          std::int32_t vid[12];
+          for (int q = 0; q < sc.nedges; ++q) {
+            const int e = sc.order[q];
+            std::int32_t* slot = base[edge_table[e]] + edge_delta[e];
+            std::int32_t id = *slot;
+            if (id < current[edge_table[e]]) {
               const int axis = edge_axis(e);
               const auto o = edge_origin(e);
               const int X = gi + o[0], Y = gj + o[1], Z = k + o[2];
@@ -221,22 +266,17 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
               const double tt = edge_t(values[p0], values[p0 + strides[axis]], iso);
               const Vec3 x = grid.position(X, Y, Z);
               const double d = tt * grid.spacing[std::size_t(axis)];
-              *slot = std::int32_t(out.keys.size());
+              id = std::int32_t(out.keys.size());
+              *slot = id;
               out.keys.push_back(vertex_key(p0, axis));
               out.positions.push_back({float(axis == 0 ? x.x + d : x.x), float(axis == 1 ? x.y + d : x.y),
                                        float(axis == 2 ? x.z + d : x.z)});
               if constexpr (kVertices) on_cell.vertex(X, Y, Z, axis, p0, tt);
             }
-            out.triangles.push_back(std::uint32_t(*slot));
+            vid[e] = id;
           }
-          if constexpr (kVisit) {
-            std::int32_t vid[12];
-            for (unsigned m = mc.edge_mask; m; m &= m - 1) {
-              const int e = __builtin_ctz(m);
-              vid[e] = tables[edge_table[e]][entry[edge_table[e]] + edge_delta[e]];
-            }
-            on_cell(gi, gj, k, cs, vid);
-          }
+          for (int t = 0; t < 3 * sc.ntri; ++t) out.triangles.push_back(std::uint32_t(vid[sc.tri[std::size_t(t)]]));
+          if constexpr (kVisit) on_cell(gi, gj, k, cs, vid);
         }
       }
     }
