@@ -53,13 +53,20 @@ add_test(NAME security.pyzmq_client
                  ${CMAKE_CURRENT_BINARY_DIR}/pyzmq_client_work)
 set_tests_properties(security.pyzmq_client PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77)
 # An independent Clone subscriber written from docs/PROTOCOL.md alone (pyzmq +
-# protoc): two of them follow a live daemon and gateway and must end with the
+# protoc, tests/python/wire_peers.py): two of them follow a live daemon and gateway and must end with the
 # offline extraction of the final grid, flags included.
 add_test(NAME protocol.independent_clone_client
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/clone_client.py $<TARGET_FILE:isostreamd>
                  $<TARGET_FILE:isostream> ${PROJECT_SOURCE_DIR}/proto/isostream.proto
                  ${CMAKE_CURRENT_BINARY_DIR}/clone_client_work)
 set_tests_properties(protocol.independent_clone_client PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
+# An independent gateway from the same document: every sample encoding, acks,
+# a resent old frame, and the daemon's surface equal to the offline extract of what it sent.
+add_test(NAME protocol.independent_gateway
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/gateway_client.py $<TARGET_FILE:isostreamd>
+                 $<TARGET_FILE:isostream> ${PROJECT_SOURCE_DIR}/proto/isostream.proto
+                 ${CMAKE_CURRENT_BINARY_DIR}/gateway_client_work)
+set_tests_properties(protocol.independent_gateway PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
 # The soak runs alone: it measures the daemon's health latency under load.
 add_executable(test_soak test_soak.cpp)
 target_link_libraries(test_soak PRIVATE GTest::gtest_main ${ISOSTREAM_TEST_LIBS})
