@@ -24,6 +24,12 @@ extract` of the grid the gateway sent (written here as NRRD), with flag
 bit 0 exactly on the vertices next to a dropout, and GridInfo must give the
 daemon's dims, spacing and origin.
 
+Then, as an operator: a Control with a NaN isovalue is refused (ok false,
+same epoch), an unreadable request is answered RequestError, and a Control
+to isovalue 0.25 with central differences starts a later epoch; a third
+subscriber, following since before it, resyncs and must hold the offline
+extract at the new isovalue and estimator.
+
 Usage: gateway_client.py ISOSTREAMD ISOSTREAM PROTO_FILE WORKDIR
 Exit 77 (skipped) when pyzmq or python protobuf is missing.
 """
@@ -134,6 +140,27 @@ def wait_ack(sub, want_seq, timeout_s):
     raise Failure(f"no Ack for frame {want_seq} within {timeout_s} s")
 
 
+def request(ctx, endpoint, parts):
+    """One request on a fresh DEALER; the parsed reply."""
+    dealer = ctx.socket(zmq.DEALER)
+    dealer.linger = 0
+    dealer.connect(endpoint)
+    dealer.send_multipart(parts)
+    try:
+        check(dealer.poll(20000), f"no reply to {parts[0]!r} in 20 s")
+        return wp.parse(dealer.recv_multipart())
+    finally:
+        dealer.close()
+
+
+def control(ctx, endpoint, **fields):
+    topic, header, payload = request(ctx, endpoint, [
+        b"CONTROL", wp.pb.Header(schema=1, kind=wp.pb.KIND_CONTROL).SerializeToString(),
+        wp.pb.Control(**fields).SerializeToString()])
+    check(topic == b"CONTROL" and header.kind == wp.pb.KIND_CONTROL_REPLY, f"Control answered {topic!r}")
+    return wp.pb.ControlReply.FromString(payload)
+
+
 def write_nrrd(path, grid):
     with open(path, "wb") as out:
         out.write((f"NRRD0004\ntype: float\ndimension: 3\nspace dimension: 3\nsizes: {DIMS[0]} {DIMS[1]} {DIMS[2]}\n"
@@ -194,6 +221,33 @@ def main():
             check(flagged > 0, f"{s.name}: no vertex flagged with {dropouts} dropouts")
             print(f"{s.name}: {s.snapshots} snapshot(s), {s.deltas} deltas; {len(s.bricks)} bricks merged to {nv} "
                   f"vertices ({flagged} flagged), {nt} triangles = the offline extract of the grid sent")
+
+        # "Control" and "Malformed requests": a refused Control and an unreadable
+        # request change nothing and are answered; a new isovalue and estimator
+        # start a later epoch, which a subscriber already following resyncs to.
+        epoch = run.subs[-1].epoch
+        watcher = run.subscriber("through-control")
+        deadline = time.time() + 30
+        while watcher.epoch is None and not run.errors:  # its snapshot of the current epoch
+            check(time.time() < deadline, "no snapshot for the watcher in 30 s")
+            time.sleep(0.05)
+        refused = control(run.ctx, run.ipc("s"), isovalue=math.nan)
+        check(not refused.ok and refused.error and refused.epoch == epoch, f"a NaN isovalue: {refused}")
+        topic, header, payload = request(run.ctx, run.ipc("s"), [b"CONTROL", b"\xff\xff\xff", b"x"])
+        check(topic == b"ERROR" and header.kind == wp.pb.KIND_REQUEST_ERROR and wp.pb.RequestError.FromString(
+            payload).error, f"an unreadable header answered {topic!r} kind {header.kind}")
+        changed = control(run.ctx, run.ipc("s"), isovalue=0.25, estimator=wp.pb.ESTIMATOR_CENTRAL)
+        check(changed.ok and changed.epoch > epoch, f"Control to iso 0.25: {changed} (epoch was {epoch})")
+        run.finish_subscribers()
+        check(watcher.epoch == changed.epoch and watcher.resyncs >= 1,
+              f"the watcher is at epoch {watcher.epoch} after {watcher.resyncs} resyncs, want {changed.epoch}")
+        check(abs(watcher.info.isovalue - 0.25) < 1e-7 and watcher.info.estimator == wp.pb.ESTIMATOR_CENTRAL,
+              f"GridInfo after Control: iso {watcher.info.isovalue}, estimator {watcher.info.estimator}")
+        offline = run.offline_extract(sent, 0.25, "--normals", "central")
+        nv, nt, flagged = wp.compare_with_offline(watcher, offline, grid)
+        print(f"{watcher.name}: a refused Control and a malformed request answered; after Control "
+              f"(iso 0.25, central) {watcher.resyncs} resync(s) to the new epoch, {nv} vertices ({flagged} flagged), "
+              f"{nt} triangles = the offline extract at the new isovalue")
 
 
 if __name__ == "__main__":

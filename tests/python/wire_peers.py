@@ -327,7 +327,7 @@ class Run:
             stdout=open(self.path("daemon.out"), "w"), stderr=subprocess.STDOUT)
 
     def subscriber(self, name):
-        """A Subscriber on its own thread (follow) until done is set and it is quiet."""
+        """A Subscriber on its own thread (follow) until finish_subscribers and it is quiet."""
         s = Subscriber(self.ctx, self.ipc("p"), self.ipc("s"), name)
         t = threading.Thread(target=follow, args=(s, self.done, self.errors))
         t.start()
@@ -336,15 +336,17 @@ class Run:
         return s
 
     def finish_subscribers(self):
+        """Lets every subscriber started so far finish; the next ones follow a new phase."""
         self.done.set()
         for t in self.threads:
             t.join(150)
         check(not self.errors, "; ".join(self.errors))
         check(all(not t.is_alive() for t in self.threads), "a subscriber did not finish")
+        self.done, self.threads = threading.Event(), []
 
-    def offline_extract(self, grid_file, iso):
+    def offline_extract(self, grid_file, iso, *flags):
         out = self.path("offline.ply")
-        x = subprocess.run([self.isostream, "extract", grid_file, "--iso", str(iso), "-o", out],
+        x = subprocess.run([self.isostream, "extract", grid_file, "--iso", repr(iso), *flags, "-o", out],
                            capture_output=True, text=True)
         check(x.returncode == 0, f"isostream extract exit {x.returncode}: {x.stderr}")
         return out
