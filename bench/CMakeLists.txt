@@ -29,3 +29,7 @@ add_executable(isostream-stage-times stage_times.cpp)
 target_link_libraries(isostream-stage-times PRIVATE isostream_core)
 add_executable(isostream-normals-dump normals_dump.cpp)
 target_link_libraries(isostream-normals-dump PRIVATE isostream_core)
+# Whether the machine gives two independent cores, window by window
+# (docs/PERFORMANCE.md, "Session 14: what moves the 2-thread figures").
+add_executable(isostream-machine-phases machine_phases.cpp)
+target_link_libraries(isostream-machine-phases PRIVATE isostream_core Threads::Threads)
