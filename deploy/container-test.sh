@@ -185,12 +185,26 @@ step "dashboard serves its page, three.js and the surface over WebSocket"
 podman logs "$(daemon_container)" > "$work/daemon.log" 2>&1 || true
 grep -q '"CURVE on: ' "$work/daemon.log" ||
   fail "the daemon did not log CURVE on ($(wc -l < "$work/daemon.log") log lines; last: $(tail -n 3 "$work/daemon.log" | tr -c '[:print:]' ' '))"
-if podman exec "$watch_container" isostream control --snapshot tcp://isostreamd:5556 --iso 1 > "$work/nokey.log" 2>&1; then
-  fail "a Control without a CURVE key was answered"
+# Up to three keyless attempts, each a fresh connection: one CI run counted
+# none after the first (its client output was not kept), so each attempt's
+# output is kept and shown if none is counted, and the step says which
+# attempt was.
+keyless_counted() { [ "$(series 'isostream_auth_failures_total{socket="snapshot",reason="handshake"}')" -ge 1 ] 2>/dev/null; }
+counted_after=0
+for attempt in 1 2 3; do
+  if podman exec "$watch_container" isostream control --snapshot tcp://isostreamd:5556 --iso 1 > "$work/nokey-$attempt.log" 2>&1; then
+    fail "a Control without a CURVE key was answered"
+  fi
+  for _ in $(seq 10); do
+    if keyless_counted; then counted_after=$attempt; break 2; fi
+    sleep 1
+  done
+done
+if [ "$counted_after" -eq 0 ]; then
+  podman logs "$(daemon_container)" > "$work/daemon.log" 2>&1 || true
+  fail "the keyless client counted in isostream_auth_failures_total (3 attempts; the client said: $(tail -q -n 2 "$work"/nokey-*.log | tr -c '[:print:]' ' '); daemon log lines on handshakes: $(grep -c 'reason=handshake' "$work/daemon.log"); auth series: $(metrics | grep auth_failures | tr '\n' ' ')"
 fi
-keyless_counted() { [ "$(series 'isostream_auth_failures_total{socket="snapshot",reason="handshake"}')" -ge 1 ]; }
-wait_for 30 "the keyless client counted in isostream_auth_failures_total" keyless_counted
-step "CURVE on: every service admitted by key; a client without one refused ($(series 'isostream_auth_failures_total{socket="snapshot",reason="handshake"}') handshakes counted)"
+step "CURVE on: every service admitted by key; a client without one refused ($(series 'isostream_auth_failures_total{socket="snapshot",reason="handshake"}') handshakes counted, after attempt $counted_after)"
 
 # --- kill -9 the daemon: the restart policy brings it back with its state ---
 epoch=$(series isostream_epoch)
