@@ -51,6 +51,15 @@ std::string nifti(int nx, int ny, int nz) {
   for (int i = 0; i < nx * ny * nz; ++i) h += char(i * 7);
   return h;
 }
+
+// A header as a real sender makes it, with a fixed send time instead of the
+// clock, so that running make_seeds again writes the same bytes.
+std::string fixed_header(proto::Kind kind, std::uint64_t epoch, std::uint64_t seq) {
+  proto::Header h = proto::make_header(kind, epoch, seq);
+  h.sent_unix_ns = 1'800'000'000'000'000'000ull;
+  return proto::encode_header(h);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -70,7 +79,7 @@ int main(int argc, char** argv) {
     f.box = {{2, 3, 4}, {4, 4, 2}};
     for (int i = 0; i < 32; ++i) f.samples.push_back(i % 5 == 0 ? NAN : float(i) * 0.25f);
     const std::string topic = proto::frame_topic("gw1");
-    const std::string header = proto::encode_header(proto::make_header(proto::Kind::Frame, 0, 0));
+    const std::string header = fixed_header(proto::Kind::Frame, 0, 0);
     int k = 0;
     for (auto enc : {proto::SampleEncoding::Dense, proto::SampleEncoding::Sparse}) {
       const std::string payload = proto::encode_frame(f, enc);
@@ -109,7 +118,7 @@ int main(int argc, char** argv) {
     put(d, "control_reply", u8(7) + proto::encode_control_reply({true, "", 100}));
     put(d, "stream_query", u8(8) + proto::encode_stream_query({"gw1", 0}));
     put(d, "ack", u8(9) + proto::encode_ack({"gw1", 0, 41, 41, true, false}));
-    put(d, "header", u8(10) + proto::encode_header(proto::make_header(proto::Kind::Brick, 99, 5)));
+    put(d, "header", u8(10) + fixed_header(proto::Kind::Brick, 99, 5));
   }
   // Volumes: selector byte (0 nrrd, 1 nhdr, 2 nii, 3 nii.gz, 4 raw 8x8x4 uint8, 5 raw.gz 4x4x4 int16,
   // 6 mha, 7 mhd).
