@@ -1,8 +1,8 @@
 // machine_phases: is this machine giving two independent cores right now?
 //
 // Second by second, for SECONDS windows (default 30): a dependent pointer
-// chase over 256 KiB (an L2-sized ring) on each vCPU alone, the same chase on
-// both at once, and extract_with_normals (central, Marschner-Lobb 256^3,
+// chase over 256 KiB (an L2-sized ring) and a dependent floating-point loop
+// on each vCPU alone, the same chase on both at once, and extract_with_normals (central, Marschner-Lobb 256^3,
 // best of 3) pinned to each vCPU alone and on both. A window is
 //   "independent" when both 1-thread times are within 15 % of the run's best
 //                 and 2 threads beat the faster by at least 1.3x;
@@ -10,7 +10,8 @@
 //                 not reach 1.15x: the two vCPUs slow each other as
 //                 hyperthreads of one core would;
 //   "slowed"      when a 1-thread time is more than 15 % above the best (a
-//                 vCPU slowed on its own, with its L2 chase latency up).
+//                 vCPU slowed on its own: its L2 chase latency up, its
+//                 compute loop not).
 // The summary counts the windows of each kind and gives the 2-thread
 // speed-up's median in the independent ones: the only ones in which a
 // 2-thread figure says something about our code (docs/PERFORMANCE.md,
@@ -64,6 +65,14 @@ double chase(const std::vector<std::uint32_t>& next, long steps) {
   return ns;
 }
 
+// ms for a chain of dependent multiply-adds: CPU speed without memory.
+double compute_ms() {
+  volatile double x = 1;
+  const auto t0 = Clock::now();
+  for (int i = 0; i < 20000000; ++i) x = x * 1.0000001 + 1e-9;
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());
@@ -95,14 +104,16 @@ int main(int argc, char** argv) {
   };
   const auto l2 = ring(std::size_t(256) << 10);
   struct Window {
-    double chase_alone[2], chase_both, one[2], two;
+    double chase_alone[2], compute[2], chase_both, one[2], two;
   };
   std::vector<Window> w(static_cast<std::size_t>(windows));
-  std::printf("window | L2 chase ns: cpu0  cpu1  both | extract ms: 1t cpu0  1t cpu1     2t | 2t speed-up over the faster 1t\n");
+  std::printf("window | L2 chase ns: cpu0  cpu1  both | compute ms: cpu0 cpu1 | extract ms: 1t cpu0  1t cpu1     2t | "
+              "2t speed-up over the faster 1t\n");
   for (Window& x : w) {
     for (int cpu = 0; cpu < 2; ++cpu) {
       pin({cpu});
       x.chase_alone[cpu] = chase(l2, 2000000);
+      x.compute[cpu] = compute_ms();
       x.one[cpu] = extract_ms(1);
     }
     double other = 0;
@@ -114,8 +125,9 @@ int main(int argc, char** argv) {
     x.chase_both = std::max(chase(l2, 2000000), (t.join(), other));
     pin({0, 1});
     x.two = extract_ms(2);
-    std::printf("%6td | %17.1f %5.1f %5.1f | %19.1f %8.1f %6.1f | %5.2f\n", &x - w.data(), x.chase_alone[0],
-                x.chase_alone[1], x.chase_both, x.one[0], x.one[1], x.two, std::min(x.one[0], x.one[1]) / x.two);
+    std::printf("%6td | %17.1f %5.1f %5.1f | %16.0f %4.0f | %19.1f %8.1f %6.1f | %5.2f\n", &x - w.data(), x.chase_alone[0],
+                x.chase_alone[1], x.chase_both, x.compute[0], x.compute[1], x.one[0], x.one[1], x.two,
+                std::min(x.one[0], x.one[1]) / x.two);
     std::fflush(stdout);
   }
   double best = 1e9;
