@@ -235,6 +235,24 @@ TEST(HugePages, AdvisedReserveKeepsElementsAndTakesNewOnes) {
   EXPECT_EQ(v.size(), n);
 }
 
+// all_set(p, n) against the bits one by one, on masks with sparse and
+// dense clears, for runs that start and end inside, at and across words.
+TEST(BitMask, AllSetIsTrueExactlyWhenEveryBitOfTheRunIsSet) {
+  for (int trial = 0; trial < 40; ++trial) {
+    const std::size_t n = 1 + std::size_t(hash3(7, 1, std::uint64_t(trial)) % 700);
+    BitMask m(n, true);
+    const std::uint64_t clears = trial % 4 == 0 ? 0 : 1 + hash3(7, 2, std::uint64_t(trial)) % 6;
+    for (std::uint64_t c = 0; c < clears; ++c) m.set(std::size_t(hash3(7, 3, std::uint64_t(trial) * 16 + c) % n), false);
+    for (std::size_t p = 0; p <= n; p += 1 + p % 5)
+      for (std::size_t len = 0; p + len <= n; len += 1 + len % 7) {
+        bool want = true;
+        for (std::size_t i = p; i < p + len; ++i) want &= m.get(i);
+        ASSERT_EQ(m.all_set(p, len), want) << "n " << n << " p " << p << " len " << len;
+      }
+    EXPECT_FALSE(m.all_set(n - 1, 2)) << "a run past the end";
+  }
+}
+
 TEST(Extract, BrickFragmentsMergeToTheFullMesh) {
   const Grid g = sample_field(Field::Flower, 40);
   const Classes c = classify(g, 0);

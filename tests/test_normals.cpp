@@ -2,6 +2,7 @@
 // spline's always-defined guarantee on sparse grids, and marker independence.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -283,6 +284,52 @@ TEST(ExtractWithNormals, CentralAndAutoOnWideLayersMatchThePerVertexBits) {
             << what;
       }
     }
+}
+
+// Central and auto skip the per-neighbour validity lookups in a box whose
+// points and the ring one step around them all have values. Missing samples
+// only on that ring (just outside the box) must still be seen by the
+// gradients of the box's boundary vertices; two steps out they do not
+// matter. Each box's normals are the per-vertex bits either way.
+TEST(ExtractWithNormals, CentralAndAutoSeeMissingSamplesJustOutsideTheBox) {
+  const Grid full = add_noise(sample_field(Field::MarschnerLobb, 40), 0.02, 13);
+  const CellBox box{{8, 9, 10}, {30, 28, 31}};  // points 8..30 x 9..28 x 10..31
+  for (int ring = 0; ring <= 2; ++ring) {
+    Grid g = full;
+    if (ring > 0)  // every point at Chebyshev distance `ring` from the box's points
+      for (int k = 0; k < g.dims[2]; ++k)
+        for (int j = 0; j < g.dims[1]; ++j)
+          for (int i = 0; i < g.dims[0]; ++i) {
+            const int x[3] = {i, j, k};
+            int d = 0;
+            for (int a = 0; a < 3; ++a) d = std::max({d, box.lo[a] - x[a], x[a] - box.hi[a]});
+            if (d != ring) continue;
+            // Finite junk under a dropout (a NaN would make a wrongly read
+            // neighbour look undefined anyway).
+            g.valid.set(g.index(i, j, k), false);
+            g.values[g.index(i, j, k)] = 50.0f + float(i);
+          }
+    const Classes c = classify(g, 0);
+    for (Estimator e : {Estimator::Central, Estimator::Auto}) {
+      const std::string what = std::string(estimator_name(e)) + " ring " + std::to_string(ring);
+      const NormalOptions o = with(e);
+      ExtractWorkspace ws;
+      PointGradientCache cache;
+      Mesh got, want;
+      NormalStats sg, sw;
+      extract_box_with_normals(g, c, 0, box, o, got, ws, cache, &sg);
+      extract_box(g, c, 0, box, want, ws);
+      ASSERT_GT(want.vertex_count(), 1000u) << what;
+      want.normals.resize(want.keys.size());
+      estimate_normals(g, c, 0, want.keys, want.normals, o, &sw);
+      ASSERT_EQ(got.keys, want.keys) << what;
+      EXPECT_EQ(std::memcmp(got.normals.data(), want.normals.data(), got.normals.size() * sizeof(Vec3f)), 0) << what;
+      EXPECT_EQ(sg.undefined, sw.undefined) << what;
+      EXPECT_EQ(sg.spline_terms, sw.spline_terms) << what;
+      // The ring is read: central loses the vertices whose gradient needs it.
+      if (e == Estimator::Central) EXPECT_EQ(sw.undefined > 0, ring == 1) << what;
+    }
+  }
 }
 
 // One Mesh and one ExtractNormalsBuffers reused across grids of other sizes

@@ -119,13 +119,46 @@ const std::array<EdgeCorners, 12>& edge_corners() {
   sums.resize(n);
 }
 
+// True when every grid point within `ring` steps of the box's points
+// (clamped to the grid) has a value: its valid and known bits are set, and a
+// sample that is valid and known is finite (grid.hpp). The visitors then
+// skip their per-sample validity lookups, which on a 256^3 grid are cache
+// misses in a 2 MB mask (docs/PERFORMANCE.md, "Session 15"). Word tests over
+// whole rows, a layer at a time when the box spans the grid's rows: about
+// 0.1 ms for a 256^3 grid.
+bool box_has_values(const Grid& g, const Classes& cls, const CellBox& box, int ring) {
+  Index3 lo, hi;  // points, inclusive
+  for (std::size_t a = 0; a < 3; ++a) {
+    lo[a] = std::max(0, box.lo[a] - ring);
+    hi[a] = std::min(g.dims[a] - 1, box.hi[a] + ring);
+  }
+  auto run = [&](std::size_t p, std::size_t n) { return g.valid.all_set(p, n) && cls.known.all_set(p, n); };
+  const std::size_t nx = std::size_t(hi[0] - lo[0] + 1), ny = std::size_t(hi[1] - lo[1] + 1);
+  const bool whole_rows = lo[0] == 0 && hi[0] + 1 == g.dims[0];
+  for (int z = lo[2]; z <= hi[2]; ++z) {
+    if (whole_rows) {
+      if (!run(g.index(0, lo[1], z), nx * ny)) return false;
+      continue;
+    }
+    for (int y = lo[1]; y <= hi[1]; ++y)
+      if (!run(g.index(lo[0], y, z), nx)) return false;
+  }
+  return true;
+}
+
 // The values of cell (X, Y, Z)'s corners (Bourke order) into f; returns the
-// corners with a finite value as bits.
-[[gnu::always_inline]] inline unsigned load_corners(const Grid& g, int X, int Y, int Z, double* f) {
+// corners with a value as bits. In a complete box (box_has_values) that is
+// all eight, and the validity words, another cache line per corner row on a
+// large grid, are not read.
+[[gnu::always_inline]] inline unsigned load_corners(const Grid& g, int X, int Y, int Z, double* f, bool complete) {
   const std::size_t s1 = g.stride(1), s2 = g.stride(2);
   const std::size_t p0 = g.index(X, Y, Z);
   const std::size_t q[8] = {p0, p0 + 1, p0 + s1 + 1, p0 + s1, p0 + s2, p0 + s2 + 1, p0 + s2 + s1 + 1, p0 + s2 + s1};
   const float* v = g.values.data();
+  if (complete) {
+    for (int k = 0; k < 8; ++k) f[k] = v[q[k]];
+    return 0xffu;
+  }
   const std::uint64_t* valid = g.valid.words().data();
   unsigned ok = 0;
   for (int k = 0; k < 8; ++k) {
@@ -176,6 +209,7 @@ struct SplineCellTerms {
   const Mesh& out;  // the mesh the sweep appends to (for its vertex count)
   CellTermSums& sums;
   bool count;       // fill sums.stats
+  bool complete;    // every point of the box has a value
   const EdgeCorners* ec = edge_corners().data();  // once per sweep: the table's guard is a call per use
 
   // One cell's term at the vertex on local edge x (axis A): the tetrahedron
@@ -212,7 +246,7 @@ struct SplineCellTerms {
   void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {
     grow_sums(sums, out);
     double f[8];
-    const unsigned ok = load_corners(g, X, Y, Z, f);
+    const unsigned ok = load_corners(g, X, Y, Z, f, complete);
     const McCase& mc = mc_table().cases[std::size_t(cs)];
     // Cut edges in groups of one axis and one side (Bourke: x edges 0 2 4 6,
     // y edges 1 3 5 7, z edges 8-11), so axis and side are constants in each
@@ -286,14 +320,15 @@ struct LsnCellTerms {
   const NormalOptions& opt;
   const Mesh& out;
   CellTermSums& sums;
-  double eps;  // a perp no longer than this is degenerate (lsn()'s)
+  double eps;     // a perp no longer than this is degenerate (lsn()'s)
+  bool complete;  // every point of the box has a value
   const EdgeCorners* ec = edge_corners().data();
   const LsnFaces* faces = lsn_faces().data();
 
   void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {
     grow_sums(sums, out);
     double f[8];
-    const unsigned ok = load_corners(g, X, Y, Z, f);
+    const unsigned ok = load_corners(g, X, Y, Z, f, complete);
     const unsigned cut = mc_table().cases[std::size_t(cs)].edge_mask;
     // The cell's corner coordinates, as Grid::position computes them.
     const int at[3] = {X, Y, Z};
@@ -414,6 +449,7 @@ struct PointGradientNormals {
   float iso;
   const NormalOptions& opt;
   Mesh& out;
+  bool complete;                      // every point the box's gradients read has a value (box_has_values)
   PointGradient* cache;               // 2 point layers of the box, px * py each; null: none
   Index3 lo;                          // the box's first point
   std::size_t px, py;
@@ -451,7 +487,8 @@ struct PointGradientNormals {
     for (int d = 0; d < 3; ++d) {
       const std::size_t sd = g.stride(d);
       const bool lo_in = X[std::size_t(d)] > 0, hi_in = X[std::size_t(d)] + 1 < g.dims[std::size_t(d)];
-      const bool lo = lo_in && has_value(p - sd), hi = hi_in && has_value(p + sd);
+      // In a complete box every neighbour inside the grid has a value.
+      const bool lo = lo_in && (complete || has_value(p - sd)), hi = hi_in && (complete || has_value(p + sd));
       const double flo = lo ? double(g.values[p - sd]) : 0, fhi = hi ? double(g.values[p + sd]) : 0;
       const double h = g.spacing[std::size_t(d)];
       double v = 0;
@@ -467,7 +504,7 @@ struct PointGradientNormals {
     const std::size_t q0 = p0 + g.stride(axis);
     Vec3 n{};
     bool per_vertex = false;
-    if (!has_value(p0) || !has_value(q0) || g.values[p0] == g.values[q0]) {
+    if ((!complete && (!has_value(p0) || !has_value(q0))) || g.values[p0] == g.values[q0]) {
       n = {};  // as normals.cpp: no estimate without two different edge values
     } else {
       const Index3 P{X, Y, Z};
@@ -520,11 +557,12 @@ PointGradientNormals point_gradient_visitor(const Grid& g, const Classes& cls, f
                                             const CellBox& box, Mesh& out, PointGradientCache& cache,
                                             NormalStats* st, std::vector<std::uint8_t>* marks) {
   const std::size_t px = std::size_t(box.hi[0] - box.lo[0] + 1), py = std::size_t(box.hi[1] - box.lo[1] + 1);
+  const bool complete = box_has_values(g, cls, box, 1);  // a gradient reads one step out
   if (2 * px * py * sizeof(PointGradient) > kMaxGradientCacheBytes)
-    return PointGradientNormals{g, cls, iso, opt, out, nullptr, box.lo, px, py, 0, st, marks};
+    return PointGradientNormals{g, cls, iso, opt, out, complete, nullptr, box.lo, px, py, 0, st, marks};
   if (cache.entries.size() < 2 * px * py) cache.entries.resize(2 * px * py, PointGradient{{0, 0, 0}, ~std::uint64_t{0}, 0});
   const std::uint64_t sweep = ++cache.sweeps << 32;
-  return PointGradientNormals{g, cls, iso, opt, out, cache.entries.data(), box.lo, px, py, sweep, st, marks};
+  return PointGradientNormals{g, cls, iso, opt, out, complete, cache.entries.data(), box.lo, px, py, sweep, st, marks};
 }
 
 // The mean of a vertex's cell terms, below-plane sum first, as one sweep adds them.
@@ -648,7 +686,7 @@ void extract_box_with_normals(const Grid& grid, const Classes& cls, float iso, C
 namespace {
 
 // Spline, edge-trilinear and LSN: the sweep's visitor adds each cell's terms
-// into per-slab sums (make_visitor(mesh, sums)); finish(sums, v, key, stats)
+// into per-slab sums (make_visitor(mesh, sums, box)); finish(sums, v, key, stats)
 // turns a vertex's sums into its normal.
 template <class MakeVisitor, class Finish>
 void cell_term_normals(const Grid& grid, const Classes& cls, float iso, int threads, bool counts_cells, Mesh& out,
@@ -672,14 +710,14 @@ void cell_term_normals(const Grid& grid, const Classes& cls, float iso, int thre
     out.clear();
     CellTermSums& sums = buffers.parts[0];
     if (const std::size_t v = detail::reserve_for_sweep(grid, cls, all, out, false)) sums.reserve(v);
-    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, make_visitor(out, sums));
+    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, make_visitor(out, sums, all));
     sums.resize(out.keys.size());
     finish_normals(sums, out, threads, normal_stats, finish);
     if (normal_stats) normal_stats->add(sums.stats);
     return;
   }
   detail::extract_slabs(grid, cls, iso, threads, slabs, eb,
-                        [&](std::size_t s) { return make_visitor(eb.parts[s], buffers.parts[s]); });
+                        [&](std::size_t s, const CellBox& b) { return make_visitor(eb.parts[s], buffers.parts[s], b); });
   detail::find_shared_plane_vertices(grid, threads, slabs, eb);
   const std::vector<std::size_t> vbase = detail::stitch_slabs(threads, slabs, eb, out, true);
   if (extract_stats)
@@ -743,7 +781,9 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
     const double h = grid.min_spacing(), eps = 1e-12 * h * h;  // lsn()'s
     cell_term_normals(
         grid, cls, iso, threads, true, out, buffers, extract_stats, normal_stats,
-        [&](const Mesh& m, CellTermSums& sums) { return LsnCellTerms{grid, iso, opt, m, sums, eps}; },
+        [&](const Mesh& m, CellTermSums& sums, const CellBox& box) {
+          return LsnCellTerms{grid, iso, opt, m, sums, eps, box_has_values(grid, cls, box, 0)};
+        },
         [&](const CellTermSums& s, std::size_t v, std::uint64_t key, NormalStats& st) {
           return finish_lsn(grid, cls, iso, opt, s, v, key, st);
         });
@@ -753,7 +793,9 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
   const double* h = opt.tet_unit_average ? nullptr : grid.spacing.data();  // see term()
   cell_term_normals(
       grid, cls, iso, threads, false, out, buffers, extract_stats, normal_stats,
-      [&](const Mesh& m, CellTermSums& sums) { return SplineCellTerms{grid, iso, opt, m, sums, count}; },
+      [&](const Mesh& m, CellTermSums& sums, const CellBox& box) {
+        return SplineCellTerms{grid, iso, opt, m, sums, count, box_has_values(grid, cls, box, 0)};
+      },
       [&](const CellTermSums& s, std::size_t v, std::uint64_t, NormalStats& st) {
         const Vec3 m = mean_term(s, v, h);
         ++st.vertices;

@@ -287,7 +287,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
 inline int slab_lo(int nz, int slabs, int s) { return int(std::int64_t(nz) * s / slabs); }
 
 // Pass 1: each z slab of cells extracted on its own, into buf.parts[s].
-// visitor_for(s) gives slab s its cell visitor.
+// visitor_for(s, box) gives slab s (the cells in `box`) its cell visitor.
 template <class VisitorFor>
 void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads, int slabs, ExtractBuffers& buf,
                    VisitorFor&& visitor_for) {
@@ -300,7 +300,7 @@ void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads,
     b.hi[2] = slab_lo(all.hi[2], slabs, int(s) + 1);
     buf.parts[s].clear();
     reserve_for_sweep(grid, cls, b, buf.parts[s], false);
-    sweep_cells(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s], visitor_for(s));
+    sweep_cells(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s], visitor_for(s, b));
   });
 }
 

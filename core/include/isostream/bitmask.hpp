@@ -35,6 +35,20 @@ class BitMask {
     if (s && s + n > 64) v |= words_[w + 1] << (64 - s);
     return n == 64 ? v : v & ((std::uint64_t{1} << n) - 1);
   }
+  // True when bits [p, p + n) are all set (and lie inside the mask); a word
+  // test per 64 bits, for checks over whole runs of samples.
+  bool all_set(std::size_t p, std::size_t n) const {
+    if (n == 0) return true;
+    if (p + n > n_ || p + n < p) return false;
+    const std::size_t end = p + n, w0 = p >> 6, w1 = (end - 1) >> 6;
+    const std::uint64_t first = ~std::uint64_t{0} << (p & 63);
+    const std::uint64_t last = end % 64 ? (std::uint64_t{1} << (end % 64)) - 1 : ~std::uint64_t{0};
+    if (w0 == w1) return (words_[w0] & (first & last)) == (first & last);
+    if ((words_[w0] & first) != first || (words_[w1] & last) != last) return false;
+    for (std::size_t w = w0 + 1; w < w1; ++w)
+      if (words_[w] != ~std::uint64_t{0}) return false;
+    return true;
+  }
   const std::vector<std::uint64_t>& words() const { return words_; }
   // Word-level writes for bulk construction; bits past size() must stay 0.
   std::vector<std::uint64_t>& words_mutable() { return words_; }

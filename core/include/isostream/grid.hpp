@@ -63,6 +63,10 @@ std::size_t checked_grid_size(const Index3& dims, std::size_t max_samples = kMax
 Grid make_grid(Index3 dims, std::array<double, 3> spacing = {1, 1, 1},
                std::array<double, 3> origin = {0, 0, 0});
 
+// Every producer keeps one rule the estimators rely on: a sample that is
+// both valid and known has a finite value (classify() knows only valid
+// finite samples; the sparse conversion adds removed ones, which are not
+// valid; the daemon's grid stores NaN under every invalid sample).
 struct Classes {
   BitMask known;  // class available
   BitMask below;  // f < iso (meaningful where known)
