@@ -133,6 +133,49 @@ inline const std::array<SweepCase, 256>& sweep_cases() {
   return cases;
 }
 
+// Prefetches what cell row j + 1 will read that row j has not, over the x
+// range of the cells with a surface in word w of row j (a surface moves
+// little from one row to the next): the values of point row j + 2 in layers
+// k and k + 1 (corners) and, when vertices get gradients (kGradients), of
+// row j + 3 there and row j + 2 in layers k - 1 and k + 2; and the id-table
+// rows the next cell row starts to use. On a 256^3 grid each of these rows
+// lies in another 256 KB layer, and with a few cells per row the hardware
+// prefetchers see no stream: without this every first touch of a row
+// waited on memory (docs/PERFORMANCE.md, "Session 15").
+// Always inlined: a separate function doing nothing but prefetches is
+// "pure" to GCC, which then drops the call.
+template <bool kGradients>
+[[gnu::always_inline]] inline void prefetch_next_cell_row(const Grid& grid, const CellBox& box, std::int32_t* const* tables, int k, int j,
+                                   int w, std::uint64_t mixed) {
+  const int cx = box.hi[0] - box.lo[0], px = cx + 1;
+  const int first = std::max(0, w * 64 + __builtin_ctzll(mixed) - 1);
+  const int last = std::min(cx, w * 64 + 63 - __builtin_clzll(mixed) + 2);  // a point index, <= cx
+  auto lines = [](const void* from, const void* to) __attribute__((always_inline)) {
+    for (const char* c = static_cast<const char*>(from); c < static_cast<const char*>(to); c += 64) __builtin_prefetch(c);
+    __builtin_prefetch(to);
+  };
+  const float* values = grid.values.data();
+  const int x0 = box.lo[0] + first, x1 = box.lo[0] + last, y = box.lo[1] + j;
+  auto row = [&](int dy, int z) __attribute__((always_inline)) {
+    if (z >= 0 && z < grid.dims[2] && y + dy < grid.dims[1]) lines(values + grid.index(x0, y + dy, z), values + grid.index(x1, y + dy, z));
+  };
+  row(2, k);
+  row(2, k + 1);
+  if constexpr (kGradients) {
+    row(3, k);
+    row(3, k + 1);
+    row(2, k - 1);
+    row(2, k + 2);
+  }
+  // x tables: cx per row, rows j + 2; y tables: px per row, row j + 1; z table: px per row, row j + 2.
+  const int xl = std::min(last, cx - 1);
+  lines(tables[0] + (j + 2) * cx + first, tables[0] + (j + 2) * cx + xl);
+  lines(tables[1] + (j + 2) * cx + first, tables[1] + (j + 2) * cx + xl);
+  lines(tables[2] + (j + 1) * px + first, tables[2] + (j + 1) * px + last);
+  lines(tables[3] + (j + 1) * px + first, tables[3] + (j + 1) * px + last);
+  lines(tables[4] + (j + 2) * px + first, tables[4] + (j + 2) * px + last);
+}
+
 // A visitor that wants nothing: plain extraction.
 struct NoCellVisitor {
   static constexpr bool kCells = false, kVertices = false;
@@ -228,6 +271,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
         std::uint64_t mixed = any_below & any_above;
         if (w == cell_words - 1) mixed &= last_cells;
         if (!mixed) continue;
+        if (j + 3 < py) prefetch_next_cell_row<kVertices>(grid, box, tables, k, j, w, mixed);
         // An unknown corner while the known corners disagree: a hole.
         // (Tested first: without -mpopcnt, which the x86-64 baseline lacks,
         // popcount is a library call, and most words have no hole.)
