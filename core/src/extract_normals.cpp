@@ -565,15 +565,31 @@ PointGradientNormals point_gradient_visitor(const Grid& g, const Classes& cls, f
   return PointGradientNormals{g, cls, iso, opt, out, complete, cache.entries.data(), box.lo, px, py, sweep, st, marks};
 }
 
+// 1 / x when x is a power of two whose inverse is a normal double (then
+// y * (1 / x) == y / x bit for bit, for every y), else 0.
+double exact_inverse(double x) {
+  int e = 0;
+  if (!(x > 0) || !std::isnormal(x) || std::frexp(x, &e) != 0.5) return 0;
+  const double r = 1 / x;
+  return std::isnormal(r) ? r : 0;
+}
+
 // The mean of a vertex's cell terms, below-plane sum first, as one sweep adds them.
 // `h`: the spacing when the terms were summed unscaled, else null.
-Vec3 mean_term(const CellTermSums& s, std::size_t v, const double* h) {
+// The divisions are the finish pass's costliest arithmetic, so the two that
+// can be products with the same bits are: 1.0 / n is taken from a table of
+// the same quotients, and a spacing that is a power of two divides as a
+// product by its exact inverse (inv_h[d] != 0, see exact_inverse).
+Vec3 mean_term(const CellTermSums& s, std::size_t v, const double* h, const double* inv_h) {
+  static constexpr double kInverse[9] = {0, 1.0 / 1, 1.0 / 2, 1.0 / 3, 1.0 / 4, 1.0 / 5, 1.0 / 6, 1.0 / 7, 1.0 / 8};
   if (s.undefined[v]) return {};
   const int nb = s.n_below[v], na = s.n_above[v], n = nb + na;
   if (n == 0) return {};
   const Vec3 sum = nb && na ? s.below[v] + s.above[v] : (nb ? s.below[v] : s.above[v]);
-  const Vec3 m = (1.0 / n) * sum;
-  return h ? Vec3{m.x / h[0], m.y / h[1], m.z / h[2]} : m;
+  const Vec3 m = (n <= 8 ? kInverse[n] : 1.0 / n) * sum;
+  if (!h) return m;
+  return {inv_h[0] != 0 ? m.x * inv_h[0] : m.x / h[0], inv_h[1] != 0 ? m.y * inv_h[1] : m.y / h[1],
+          inv_h[2] != 0 ? m.z * inv_h[2] : m.z / h[2]};
 }
 
 void clear_sums(CellTermSums& s) {
@@ -791,13 +807,15 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
   }
   const bool count = normal_stats != nullptr;
   const double* h = opt.tet_unit_average ? nullptr : grid.spacing.data();  // see term()
+  const std::array<double, 3> inv_h{exact_inverse(grid.spacing[0]), exact_inverse(grid.spacing[1]),
+                                    exact_inverse(grid.spacing[2])};
   cell_term_normals(
       grid, cls, iso, threads, false, out, buffers, extract_stats, normal_stats,
       [&](const Mesh& m, CellTermSums& sums, const CellBox& box) {
         return SplineCellTerms{grid, iso, opt, m, sums, count, box_has_values(grid, cls, box, 0)};
       },
       [&](const CellTermSums& s, std::size_t v, std::uint64_t, NormalStats& st) {
-        const Vec3 m = mean_term(s, v, h);
+        const Vec3 m = mean_term(s, v, h, inv_h.data());
         ++st.vertices;
         if (!(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z)) ++st.undefined;
         return m;
