@@ -523,7 +523,8 @@ struct PointGradientNormals {
         undefined |= b.undefined != 0;
         n += t * Vec3{b.g[0], b.g[1], b.g[2]};
       }
-      if (opt.method == Estimator::Auto) per_vertex = undefined || !(norm(n) > 0) || !std::isfinite(n.x + n.y + n.z);
+      // dot > 0 exactly when norm = sqrt(dot) > 0, without the square root.
+      if (opt.method == Estimator::Auto) per_vertex = undefined || !(dot(n, n) > 0) || !std::isfinite(n.x + n.y + n.z);
       else if (undefined) n = {};
     }
     NormalStats one;
