@@ -425,7 +425,7 @@ Vec3 finish_lsn(const Grid& g, const Classes& cls, float iso, const NormalOption
   st.zero_perps += std::size_t(s.seen[v] >> 4);
   const Vec3 r = detail::master_perp(s.below[v], s.above[v], nb, na, opt.lsn_average);
   ++st.vertices;
-  if (!(norm(r) > 0) || !std::isfinite(r.x + r.y + r.z)) ++st.undefined;
+  if (!(dot(r, r) > 0) || !std::isfinite(r.x + r.y + r.z)) ++st.undefined;
   return r;
 }
 
@@ -533,7 +533,7 @@ struct PointGradientNormals {
     if (st) {
       if (!per_vertex) {
         one.vertices = 1;
-        one.undefined = !(norm(n) > 0) || !std::isfinite(n.x + n.y + n.z);
+        one.undefined = !(dot(n, n) > 0) || !std::isfinite(n.x + n.y + n.z);
       }
       st->add(one);
       // What this vertex counted, so a copy made by two slabs can be taken back.
@@ -818,7 +818,7 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
       [&](const CellTermSums& s, std::size_t v, std::uint64_t, NormalStats& st) {
         const Vec3 m = mean_term(s, v, h, inv_h.data());
         ++st.vertices;
-        if (!(norm(m) > 0) || !std::isfinite(m.x + m.y + m.z)) ++st.undefined;
+        if (!(dot(m, m) > 0) || !std::isfinite(m.x + m.y + m.z)) ++st.undefined;
         return m;
       });
 }
