@@ -25,6 +25,11 @@
 // PointGradient): the same arithmetic as the per-vertex path, so the same
 // bits. A vertex whose auto normal needs the spline term (no neighbour
 // across some axis) or whose blend vanishes is handed to the per-vertex path.
+//
+// A sweep box (a slab, a brick) whose samples all have values, with the ring
+// one step around them for central and auto, is found by word tests before
+// its sweep; its visitors then read no validity bits per sample (on a 256^3
+// grid those were cache misses). The results are the same either way.
 #pragma once
 #include <cstdint>
 #include <vector>
