@@ -122,7 +122,12 @@ int main(int argc, char** argv) {
       other = chase(l2, 2000000);
     });
     pin({0});
-    x.chase_both = std::max(chase(l2, 2000000), (t.join(), other));
+    // This chase first, then the join: as two arguments of one call their
+    // order would be unspecified, and a join evaluated first would time the
+    // two chases one after the other instead of side by side.
+    const double mine = chase(l2, 2000000);
+    t.join();
+    x.chase_both = std::max(mine, other);
     pin({0, 1});
     x.two = extract_ms(2);
     std::printf("%6td | %17.1f %5.1f %5.1f | %16.0f %4.0f | %19.1f %8.1f %6.1f | %5.2f\n", &x - w.data(), x.chase_alone[0],
