@@ -124,8 +124,8 @@ const std::array<EdgeCorners, 12>& edge_corners() {
 // sample that is valid and known is finite (grid.hpp). The visitors then
 // skip their per-sample validity lookups, which on a 256^3 grid are cache
 // misses in a 2 MB mask (docs/PERFORMANCE.md, "Session 15"). Word tests over
-// whole rows, a layer at a time when the box spans the grid's rows: about
-// 0.1 ms for a 256^3 grid.
+// whole rows, a layer at a time when the box spans the grid's rows: for a
+// 256^3 grid one pass over its two masks' 2 x 256 Ki words, per sweep.
 bool box_has_values(const Grid& g, const Classes& cls, const CellBox& box, int ring) {
   Index3 lo, hi;  // points, inclusive
   for (std::size_t a = 0; a < 3; ++a) {
