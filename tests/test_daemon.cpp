@@ -283,7 +283,7 @@ TEST(Daemon, SnapshotPeersThatNeverReadBlockNobodyAndAreDropped) {
   EXPECT_GT(c.store().bricks(), 100u);
   EXPECT_GE(d.metrics.snapshots_dropped, 4u);
   EXPECT_GE(d.metrics.snapshots_busy, 1u);
-  EXPECT_GE(d.metrics.snapshots_served, 1u);
+  EXPECT_TRUE(d.wait_count(d.metrics.snapshots_served, 1, 2s)) << "served " << d.metrics.snapshots_served.load();
   // And it stops promptly whatever the silent peers hold.
   const auto t1 = std::chrono::steady_clock::now();
   d.stop();

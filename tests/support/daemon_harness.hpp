@@ -60,15 +60,22 @@ class DaemonHarness {
     (void)!write(stop_fd, &one, sizeof one);
     thread.join();
   }
-  // Waits until `accepted + rejected` frames have been handled and everything
-  // they caused is published (Metrics::frames_settled).
-  bool wait_handled(std::uint64_t frames, std::chrono::milliseconds timeout = std::chrono::seconds(20)) {
+  // Waits until one of `metrics`' counters reaches `value`. The daemon's
+  // thread counts an event after sending what shows it (a snapshot's end, a
+  // frame's deltas), so a peer can see it before the count does.
+  bool wait_count(const std::atomic<std::uint64_t>& counter, std::uint64_t value,
+                  std::chrono::milliseconds timeout = std::chrono::seconds(20)) {
     const auto until = std::chrono::steady_clock::now() + timeout;
     while (std::chrono::steady_clock::now() < until) {
-      if (metrics.frames_settled >= frames) return true;
+      if (counter >= value) return true;
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
     }
     return false;
+  }
+  // Waits until `accepted + rejected` frames have been handled and everything
+  // they caused is published (Metrics::frames_settled).
+  bool wait_handled(std::uint64_t frames, std::chrono::milliseconds timeout = std::chrono::seconds(20)) {
+    return wait_count(metrics.frames_settled, frames, timeout);
   }
   std::uint64_t rejected(server::Reject r) const { return metrics.frames_rejected[std::size_t(r)]; }
 
