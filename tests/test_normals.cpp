@@ -114,16 +114,22 @@ TEST(Central, EveryVertexMatchesThePlainFormulaOnDropoutGrids) {
 // threads: the same mesh, the same zero set, the same stats; spline-type
 // directions equal to float rounding, the others bit for bit; and
 // bit-identical across thread counts.
-TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
+// Spline and edge-trilinear with each of their options changed from the default once.
+std::vector<NormalOptions> spline_type_variants() {
   std::vector<NormalOptions> variants;
   for (Estimator e : {Estimator::Spline, Estimator::EdgeTrilinear})
-    for (int v = 0; v < 6; ++v) {
+    for (int v = 0; v < 5; ++v) {
       NormalOptions o = with(e);
       o.tet_tie = v == 1 ? TetTie::Average : v == 2 ? TetTie::Lower : TetTie::Nearest;
       o.tet_derivative = v == 3 ? TetDerivative::Eq8 : TetDerivative::Exact;
       o.tet_unit_average = v == 4;
       variants.push_back(o);
     }
+  return variants;
+}
+
+TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
+  std::vector<NormalOptions> variants = spline_type_variants();
   for (Estimator e : {Estimator::Central, Estimator::Auto})
     for (bool one_sided : {false, true}) {
       NormalOptions o = with(e);
@@ -231,6 +237,66 @@ TEST(ExtractWithNormals, MatchesThePerVertexEstimatorsOnEveryGridAndOption) {
         }
         else if (!m.normals.empty())
           EXPECT_EQ(std::memcmp(m.normals.data(), first.normals.data(), m.normals.size() * sizeof(Vec3f)), 0) << what;
+      }
+    }
+  }
+}
+
+// On a grid whose samples all have values, the spline-type normals are
+// computed by the last cell around each edge from its cells' tetrahedron
+// choices; on any other grid, by per-vertex sums of cell terms. The two must
+// give the same bits: one sample no vertex reads is taken away (so the grid
+// is no longer complete and the sums run), which changes no normal. On 1-3
+// threads, so vertices on the planes between slabs (pending, finished after
+// the slabs' choices are merged) are covered, with every option variant.
+TEST(ExtractWithNormals, SplineNormalsAreTheSameBitsWhetherOrNotTheGridIsComplete) {
+  for (int kind = 0; kind < 2; ++kind) {
+    Grid g = kind == 0 ? add_noise(sample_field(Field::MarschnerLobb, 37), 0.02, 5) : sample_field(Field::SixPeaks, 33);
+    if (kind == 1)
+      for (float& v : g.values) v = std::round(v * 6) / 6;  // coarse steps: ties in the tetrahedron choice
+    g.spacing = {0.5, 0.8, 1.3};
+    const Classes c = classify(g, 0);
+    const Mesh plain = extract(g, c, 0, 1);
+    ASSERT_GT(plain.vertex_count(), 2000u);
+    // A point at Chebyshev distance >= 3 from every vertex's edge endpoints.
+    std::vector<std::uint8_t> near(g.size(), 0);
+    for (std::uint64_t key : plain.keys)
+      for (std::size_t end : {key_point(key), key_point(key) + g.stride(key_axis(key))}) {
+        const Index3 e = g.coords(end);
+        for (int dz = -2; dz <= 2; ++dz)
+          for (int dy = -2; dy <= 2; ++dy)
+            for (int dx = -2; dx <= 2; ++dx) {
+              const Index3 q{e[0] + dx, e[1] + dy, e[2] + dz};
+              if (q[0] >= 0 && q[1] >= 0 && q[2] >= 0 && q[0] < g.dims[0] && q[1] < g.dims[1] && q[2] < g.dims[2])
+                near[g.index(q[0], q[1], q[2])] = 1;
+            }
+      }
+    const auto far = std::find(near.begin(), near.end(), 0);
+    ASSERT_NE(far, near.end());
+    Grid holed = g;
+    holed.valid.set(std::size_t(far - near.begin()), false);
+    const Classes hc = classify(holed, 0);
+    const std::vector<NormalOptions> variants = spline_type_variants();
+    for (std::size_t v = 0; v < variants.size(); ++v) {
+      const NormalOptions& o = variants[v];
+      for (int threads : {1, 2, 3}) {
+        const std::string what = "kind " + std::to_string(kind) + " variant " + std::to_string(v) + " threads " +
+                                 std::to_string(threads);
+        Mesh complete, other;
+        ExtractNormalsBuffers b1, b2;
+        NormalStats s1, s2;
+        extract_with_normals(g, c, 0, o, threads, complete, b1, nullptr, &s1);
+        extract_with_normals(holed, hc, 0, o, threads, other, b2, nullptr, &s2);
+        ASSERT_EQ(complete.keys, plain.keys) << what;
+        ASSERT_EQ(other.keys, plain.keys) << what;
+        ASSERT_EQ(complete.normals.size(), other.normals.size()) << what;
+        EXPECT_EQ(std::memcmp(complete.normals.data(), other.normals.data(), other.normals.size() * sizeof(Vec3f)), 0)
+            << what;
+        EXPECT_EQ(s1.vertices, s2.vertices) << what;
+        EXPECT_EQ(s1.undefined, s2.undefined) << what;
+        EXPECT_EQ(s1.cell_incidences, s2.cell_incidences) << what;
+        EXPECT_EQ(s1.ties, s2.ties) << what;
+        if (kind == 1) EXPECT_GT(s1.ties, 100u) << what;  // the tie rules are met
       }
     }
   }

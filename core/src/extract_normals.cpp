@@ -200,7 +200,27 @@ const std::array<LsnFaces, 256>& lsn_faces() {
   return table;
 }
 
-// The sweep's visitor: adds each active cell's term to the vertices on its cut edges.
+// The mean of a vertex's cell terms from the sums below and above its plane
+// (below first, as one sweep adds them). `h`: the spacing when the terms
+// were summed unscaled, else null.
+// The divisions are the costliest arithmetic here, so the two that can be
+// products with the same bits are: 1.0 / n is taken from a table of the
+// same quotients, and a spacing that is a power of two divides as a product
+// by its exact inverse (inv_h[d] != 0, see exact_inverse).
+[[gnu::always_inline]] inline Vec3 mean_of_terms(const Vec3& below, const Vec3& above, int nb, int na, const double* h,
+                                                 const double* inv_h) {
+  static constexpr double kInverse[9] = {0, 1.0 / 1, 1.0 / 2, 1.0 / 3, 1.0 / 4, 1.0 / 5, 1.0 / 6, 1.0 / 7, 1.0 / 8};
+  const int n = nb + na;
+  if (n == 0) return {};
+  const Vec3 sum = nb && na ? below + above : (nb ? below : above);
+  const Vec3 m = (n <= 8 ? kInverse[n] : 1.0 / n) * sum;
+  if (!h) return m;
+  return {inv_h[0] != 0 ? m.x * inv_h[0] : m.x / h[0], inv_h[1] != 0 ? m.y * inv_h[1] : m.y / h[1],
+          inv_h[2] != 0 ? m.z * inv_h[2] : m.z / h[2]};
+}
+
+// The sweep's visitor on a grid with samples that have no value (else
+// SplineLastCell): adds each active cell's term to the vertices on its cut edges.
 struct SplineCellTerms {
   static constexpr bool kCells = true, kVertices = false;
   const Grid& g;
@@ -300,6 +320,183 @@ struct SplineCellTerms {
       into.z += gr[2];
       ++(Above ? sums.n_above[id] : sums.n_below[id]);
     }
+  }
+};
+
+// Spline and edge-trilinear on a grid whose samples all have values (a
+// complete volume, or one whose missing samples were all estimated): every
+// cell around a cut edge is then swept (its corners all have a class, and P
+// and Q differ), and a cell's term at a vertex needs only the tetrahedron
+// the table names for it (§6.4) and samples next to the edge. So a cell
+// records its choice, two bits in the vertex's byte (the cell's position
+// around the edge: bit 0 for the +b side, bit 1 for +c), and the last cell
+// swept around the edge, the one whose lower corner is P (it holds the edge
+// as the local edge at its origin), computes the normal from the choices
+// and the samples around P and Q while they are in cache. No sums per
+// vertex and no pass over the mesh afterwards, which with the sums' scatter
+// were most of SplineCellTerms' cost (docs/PERFORMANCE.md, "Session 16"). The terms are SplineCellTerms' expressions added in its order
+// (the cells below the vertex's plane, then those above; in each, the order
+// the sweep visits them), so the same bits. A vertex some of whose cells lie
+// outside the sweep box (on a slab's bottom or top plane, or on the grid's
+// far faces, where there is no cell at P) is left pending and finished once
+// the slabs' choices are merged.
+
+// A cell's choice as two bits: 0 no term, else the TetChoice + 1.
+constexpr unsigned choice_code(TetChoice c) { return (unsigned(c) + 1) & 3u; }
+
+// Per case and local edge: the cell's choice for the vertex on that edge,
+// shifted to the cell's position around the edge (0 for an edge not cut).
+const std::array<std::array<std::uint8_t, 12>, 256>& choice_bits() {
+  static const std::array<std::array<std::uint8_t, 12>, 256> table = [] {
+    std::array<std::array<std::uint8_t, 12>, 256> t{};
+    const McTable& mc = mc_table();
+    for (std::size_t cs = 0; cs < 256; ++cs)
+      for (int e = 0; e < 12; ++e) {
+        if (!((mc.cases[cs].edge_mask >> e) & 1u)) continue;
+        const EdgeCorners& x = edge_corners()[std::size_t(e)];
+        const unsigned shift = 2u * (unsigned(x.sb > 0) | unsigned(x.sc > 0) << 1);
+        t[cs][std::size_t(e)] = std::uint8_t(choice_code(mc.cases[cs].tet[std::size_t(e)]) << shift);
+      }
+    return t;
+  }();
+  return table;
+}
+
+// The spline normal at the vertex on the edge from grid point p along axis
+// A, from the choices of its cells (2 bits at position (sb > 0) | (sc > 0) << 1).
+template <int A, bool Scaled>
+[[gnu::always_inline]] inline Vec3 spline_from_choices(const Grid& g, float iso, const NormalOptions& opt, std::size_t p,
+                                                       unsigned choices, const double* inv_h, NormalStats* st) {
+  constexpr int B = (A + 1) % 3, C = (A + 2) % 3;
+  using D3 = std::array<double, 3>;
+  const float* v = g.values.data();
+  const std::size_t sA = g.stride(A), sB = g.stride(B), sC = g.stride(C);
+  const double fP = v[p], fQ = v[p + sA];
+  if (fP == fQ) return {};  // as SplineCellTerms: no estimate without two different edge values
+  const bool has_tie = (choices & (choices >> 1) & 0x55u) != 0;  // a code of 3
+  const bool needs_t = has_tie || opt.method == Estimator::EdgeTrilinear || opt.tet_derivative == TetDerivative::Eq8;
+  const double t = needs_t ? edge_t(float(fP), float(fQ), iso) : 0.0;
+  Vec3 sum[2] = {{}, {}};  // below, above
+  int n[2] = {0, 0};
+  auto add = [&](int pos, int above) __attribute__((always_inline)) {
+    const unsigned code = (choices >> (2 * pos)) & 3u;
+    if (!code) return;
+    const int sb = pos & 1 ? 1 : -1, sc = pos & 2 ? 1 : -1;
+    auto per_h = [&](double x, int d) __attribute__((always_inline)) { return Scaled ? x / g.spacing[std::size_t(d)] : x; };
+    auto tet = [&](int ia) __attribute__((always_inline)) {
+      const std::size_t apex = ia ? p + sA : p;
+      const double fA = ia ? fQ : fP;
+      D3 r;
+      r[A] = per_h(fQ - fP, A);
+      r[B] = per_h(sb * (double(v[sb > 0 ? apex + sB : apex - sB]) - fA), B);
+      r[C] = per_h(sc * (double(v[sc > 0 ? apex + sC : apex - sC]) - fA), C);
+      return r;
+    };
+    D3 gr = detail::combine_tet_gradients<A>(opt, TetChoice(code - 1), t, st, tet);
+    if constexpr (Scaled) {  // tet_unit_average
+      const Vec3 u = normalized({gr[0], gr[1], gr[2]});
+      gr = {u.x, u.y, u.z};
+    }
+    if (st) ++st->cell_incidences;
+    Vec3& into = sum[above];
+    into.x += gr[0];
+    into.y += gr[1];
+    into.z += gr[2];
+    ++n[above];
+  };
+  // Below the plane, then above; in each, the cells in the sweep's order (z, then y, then x).
+  if constexpr (A == 0) {
+    add(0, 0), add(1, 0), add(2, 1), add(3, 1);
+  } else if constexpr (A == 1) {
+    add(0, 0), add(2, 0), add(1, 1), add(3, 1);
+  } else {
+    add(0, 1), add(1, 1), add(2, 1), add(3, 1);
+  }
+  return mean_of_terms(sum[0], sum[1], n[0], n[1], Scaled ? nullptr : g.spacing.data(), inv_h);
+}
+
+// A vertex's normal into `into`, counted as finish_normals counts it.
+[[gnu::always_inline]] inline void store_normal(const Vec3& m, Vec3f& into, NormalStats& st) {
+  ++st.vertices;
+  if (!(dot(m, m) > 0) || !std::isfinite(m.x + m.y + m.z)) ++st.undefined;
+  into = direction_to_f(m);
+}
+
+// Finishes a vertex whose cells were not all swept before it (pending), from its key.
+template <bool Scaled>
+void finish_from_key(const Grid& g, float iso, const NormalOptions& opt, std::uint64_t key, unsigned choices,
+                     const double* inv_h, NormalStats* st, Vec3f& into, NormalStats& counts) {
+  const std::size_t p = key_point(key);
+  Vec3 m;
+  switch (key_axis(key)) {
+    case 0: m = spline_from_choices<0, Scaled>(g, iso, opt, p, choices, inv_h, st); break;
+    case 1: m = spline_from_choices<1, Scaled>(g, iso, opt, p, choices, inv_h, st); break;
+    default: m = spline_from_choices<2, Scaled>(g, iso, opt, p, choices, inv_h, st); break;
+  }
+  store_normal(m, into, counts);
+}
+
+template <bool Scaled>
+struct SplineLastCell {
+  static constexpr bool kCells = true, kVertices = true;
+  // Its samples beside P and Q are the cell's corners and points the sweep
+  // has just passed, not the rows two on that central differences read.
+  static constexpr bool kGradientRows = false;
+  const Grid& g;
+  float iso;
+  const NormalOptions& opt;
+  Mesh& out;
+  SplineChoices& sc;
+  CellBox box;
+  bool count;            // fill sc.stats' per-term counters
+  const double* inv_h;   // exact_inverse of the spacing
+  // Once per sweep: the tables' guards are a call per use.
+  const McCase* cases = mc_table().cases.data();
+  const std::array<std::uint8_t, 12>* bits_of = choice_bits().data();
+
+  // True when every cell around the edge from X along `axis` that lies in
+  // the grid lies in the box, and the one at X (swept last) exists.
+  [[gnu::always_inline]] bool finished_here(const Index3& X, int axis) const {
+    for (int d : {(axis + 1) % 3, (axis + 2) % 3}) {
+      const int x = X[std::size_t(d)];
+      if (x == box.hi[d] || (x == box.lo[d] && x > 0)) return false;
+    }
+    return true;
+  }
+
+  void vertex(int X, int Y, int Z, int axis, std::size_t, double) {
+    sc.choices.push_back(0);
+    out.normals.emplace_back();
+    if (!finished_here({X, Y, Z}, axis)) sc.pending.push_back(std::uint32_t(out.keys.size() - 1));
+  }
+
+  void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {
+    const McCase& mc = cases[cs];
+    const std::uint8_t* bits = bits_of[cs].data();
+    std::uint8_t* choices = sc.choices.data();
+    for (unsigned m = mc.edge_mask; m; m &= m - 1) {
+      const int e = __builtin_ctz(m);
+      choices[vid[e]] |= bits[e];
+    }
+    // The edges from this cell's lower corner (Bourke 0, 3, 8): this cell is their last.
+    static_assert(edge_axis(0) == 0 && edge_axis(3) == 1 && edge_axis(8) == 2 &&
+                  edge_origin(0) == std::array<int, 3>{0, 0, 0} && edge_origin(3) == std::array<int, 3>{0, 0, 0} &&
+                  edge_origin(8) == std::array<int, 3>{0, 0, 0});
+    const unsigned mine = mc.edge_mask & 0x109u;
+    if (!mine) return;
+    const Index3 P{X, Y, Z};
+    const std::size_t p = g.index(X, Y, Z);
+    if (mine & 0x001u) finish<0>(P, p, vid[0]);
+    if (mine & 0x008u) finish<1>(P, p, vid[3]);
+    if (mine & 0x100u) finish<2>(P, p, vid[8]);
+  }
+
+  template <int A>
+  [[gnu::always_inline]] void finish(const Index3& P, std::size_t p, std::int32_t id) {
+    if (!finished_here(P, A)) return;  // pending
+    const Vec3 m = spline_from_choices<A, Scaled>(g, iso, opt, p, sc.choices[std::size_t(id)], inv_h,
+                                                  count ? &sc.stats : nullptr);
+    store_normal(m, out.normals[std::size_t(id)], sc.stats);
   }
 };
 
@@ -575,22 +772,10 @@ double exact_inverse(double x) {
   return std::isnormal(r) ? r : 0;
 }
 
-// The mean of a vertex's cell terms, below-plane sum first, as one sweep adds them.
-// `h`: the spacing when the terms were summed unscaled, else null.
-// The divisions are the finish pass's costliest arithmetic, so the two that
-// can be products with the same bits are: 1.0 / n is taken from a table of
-// the same quotients, and a spacing that is a power of two divides as a
-// product by its exact inverse (inv_h[d] != 0, see exact_inverse).
+// The mean of a vertex's cell terms, below-plane sum first (mean_of_terms).
 Vec3 mean_term(const CellTermSums& s, std::size_t v, const double* h, const double* inv_h) {
-  static constexpr double kInverse[9] = {0, 1.0 / 1, 1.0 / 2, 1.0 / 3, 1.0 / 4, 1.0 / 5, 1.0 / 6, 1.0 / 7, 1.0 / 8};
   if (s.undefined[v]) return {};
-  const int nb = s.n_below[v], na = s.n_above[v], n = nb + na;
-  if (n == 0) return {};
-  const Vec3 sum = nb && na ? s.below[v] + s.above[v] : (nb ? s.below[v] : s.above[v]);
-  const Vec3 m = (n <= 8 ? kInverse[n] : 1.0 / n) * sum;
-  if (!h) return m;
-  return {inv_h[0] != 0 ? m.x * inv_h[0] : m.x / h[0], inv_h[1] != 0 ? m.y * inv_h[1] : m.y / h[1],
-          inv_h[2] != 0 ? m.z * inv_h[2] : m.z / h[2]};
+  return mean_of_terms(s.below[v], s.above[v], s.n_below[v], s.n_above[v], h, inv_h);
 }
 
 void clear_sums(CellTermSums& s) {
@@ -677,6 +862,78 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
           }
     normal_stats->add(total);
   }
+}
+
+}  // namespace
+
+namespace {
+
+// Spline and edge-trilinear on a grid whose samples all have values: the
+// sweep's last cell around each edge computes the vertex's normal from its
+// cells' choices (SplineLastCell); the pending vertices are finished after
+// the slabs' choices are merged, and the slabs are stitched with their normals.
+template <bool Scaled>
+void last_cell_spline_normals(const Grid& grid, const Classes& cls, float iso, const NormalOptions& opt, int threads,
+                              Mesh& out, ExtractNormalsBuffers& buffers, const double* inv_h,
+                              ExtractStats* extract_stats, NormalStats* normal_stats) {
+  const CellBox all = all_cells(grid);
+  ExtractBuffers& eb = buffers.extract;
+  const int slabs = all.empty() ? 1 : detail::slab_count(threads, all.hi[2]);
+  eb.workspaces.resize(std::size_t(std::max(1, threads)));
+  buffers.choices.resize(std::size_t(slabs));
+  for (SplineChoices& c : buffers.choices) {
+    c.choices.clear();
+    c.pending.clear();
+    c.stats = NormalStats{};
+  }
+  const bool count = normal_stats != nullptr;
+  auto sweep = [&](std::size_t s, const CellBox& b, Mesh& m, ExtractWorkspace& ws, ExtractStats* es) {
+    SplineChoices& c = buffers.choices[s];
+    if (const std::size_t v = detail::reserve_for_sweep(grid, cls, b, m, true)) reserve_advised(c.choices, v);
+    detail::sweep_cells(grid, cls, iso, b, m, ws, es, SplineLastCell<Scaled>{grid, iso, opt, m, c, b, count, inv_h});
+  };
+  // Slab s's pending vertices that are its own (own(v)), finished into m.normals.
+  auto finish_pending = [&](std::size_t s, Mesh& m, auto&& own) {
+    SplineChoices& c = buffers.choices[s];
+    NormalStats* st = count ? &c.stats : nullptr;
+    for (const std::uint32_t v : c.pending)
+      if (own(v)) finish_from_key<Scaled>(grid, iso, opt, m.keys[v], c.choices[v], inv_h, st, m.normals[v], c.stats);
+  };
+  if (slabs == 1) {
+    out.clear();
+    if (all.empty()) return;
+    sweep(0, all, out, eb.workspaces[0], extract_stats);
+    finish_pending(0, out, [](std::uint32_t) { return true; });
+  } else {
+    eb.parts.resize(std::size_t(slabs));
+    eb.stats.assign(std::size_t(slabs), ExtractStats{});
+    parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
+      CellBox b = all;
+      b.lo[2] = detail::slab_lo(all.hi[2], slabs, int(s));
+      b.hi[2] = detail::slab_lo(all.hi[2], slabs, int(s) + 1);
+      eb.parts[s].clear();
+      sweep(s, b, eb.parts[s], eb.workspaces[std::size_t(worker)], &eb.stats[s]);
+    });
+    detail::find_shared_plane_vertices(grid, threads, slabs, eb);
+    // A vertex two slabs share is slab s-1's, and slab s's cells (the ones
+    // above its plane) give it their choices: slab s writes only into slab
+    // s-1's plane vertices, which slab s-1 no longer touches.
+    parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+      if (s == 0) return;
+      const SplineChoices& p = buffers.choices[s];
+      std::uint8_t* prev = buffers.choices[s - 1].choices.data();
+      for (const std::uint32_t v : p.pending)
+        if (const std::int64_t own = eb.local[s][v]; own < 0) prev[std::size_t(~own)] |= p.choices[v];
+    });
+    parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+      finish_pending(s, eb.parts[s], [&](std::uint32_t v) { return eb.local[s][v] >= 0; });
+    });
+    detail::stitch_slabs(threads, slabs, eb, out);  // carries the normals
+    if (extract_stats)
+      for (const ExtractStats& s : eb.stats) extract_stats->add(s);
+  }
+  if (normal_stats)
+    for (const SplineChoices& c : buffers.choices) normal_stats->add(c.stats);
 }
 
 }  // namespace
@@ -810,6 +1067,13 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
   const double* h = opt.tet_unit_average ? nullptr : grid.spacing.data();  // see term()
   const std::array<double, 3> inv_h{exact_inverse(grid.spacing[0]), exact_inverse(grid.spacing[1]),
                                     exact_inverse(grid.spacing[2])};
+  if (box_has_values(grid, cls, all_cells(grid), 0)) {
+    if (opt.tet_unit_average)
+      last_cell_spline_normals<true>(grid, cls, iso, opt, threads, out, buffers, inv_h.data(), extract_stats, normal_stats);
+    else
+      last_cell_spline_normals<false>(grid, cls, iso, opt, threads, out, buffers, inv_h.data(), extract_stats, normal_stats);
+    return;
+  }
   cell_term_normals(
       grid, cls, iso, threads, false, out, buffers, extract_stats, normal_stats,
       [&](const Mesh& m, CellTermSums& sums, const CellBox& box) {

@@ -176,6 +176,15 @@ template <bool kGradients>
   lines(tables[4] + (j + 2) * px + first, tables[4] + (j + 2) * px + last);
 }
 
+// Whether visitor V reads the rows around a vertex's endpoints that
+// central differences read (prefetch_next_cell_row's kGradients): its
+// kGradientRows if it says, else whether it visits vertices.
+template <class V>
+constexpr bool reads_gradient_rows() {
+  if constexpr (requires { V::kGradientRows; }) return V::kGradientRows;
+  else return V::kVertices;
+}
+
 // A visitor that wants nothing: plain extraction.
 struct NoCellVisitor {
   static constexpr bool kCells = false, kVertices = false;
@@ -195,6 +204,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
                  ExtractStats* stats, OnCell&& on_cell) {
   constexpr bool kVisit = std::decay_t<OnCell>::kCells;
   constexpr bool kVertices = std::decay_t<OnCell>::kVertices;
+  constexpr bool kGradientRows = reads_gradient_rows<std::decay_t<OnCell>>();
   box = clamp_cells(grid, box);
   if (box.empty()) return;
   const SweepCase* const sweep = sweep_cases().data();
@@ -271,7 +281,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
         std::uint64_t mixed = any_below & any_above;
         if (w == cell_words - 1) mixed &= last_cells;
         if (!mixed) continue;
-        if (j + 3 < py) prefetch_next_cell_row<kVertices>(grid, box, tables, k, j, w, mixed);
+        if (j + 3 < py) prefetch_next_cell_row<kGradientRows>(grid, box, tables, k, j, w, mixed);
         // An unknown corner while the known corners disagree: a hole.
         // (Tested first: without -mpopcnt, which the x86-64 baseline lacks,
         // popcount is a library call, and most words have no hole.)

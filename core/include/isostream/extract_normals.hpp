@@ -6,11 +6,16 @@
 // a vertex reads only the eight corners of that cell (spec algorithms.md
 // §6.2-6.6), so each cell with a surface adds its term to every vertex on
 // its cut edges while its samples are in cache, with the cell case the sweep
-// has just computed. The per-vertex path (normals.hpp) gathers a 2x3x3 block
-// and rebuilds four cell cases for every vertex instead. Both give the same
-// normal up to the order in which the (up to four) cell terms are summed;
-// here that order is fixed by the grid, so the result does not depend on
-// `threads`.
+// has just computed. On a grid whose samples all have values, a cell only
+// records which tetrahedron it chose for each of its vertices (two bits),
+// and the last cell swept around an edge computes that vertex's normal from
+// the choices and the samples beside the edge: no per-vertex sums and no
+// pass over the mesh afterwards. Both forms add the same terms in the same
+// order, so the same bits (test_normals checks it). The per-vertex path
+// (normals.hpp) gathers a 2x3x3 block and rebuilds four cell cases for every
+// vertex instead. All give the same normal up to the order in which the (up
+// to four) cell terms are summed; here that order is fixed by the grid, so
+// the result does not depend on `threads`.
 //
 // LSN is evaluated the same way: a cell's virtual triangle at a vertex is
 // made of vertices on the cell's own cut edges (spec §5.2), so each cell
@@ -75,11 +80,23 @@ struct PointGradientCache {
   std::uint64_t sweeps = 0;
 };
 
-// Scratch kept across calls (warm): the extraction's, the sums per slab, the
-// point gradients per worker.
+// Spline and edge-trilinear on a grid whose samples all have values: per
+// vertex of one z slab, the tetrahedron each of its (up to four) cells chose
+// for it, two bits per cell (extract_normals.cpp, SplineLastCell), and the
+// vertices the slab's sweep could not finish because some of their cells lie
+// outside the slab (or in no cell the sweep visits last).
+struct SplineChoices {
+  std::vector<std::uint8_t> choices;
+  std::vector<std::uint32_t> pending;
+  NormalStats stats;
+};
+
+// Scratch kept across calls (warm): the extraction's, the sums or choices
+// per slab, the point gradients per worker.
 struct ExtractNormalsBuffers {
   ExtractBuffers extract;
   std::vector<OwnLines<CellTermSums>> parts;  // filled side by side (cache_line.hpp)
+  std::vector<OwnLines<SplineChoices>> choices;
   std::vector<PointGradientCache> point_gradients;
 };
 

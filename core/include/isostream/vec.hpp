@@ -34,7 +34,8 @@ inline Vec3f to_f(Vec3 a) { return {float(a.x), float(a.y), float(a.z)}; }
 inline Vec3 to_d(Vec3f a) { return {a.x, a.y, a.z}; }
 // A direction as floats that cannot overflow: a non-finite vector becomes
 // zero ("undefined"), one beyond float's range is scaled down first.
-inline Vec3f direction_to_f(Vec3 a) {
+// Always inlined: it runs once per vertex, and GCC kept it out of line.
+[[gnu::always_inline]] inline Vec3f direction_to_f(Vec3 a) {
   if (!std::isfinite(a.x) || !std::isfinite(a.y) || !std::isfinite(a.z)) return {};
   // Finite here, so plain comparisons give fmax's result (fmax is a library call per vertex).
   const double ax = std::fabs(a.x), ay = std::fabs(a.y), az = std::fabs(a.z);
