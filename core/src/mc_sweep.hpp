@@ -235,6 +235,12 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   }
   const float* values = grid.values.data();
   const std::size_t strides[3] = {grid.stride(0), grid.stride(1), grid.stride(2)};
+  // Per local edge: its lower endpoint's offset from the cell's first corner, as a point index.
+  std::size_t point_delta[12];
+  for (int e = 0; e < 12; ++e) {
+    const auto o = edge_origin(e);
+    point_delta[e] = std::size_t(o[0]) * strides[0] + std::size_t(o[1]) * strides[1] + std::size_t(o[2]) * strides[2];
+  }
 
   ExtractStats local;
   // The id tables are not cleared between layers. Ids grow as vertices are
@@ -266,6 +272,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
                                     &ws.below[bot][std::size_t(j + 1) * row_words],
                                     &ws.below[top][std::size_t(j) * row_words],
                                     &ws.below[top][std::size_t(j + 1) * row_words]};
+      const std::size_t row_point = grid.index(box.lo[0], box.lo[1] + j, k);  // the row's first cell's first corner
       for (int w = 0; w < cell_words; ++w) {
         // Bit i of a word is cell 64w + i; its corners are points i and i+1
         // of the four rows ("0" and "1" below).
@@ -295,6 +302,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
           const SweepCase& sc = sweep[std::size_t(cs)];
           ++local.active_cells;
           const int gi = box.lo[0] + i, gj = box.lo[1] + j;
+          const std::size_t cell_point = row_point + std::size_t(i);
           // Each table's entry for this cell; an edge's slot is at a fixed
           // offset from its table's entry.
           std::int32_t* const base[5] = {tables[0] + (j * cx + i), tables[1] + (j * cx + i), tables[2] + (j * px + i),
@@ -312,7 +320,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
               const int axis = edge_axis(e);
               const auto o = edge_origin(e);
               const int X = gi + o[0], Y = gj + o[1], Z = k + o[2];
-              const std::size_t p0 = grid.index(X, Y, Z);
+              const std::size_t p0 = cell_point + point_delta[e];  // grid.index(X, Y, Z)
               // edge_vertex() without recovering coordinates from the index,
               // and with the axis chosen by selects: a Vec3 written through a
               // run-time axis index and then read whole stalls on store
