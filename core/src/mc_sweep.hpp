@@ -252,12 +252,14 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
   // a layer wrote, and its bookkeeping; the 4-8 % it measured came from two
   // copies of this file in one program, a method whose margin is wider
   // (docs/PERFORMANCE.md, "Copies of one function").
-  std::int32_t layer_first = std::int32_t(out.keys.size()), previous_first = layer_first;
+  // The next vertex's id: out.keys.size(), kept in a register (the sweep alone appends to out.keys).
+  std::int32_t next_id = std::int32_t(out.keys.size());
+  std::int32_t layer_first = next_id, previous_first = layer_first;
   for (int k = box.lo[2]; k < box.hi[2]; ++k) {
     const int bot = (k - box.lo[2]) & 1, top = bot ^ 1;
     load_layer_bits(grid, cls, box, k + 1, row_words, ws.known[top], ws.below[top]);
     previous_first = layer_first;
-    layer_first = std::int32_t(out.keys.size());
+    layer_first = next_id;
     std::int32_t* tables[5] = {ws.xe[bot].data(), ws.xe[top].data(), ws.ye[bot].data(), ws.ye[top].data(),
                                ws.ze.data()};
     const std::int32_t current[5] = {previous_first, layer_first, previous_first, layer_first, layer_first};
@@ -328,7 +330,7 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
               const double tt = edge_t(values[p0], values[p0 + strides[axis]], iso);
               const Vec3 x = grid.position(X, Y, Z);
               const double d = tt * grid.spacing[std::size_t(axis)];
-              id = std::int32_t(out.keys.size());
+              id = next_id++;
               *slot = id;
               out.keys.push_back(vertex_key(p0, axis));
               out.positions.push_back({float(axis == 0 ? x.x + d : x.x), float(axis == 1 ? x.y + d : x.y),
