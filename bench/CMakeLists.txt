@@ -33,3 +33,6 @@ target_link_libraries(isostream-normals-dump PRIVATE isostream_core)
 # (docs/PERFORMANCE.md, "Session 14: what moves the 2-thread figures").
 add_executable(isostream-machine-phases machine_phases.cpp)
 target_link_libraries(isostream-machine-phases PRIVATE isostream_core Threads::Threads)
+# One extraction with normals in a loop, for pinned A/B runs of two builds.
+add_executable(isostream-extract-loop extract_loop.cpp)
+target_link_libraries(isostream-extract-loop PRIVATE isostream_core isostream_io)
