@@ -808,7 +808,7 @@ void run_stages(const Options& o) {
     double phase[3] = {1e9, 1e9, 1e9};
     for (int r = 0; r < 5; ++r) {
       const auto t0 = Clock::now();
-      detail::extract_slabs(g, c, 0, o.threads, slabs, b, [](std::size_t, const CellBox&) { return detail::NoCellVisitor{}; });
+      detail::extract_slabs(g, c, 0, o.threads, slabs, b, false, [](std::size_t, int, const CellBox&) { return detail::NoCellVisitor{}; });
       const auto t1 = Clock::now();
       detail::find_shared_plane_vertices(g, o.threads, slabs, b);
       const auto t2 = Clock::now();

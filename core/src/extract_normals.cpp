@@ -830,18 +830,8 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
     detail::reserve_for_sweep(grid, cls, all, out, true);
     detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, visitor(0, 0, all, out));
   } else {
-    const CellBox box = all;
-    eb.parts.resize(std::size_t(slabs));
-    eb.stats.assign(std::size_t(slabs), ExtractStats{});
-    parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
-      CellBox b = box;
-      b.lo[2] = detail::slab_lo(box.hi[2], slabs, int(s));
-      b.hi[2] = detail::slab_lo(box.hi[2], slabs, int(s) + 1);
-      Mesh& part = eb.parts[s];
-      part.clear();
-      detail::reserve_for_sweep(grid, cls, b, part, true);
-      detail::sweep_cells(grid, cls, iso, b, part, eb.workspaces[std::size_t(worker)], &eb.stats[s],
-                          visitor(s, worker, b, part));
+    detail::extract_slabs(grid, cls, iso, threads, slabs, eb, true, [&](std::size_t s, int worker, const CellBox& b) {
+      return visitor(s, worker, b, eb.parts[s]);
     });
     detail::find_shared_plane_vertices(grid, threads, slabs, eb);
     detail::stitch_slabs(threads, slabs, eb, out);  // carries the normals
@@ -887,10 +877,11 @@ void last_cell_spline_normals(const Grid& grid, const Classes& cls, float iso, c
     c.stats = NormalStats{};
   }
   const bool count = normal_stats != nullptr;
-  auto sweep = [&](std::size_t s, const CellBox& b, Mesh& m, ExtractWorkspace& ws, ExtractStats* es) {
+  // Slab s's visitor, once its mesh m is reserved: the choices get the room its vertices got.
+  auto visitor = [&](std::size_t s, const CellBox& b, Mesh& m) {
     SplineChoices& c = buffers.choices[s];
-    if (const std::size_t v = detail::reserve_for_sweep(grid, cls, b, m, true)) reserve_advised(c.choices, v);
-    detail::sweep_cells(grid, cls, iso, b, m, ws, es, SplineLastCell<Scaled>{grid, iso, opt, m, c, b, count, inv_h});
+    reserve_advised(c.choices, m.keys.capacity());
+    return SplineLastCell<Scaled>{grid, iso, opt, m, c, b, count, inv_h};
   };
   // Slab s's pending vertices that are its own (own(v)), finished into m.normals.
   auto finish_pending = [&](std::size_t s, Mesh& m, auto&& own) {
@@ -902,18 +893,12 @@ void last_cell_spline_normals(const Grid& grid, const Classes& cls, float iso, c
   if (slabs == 1) {
     out.clear();
     if (all.empty()) return;
-    sweep(0, all, out, eb.workspaces[0], extract_stats);
+    detail::reserve_for_sweep(grid, cls, all, out, true);
+    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, visitor(0, all, out));
     finish_pending(0, out, [](std::uint32_t) { return true; });
   } else {
-    eb.parts.resize(std::size_t(slabs));
-    eb.stats.assign(std::size_t(slabs), ExtractStats{});
-    parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
-      CellBox b = all;
-      b.lo[2] = detail::slab_lo(all.hi[2], slabs, int(s));
-      b.hi[2] = detail::slab_lo(all.hi[2], slabs, int(s) + 1);
-      eb.parts[s].clear();
-      sweep(s, b, eb.parts[s], eb.workspaces[std::size_t(worker)], &eb.stats[s]);
-    });
+    detail::extract_slabs(grid, cls, iso, threads, slabs, eb, true,
+                          [&](std::size_t s, int, const CellBox& b) { return visitor(s, b, eb.parts[s]); });
     detail::find_shared_plane_vertices(grid, threads, slabs, eb);
     // A vertex two slabs share is slab s-1's, and slab s's cells (the ones
     // above its plane) give it their choices: slab s writes only into slab
@@ -990,8 +975,9 @@ void cell_term_normals(const Grid& grid, const Classes& cls, float iso, int thre
     if (normal_stats) normal_stats->add(sums.stats);
     return;
   }
-  detail::extract_slabs(grid, cls, iso, threads, slabs, eb,
-                        [&](std::size_t s, const CellBox& b) { return make_visitor(eb.parts[s], buffers.parts[s], b); });
+  detail::extract_slabs(grid, cls, iso, threads, slabs, eb, false, [&](std::size_t s, int, const CellBox& b) {
+    return make_visitor(eb.parts[s], buffers.parts[s], b);
+  });
   detail::find_shared_plane_vertices(grid, threads, slabs, eb);
   const std::vector<std::size_t> vbase = detail::stitch_slabs(threads, slabs, eb, out, true);
   if (extract_stats)

@@ -68,7 +68,7 @@ void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh&
     extract_box(grid, cls, iso, all, result, buf.workspaces[0], stats);
     return;
   }
-  detail::extract_slabs(grid, cls, iso, threads, slabs, buf, [](std::size_t, const CellBox&) { return detail::NoCellVisitor{}; });
+  detail::extract_slabs(grid, cls, iso, threads, slabs, buf, false, [](std::size_t, int, const CellBox&) { return detail::NoCellVisitor{}; });
   detail::find_shared_plane_vertices(grid, threads, slabs, buf);
   detail::stitch_slabs(threads, slabs, buf, result);
   if (stats)

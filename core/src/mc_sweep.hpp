@@ -351,10 +351,12 @@ void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, M
 inline int slab_lo(int nz, int slabs, int s) { return int(std::int64_t(nz) * s / slabs); }
 
 // Pass 1: each z slab of cells extracted on its own, into buf.parts[s].
-// visitor_for(s, box) gives slab s (the cells in `box`) its cell visitor.
+// visitor_for(s, worker, box) gives slab s (the cells in `box`, swept on
+// `worker`) its cell visitor, after buf.parts[s] was cleared and reserved
+// (with room for normals when `normals`).
 template <class VisitorFor>
 void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads, int slabs, ExtractBuffers& buf,
-                   VisitorFor&& visitor_for) {
+                   bool normals, VisitorFor&& visitor_for) {
   const CellBox all = all_cells(grid);
   buf.parts.resize(std::size_t(slabs));
   buf.stats.assign(std::size_t(slabs), ExtractStats{});
@@ -363,8 +365,9 @@ void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads,
     b.lo[2] = slab_lo(all.hi[2], slabs, int(s));
     b.hi[2] = slab_lo(all.hi[2], slabs, int(s) + 1);
     buf.parts[s].clear();
-    reserve_for_sweep(grid, cls, b, buf.parts[s], false);
-    sweep_cells(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s], visitor_for(s, b));
+    reserve_for_sweep(grid, cls, b, buf.parts[s], normals);
+    sweep_cells(grid, cls, iso, b, buf.parts[s], buf.workspaces[std::size_t(worker)], &buf.stats[s],
+                visitor_for(s, worker, b));
   });
 }
 
