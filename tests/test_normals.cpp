@@ -302,6 +302,64 @@ TEST(ExtractWithNormals, SplineNormalsAreTheSameBitsWhetherOrNotTheGridIsComplet
   }
 }
 
+// On a complete grid, spline-type normals on several threads count every
+// slab's vertices first and write them straight into the output: a slab's
+// bottom-plane vertices are the slab below's, its triangles refer to them
+// before that slab is done, and its tetrahedron choices for them are merged
+// after. Plain extraction and the other estimators stitch per-slab meshes.
+// Slabs of one cell layer (more slabs than layers allow), rows of 1-130
+// cells around the 64-point word, and samples on the isovalue: every thread
+// count gives the one-sweep mesh, normals and counts bit for bit, with
+// buffers reused across the shapes and estimators.
+TEST(ExtractWithNormals, EveryThreadCountGivesTheOneSweepBitsOnThinSlabsAndOddWidths) {
+  std::vector<NormalOptions> variants = spline_type_variants();
+  for (Estimator e : {Estimator::Central, Estimator::Auto, Estimator::Lsn}) variants.push_back(with(e));
+  const Index3 shapes[] = {{63, 5, 3}, {64, 7, 4}, {65, 3, 6}, {130, 4, 2}, {2, 2, 9}, {9, 2, 5}, {17, 11, 12}};
+  std::uint64_t seed = 40;
+  Mesh reused;
+  ExtractNormalsBuffers reused_buffers;
+  ExtractBuffers reused_extract;
+  for (const Index3& n : shapes) {
+    Grid g = make_grid(n, {0.5, 0.8, 1.3}, {1, -2, 3});
+    ++seed;
+    for (std::size_t p = 0; p < g.size(); ++p) g.values[p] = float(std::round((uniform01(seed, 1, p) - 0.5) * 8) / 8);
+    const Classes c = classify(g, 0);
+    const std::string shape = std::to_string(n[0]) + "x" + std::to_string(n[1]) + "x" + std::to_string(n[2]);
+    ExtractStats es1;
+    const Mesh one = extract(g, c, 0, 1, &es1);
+    ASSERT_GT(one.vertex_count(), 10u) << shape;
+    for (int threads = 2; threads <= 5; ++threads) {
+      ExtractStats es;
+      extract(g, c, 0, threads, reused, reused_extract, &es);
+      ASSERT_EQ(reused.keys, one.keys) << shape << " threads " << threads;
+      ASSERT_EQ(reused.triangles, one.triangles) << shape << " threads " << threads;
+      ASSERT_EQ(std::memcmp(reused.positions.data(), one.positions.data(), one.positions.size() * sizeof(Vec3f)), 0);
+      EXPECT_EQ(es.active_cells, es1.active_cells) << shape;
+    }
+    for (std::size_t v = 0; v < variants.size(); ++v) {
+      Mesh ref;
+      ExtractNormalsBuffers rb;
+      NormalStats want;
+      extract_with_normals(g, c, 0, variants[v], 1, ref, rb, nullptr, &want);
+      for (int threads = 2; threads <= 5; ++threads) {
+        const std::string what = shape + " variant " + std::to_string(v) + " threads " + std::to_string(threads);
+        NormalStats got;
+        extract_with_normals(g, c, 0, variants[v], threads, reused, reused_buffers, nullptr, &got);
+        ASSERT_EQ(reused.keys, one.keys) << what;
+        ASSERT_EQ(reused.triangles, one.triangles) << what;
+        ASSERT_EQ(reused.normals.size(), ref.normals.size()) << what;
+        EXPECT_EQ(std::memcmp(reused.normals.data(), ref.normals.data(), ref.normals.size() * sizeof(Vec3f)), 0) << what;
+        EXPECT_EQ(got.vertices, want.vertices) << what;
+        EXPECT_EQ(got.undefined, want.undefined) << what;
+        EXPECT_EQ(got.cell_incidences, want.cell_incidences) << what;
+        EXPECT_EQ(got.ties, want.ties) << what;
+        EXPECT_EQ(got.spline_terms, want.spline_terms) << what;
+        EXPECT_EQ(got.zero_perps, want.zero_perps) << what;
+      }
+    }
+  }
+}
+
 // A grid whose point layers are too large for the per-point gradient cache
 // (two layers of 72^2 points take 415 KB, over the 256 KiB the sweep keeps):
 // central and auto then compute each endpoint's gradient afresh, and must
