@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <set>
 #include <unordered_map>
@@ -219,6 +220,28 @@ TEST(Extract, ReusedOutputAndBuffersGiveAFreshCallsMesh) {
 // vector grown that way keeps its elements and takes new ones (8 MiB here,
 // past the advice threshold, at an unaligned heap address), and advice on
 // small, null or already-touched memory changes nothing.
+// A one-shot extraction (no capacity to reuse) reserves its arrays from a
+// count of the cut edges before it sweeps, so they are written once and
+// never copied on growth. On a grid whose points all have classes that count
+// is exact: the mesh's vertex arrays end with no spare room and no
+// reallocation, whatever the row width against the 64-point word (the
+// count reads the class bits shifted by 1, a row and a layer).
+TEST(Extract, AOneShotExtractionOfACompleteGridReservesExactlyItsVertices) {
+  std::uint64_t seed = 70;
+  for (const Index3 n : {Index3{63, 5, 3}, Index3{64, 7, 4}, Index3{65, 3, 6}, Index3{130, 4, 2}, Index3{2, 2, 9},
+                         Index3{9, 2, 5}, Index3{128, 128, 3}}) {
+    Grid g = make_grid(n);
+    ++seed;
+    for (std::size_t p = 0; p < g.size(); ++p) g.values[p] = float(std::round((uniform01(seed, 1, p) - 0.5) * 8) / 8);
+    const Classes c = classify(g, 0);
+    const Mesh m = extract(g, c, 0, 1);
+    const std::string what = std::to_string(n[0]) + "x" + std::to_string(n[1]) + "x" + std::to_string(n[2]);
+    ASSERT_GT(m.vertex_count(), 10u) << what;
+    EXPECT_EQ(m.keys.capacity(), m.keys.size()) << what;
+    EXPECT_EQ(m.positions.capacity(), m.positions.size()) << what;
+  }
+}
+
 TEST(HugePages, AdvisedReserveKeepsElementsAndTakesNewOnes) {
   std::vector<std::uint64_t> v{1, 2, 3};
   const std::size_t n = (std::size_t(8) << 20) / sizeof(std::uint64_t);

@@ -302,15 +302,14 @@ TEST(ExtractWithNormals, SplineNormalsAreTheSameBitsWhetherOrNotTheGridIsComplet
   }
 }
 
-// On a complete grid, spline-type normals on several threads count every
-// slab's vertices first and write them straight into the output: a slab's
-// bottom-plane vertices are the slab below's, its triangles refer to them
-// before that slab is done, and its tetrahedron choices for them are merged
-// after. Plain extraction and the other estimators stitch per-slab meshes.
-// Slabs of one cell layer (more slabs than layers allow), rows of 1-130
-// cells around the 64-point word, and samples on the isovalue: every thread
-// count gives the one-sweep mesh, normals and counts bit for bit, with
-// buffers reused across the shapes and estimators.
+// A whole-grid call on several threads sweeps z slabs side by side and
+// merges them: the vertices on the plane between two slabs are made by both
+// and kept once, and spline-type choices or LSN sums given to them by the
+// upper slab's cells are merged into the lower slab's. Slabs of one cell
+// layer (more slabs than layers allow), rows of 1-130 cells around the
+// 64-point word, and samples on the isovalue: every thread count gives the
+// one-sweep mesh, normals and counts bit for bit, with buffers reused across
+// the shapes and estimators.
 TEST(ExtractWithNormals, EveryThreadCountGivesTheOneSweepBitsOnThinSlabsAndOddWidths) {
   std::vector<NormalOptions> variants = spline_type_variants();
   for (Estimator e : {Estimator::Central, Estimator::Auto, Estimator::Lsn}) variants.push_back(with(e));

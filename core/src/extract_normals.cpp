@@ -453,16 +453,6 @@ struct SplineLastCell {
   // Once per sweep: the tables' guards are a call per use.
   const McCase* cases = mc_table().cases.data();
   const std::array<std::uint8_t, 12>* bits_of = choice_bits().data();
-  // In place (extract_slabs_in_place): vertex id v's choices at
-  // placed_choices[v - first] (a slab's bottom-plane placeholders, ids below
-  // first, land in the plane_slots bytes before), its normal at
-  // placed_normals[v]. Null: the choices and normals are appended (and
-  // first stays 0).
-  std::uint8_t* placed_choices = nullptr;
-  std::int32_t first = 0;
-  Vec3f* placed_normals = nullptr;
-
-  [[gnu::always_inline]] std::uint8_t* choices_base() { return placed_choices ? placed_choices : sc.choices.data(); }
 
   // True when every cell around the edge from X along `axis` that lies in
   // the grid lies in the box, and the one at X (swept last) exists.
@@ -474,21 +464,19 @@ struct SplineLastCell {
     return true;
   }
 
-  void vertex(std::int32_t id, int X, int Y, int Z, int axis, std::size_t, double) {
-    if (!placed_choices) {
-      sc.choices.push_back(0);
-      out.normals.emplace_back();
-    }
-    if (!finished_here({X, Y, Z}, axis)) sc.pending.push_back(std::uint32_t(id));
+  void vertex(int X, int Y, int Z, int axis, std::size_t, double) {
+    sc.choices.push_back(0);
+    out.normals.emplace_back();
+    if (!finished_here({X, Y, Z}, axis)) sc.pending.push_back(std::uint32_t(out.keys.size() - 1));
   }
 
   void operator()(int X, int Y, int Z, int cs, const std::int32_t* vid) {
     const McCase& mc = cases[cs];
     const std::uint8_t* bits = bits_of[cs].data();
-    std::uint8_t* choices = choices_base();
+    std::uint8_t* choices = sc.choices.data();
     for (unsigned m = mc.edge_mask; m; m &= m - 1) {
       const int e = __builtin_ctz(m);
-      choices[std::ptrdiff_t(vid[e]) - first] |= bits[e];
+      choices[vid[e]] |= bits[e];
     }
     // The edges from this cell's lower corner (Bourke 0, 3, 8): this cell is their last.
     static_assert(edge_axis(0) == 0 && edge_axis(3) == 1 && edge_axis(8) == 2 &&
@@ -506,9 +494,9 @@ struct SplineLastCell {
   template <int A>
   [[gnu::always_inline]] void finish(const Index3& P, std::size_t p, std::int32_t id) {
     if (!finished_here(P, A)) return;  // pending
-    const Vec3 m = spline_from_choices<A, Scaled>(g, iso, opt, p, choices_base()[std::ptrdiff_t(id) - first], inv_h,
+    const Vec3 m = spline_from_choices<A, Scaled>(g, iso, opt, p, sc.choices[std::size_t(id)], inv_h,
                                                   count ? &sc.stats : nullptr);
-    store_normal(m, placed_normals ? placed_normals[id] : out.normals[std::size_t(id)], sc.stats);
+    store_normal(m, out.normals[std::size_t(id)], sc.stats);
   }
 };
 
@@ -709,7 +697,7 @@ struct PointGradientNormals {
     }
   }
 
-  void vertex(std::int32_t, int X, int Y, int Z, int axis, std::size_t p0, double t) {
+  void vertex(int X, int Y, int Z, int axis, std::size_t p0, double t) {
     const std::size_t q0 = p0 + g.stride(axis);
     Vec3 n{};
     bool per_vertex = false;
@@ -873,10 +861,7 @@ namespace {
 // Spline and edge-trilinear on a grid whose samples all have values: the
 // sweep's last cell around each edge computes the vertex's normal from its
 // cells' choices (SplineLastCell); the pending vertices are finished after
-// the slabs' choices are merged. Several slabs write their vertices and
-// normals in place (extract_slabs_in_place): against stitching per-slab
-// meshes, it took 3-8 % off the work of a two-thread pass on
-// Marschner-Lobb and mri_head (docs/PERFORMANCE.md, "Session 17").
+// the slabs' choices are merged, and the slabs are stitched with their normals.
 template <bool Scaled>
 void last_cell_spline_normals(const Grid& grid, const Classes& cls, float iso, const NormalOptions& opt, int threads,
                               Mesh& out, ExtractNormalsBuffers& buffers, const double* inv_h,
@@ -892,57 +877,46 @@ void last_cell_spline_normals(const Grid& grid, const Classes& cls, float iso, c
     c.stats = NormalStats{};
   }
   const bool count = normal_stats != nullptr;
-  if (slabs == 1) {  // one sweep, appending; the choices get the room the vertices got
+  // Slab s's visitor, once its mesh m is reserved: the choices get the room its vertices got.
+  auto visitor = [&](std::size_t s, const CellBox& b, Mesh& m) {
+    SplineChoices& c = buffers.choices[s];
+    reserve_advised(c.choices, m.keys.capacity());
+    return SplineLastCell<Scaled>{grid, iso, opt, m, c, b, count, inv_h};
+  };
+  // Slab s's pending vertices that are its own (own(v)), finished into m.normals.
+  auto finish_pending = [&](std::size_t s, Mesh& m, auto&& own) {
+    SplineChoices& c = buffers.choices[s];
+    NormalStats* st = count ? &c.stats : nullptr;
+    for (const std::uint32_t v : c.pending)
+      if (own(v)) finish_from_key<Scaled>(grid, iso, opt, m.keys[v], c.choices[v], inv_h, st, m.normals[v], c.stats);
+  };
+  if (slabs == 1) {
     out.clear();
     if (all.empty()) return;
     detail::reserve_for_sweep(grid, cls, all, out, true);
-    SplineChoices& c = buffers.choices[0];
-    reserve_advised(c.choices, out.keys.capacity());
-    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats,
-                        SplineLastCell<Scaled>{grid, iso, opt, out, c, all, count, inv_h});
-    for (const std::uint32_t v : c.pending)
-      finish_from_key<Scaled>(grid, iso, opt, out.keys[v], c.choices[v], inv_h, count ? &c.stats : nullptr, out.normals[v],
-                              c.stats);
-    if (normal_stats) normal_stats->add(c.stats);
-    return;
+    detail::sweep_cells(grid, cls, iso, all, out, eb.workspaces[0], extract_stats, visitor(0, all, out));
+    finish_pending(0, out, [](std::uint32_t) { return true; });
+  } else {
+    detail::extract_slabs(grid, cls, iso, threads, slabs, eb, true,
+                          [&](std::size_t s, int, const CellBox& b) { return visitor(s, b, eb.parts[s]); });
+    detail::find_shared_plane_vertices(grid, threads, slabs, eb);
+    // A vertex two slabs share is slab s-1's, and slab s's cells (the ones
+    // above its plane) give it their choices: slab s writes only into slab
+    // s-1's plane vertices, which slab s-1 no longer touches.
+    parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+      if (s == 0) return;
+      const SplineChoices& p = buffers.choices[s];
+      std::uint8_t* prev = buffers.choices[s - 1].choices.data();
+      for (const std::uint32_t v : p.pending)
+        if (const std::int64_t own = eb.local[s][v]; own < 0) prev[std::size_t(~own)] |= p.choices[v];
+    });
+    parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
+      finish_pending(s, eb.parts[s], [&](std::uint32_t v) { return eb.local[s][v] >= 0; });
+    });
+    detail::stitch_slabs(threads, slabs, eb, out);  // carries the normals
+    if (extract_stats)
+      for (const ExtractStats& s : eb.stats) extract_stats->add(s);
   }
-  // Several slabs: in place (extract_slabs_in_place; every point has a
-  // value, so a class). Slab s's choices are its plane_slots placeholder
-  // bytes (slot q at scratch - 1 - q, as ids first - 1 - q index them), then
-  // one byte per own vertex (ids from vbase[s] on).
-  const std::size_t scratch = detail::plane_slots(all);
-  const bool in_place = detail::extract_slabs_in_place(
-      grid, cls, iso, threads, slabs, eb, out, true, [&](std::size_t s, int, const CellBox& b, std::int32_t first) {
-        SplineChoices& c = buffers.choices[s];
-        c.choices.assign(scratch + (eb.vbase[s + 1] - eb.vbase[s]), 0);
-        SplineLastCell<Scaled> v{grid, iso, opt, eb.parts[s], c, b, count, inv_h};
-        v.placed_choices = c.choices.data() + scratch;
-        v.first = first;
-        v.placed_normals = out.normals.data();
-        return v;
-      });
-  if (!in_place) throw std::logic_error("extract_with_normals: the last-cell spline path needs a complete grid");
-  // A vertex two slabs share is slab s-1's, and slab s's cells gave their
-  // choices to its placeholder: slab s writes only into slab s-1's plane
-  // vertices, which slab s-1 no longer touches. Then every slab's pending
-  // vertices, their choices complete.
-  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
-    if (s == 0) return;
-    const std::uint8_t* mine = buffers.choices[s].choices.data();
-    std::uint8_t* prev = buffers.choices[s - 1].choices.data() + scratch;
-    const std::int32_t prev_first = std::int32_t(eb.vbase[s - 1]);
-    for (std::size_t slot = 0; slot < scratch; ++slot)  // placeholder slot at choices[scratch - 1 - slot]
-      if (const std::uint8_t bits = mine[scratch - 1 - slot]) prev[detail::plane_vertex(eb, s, slot) - prev_first] |= bits;
-  });
-  parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
-    SplineChoices& c = buffers.choices[s];
-    NormalStats* st = count ? &c.stats : nullptr;
-    const std::uint8_t* own = c.choices.data() + scratch;  // vertex v at own[v - vbase[s]]
-    for (const std::uint32_t v : c.pending)
-      finish_from_key<Scaled>(grid, iso, opt, out.keys[v], own[v - eb.vbase[s]], inv_h, st, out.normals[v], c.stats);
-  });
-  if (extract_stats)
-    for (const ExtractStats& s : eb.stats) extract_stats->add(s);
   if (normal_stats)
     for (const SplineChoices& c : buffers.choices) normal_stats->add(c.stats);
 }

@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
-#include <stdexcept>
 #include <type_traits>
 #include <vector>
 
@@ -263,23 +262,6 @@ struct NoCellVisitor {
   static constexpr bool kCells = false, kVertices = false;
 };
 
-// Where a sweep in place (sweep_cells<true>: the whole-grid path on a grid
-// whose points all have a class, extract_slabs_in_place) writes its
-// vertices: into the final arrays, ids from `first` on, instead of
-// appending to its mesh. When `shares_bottom`, the x/y edges of its bottom
-// point layer are the previous slab's vertices (that slab's top layer made
-// them): the sweep does not make them again, but gives each the placeholder
-// id first - 1 - slot, with slot its entry in plane_slot's numbering, and
-// never stores it in the id tables (so every later layer still sees only
-// ids from `first` on there). Triangles carry the placeholders until
-// extract_slabs_in_place resolves them.
-struct PlacedVertices {
-  std::uint64_t* keys = nullptr;
-  Vec3f* positions = nullptr;
-  std::int32_t first = 0;
-  bool shares_bottom = false;
-};
-
 // The sweep of extract_box (see marching_cubes.cpp's header comment), with a
 // visitor v. If V::kVertices, v.vertex(X, Y, Z, axis, p0, t) is called as
 // each vertex is created (its key and position already appended to `out`),
@@ -289,17 +271,14 @@ struct PlacedVertices {
 // and vid[e] = the vertex id on every cut local edge e (the others are not
 // written), so per-cell terms can be accumulated while the cell's samples
 // are in cache.
-// With kPlaced, vertices go where `placed` says (see PlacedVertices) and
-// only triangles are appended to `out`. Returns the id the next vertex would
-// get.
-template <bool kPlaced = false, class OnCell>
-std::int32_t sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, Mesh& out, ExtractWorkspace& ws,
-                         ExtractStats* stats, OnCell&& on_cell, const PlacedVertices& placed = {}) {
+template <class OnCell>
+void sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBox box, Mesh& out, ExtractWorkspace& ws,
+                 ExtractStats* stats, OnCell&& on_cell) {
   constexpr bool kVisit = std::decay_t<OnCell>::kCells;
   constexpr bool kVertices = std::decay_t<OnCell>::kVertices;
   constexpr bool kGradientRows = reads_gradient_rows<std::decay_t<OnCell>>();
   box = clamp_cells(grid, box);
-  if (box.empty()) return kPlaced ? placed.first : std::int32_t(out.keys.size());
+  if (box.empty()) return;
   const SweepCase* const sweep = sweep_cases().data();
   const int cx = box.hi[0] - box.lo[0], cy = box.hi[1] - box.lo[1];
   const int px = cx + 1, py = cy + 1;
@@ -345,9 +324,8 @@ std::int32_t sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBo
   // a layer wrote, and its bookkeeping; the 4-8 % it measured came from two
   // copies of this file in one program, a method whose margin is wider
   // (docs/PERFORMANCE.md, "Copies of one function").
-  // The next vertex's id: out.keys.size() (or the placed count), kept in a
-  // register (the sweep alone appends to out.keys).
-  std::int32_t next_id = kPlaced ? placed.first : std::int32_t(out.keys.size());
+  // The next vertex's id: out.keys.size(), kept in a register (the sweep alone appends to out.keys).
+  std::int32_t next_id = std::int32_t(out.keys.size());
   std::int32_t layer_first = next_id, previous_first = layer_first;
   for (int k = box.lo[2]; k < box.hi[2]; ++k) {
     const int bot = (k - box.lo[2]) & 1, top = bot ^ 1;
@@ -357,8 +335,6 @@ std::int32_t sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBo
     std::int32_t* tables[5] = {ws.xe[bot].data(), ws.xe[top].data(), ws.ye[bot].data(), ws.ye[top].data(),
                                ws.ze.data()};
     const std::int32_t current[5] = {previous_first, layer_first, previous_first, layer_first, layer_first};
-    // In place, the bottom layer's x/y edges of a slab after the first are the previous slab's.
-    const bool foreign_bottom = kPlaced && placed.shares_bottom && k == box.lo[2];
 
     for (int j = 0; j < cy; ++j) {
       // The four point rows around cell row j: bottom j, j+1, top j, j+1.
@@ -414,10 +390,7 @@ std::int32_t sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBo
             const int e = sc.order[q];
             std::int32_t* slot = base[edge_table[e]] + edge_delta[e];
             std::int32_t id = *slot;
-            if (kPlaced && foreign_bottom && (edge_table[e] == 0 || edge_table[e] == 2) && id < current[edge_table[e]]) {
-              const std::int32_t at = std::int32_t(slot - tables[edge_table[e]]) + (edge_table[e] == 2 ? cx * py : 0);
-              id = placed.first - 1 - at;  // a placeholder, not stored (see PlacedVertices)
-            } else if (id < current[edge_table[e]]) {
+            if (id < current[edge_table[e]]) {
               const int axis = edge_axis(e);
               const auto o = edge_origin(e);
               const int X = gi + o[0], Y = gj + o[1], Z = k + o[2];
@@ -431,16 +404,10 @@ std::int32_t sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBo
               const double d = tt * grid.spacing[std::size_t(axis)];
               id = next_id++;
               *slot = id;
-              const Vec3f pos{float(axis == 0 ? x.x + d : x.x), float(axis == 1 ? x.y + d : x.y),
-                              float(axis == 2 ? x.z + d : x.z)};
-              if constexpr (kPlaced) {
-                placed.keys[id] = vertex_key(p0, axis);
-                placed.positions[id] = pos;
-              } else {
-                out.keys.push_back(vertex_key(p0, axis));
-                out.positions.push_back(pos);
-              }
-              if constexpr (kVertices) on_cell.vertex(id, X, Y, Z, axis, p0, tt);
+              out.keys.push_back(vertex_key(p0, axis));
+              out.positions.push_back({float(axis == 0 ? x.x + d : x.x), float(axis == 1 ? x.y + d : x.y),
+                                       float(axis == 2 ? x.z + d : x.z)});
+              if constexpr (kVertices) on_cell.vertex(X, Y, Z, axis, p0, tt);
             }
             vid[e] = id;
           }
@@ -451,15 +418,6 @@ std::int32_t sweep_cells(const Grid& grid, const Classes& cls, float iso, CellBo
     }
   }
   if (stats) stats->add(local);
-  ws.top_first = layer_first;
-  return next_id;
-}
-
-// Placeholder slot numbering (PlacedVertices) of a box's x/y edges on one
-// point layer: x edges j * cx + i, then y edges cx * py + j * px + i.
-inline std::size_t plane_slots(const CellBox& b) {
-  const std::size_t cx = std::size_t(b.hi[0] - b.lo[0]), cy = std::size_t(b.hi[1] - b.lo[1]);
-  return cx * (cy + 1) + (cx + 1) * cy;
 }
 
 inline int slab_lo(int nz, int slabs, int s) { return int(std::int64_t(nz) * s / slabs); }
@@ -599,110 +557,6 @@ inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const Extra
     for (std::size_t t = 0; t < p.triangles.size(); ++t) out[t] = final_index(p.triangles[t]);
   });
   return vbase;
-}
-
-// The vertex of slab s-1 that placeholder slot `slot` of slab s's bottom
-// plane stands for (extract_slabs_in_place kept slab s-1's top-plane ids).
-inline std::int32_t plane_vertex(const ExtractBuffers& buf, std::size_t s, std::size_t slot) {
-  const std::vector<std::int32_t>& x = buf.top_x[s - 1];
-  const std::int32_t id = slot < x.size() ? x[slot] : buf.top_y[s - 1][slot - x.size()];
-  // On a grid whose points all have classes the cell below every cut plane
-  // edge has a surface, so slab s-1 made the vertex in its last layer.
-  if (id < buf.top_first[s - 1]) throw std::logic_error("extract: a slab plane's vertex was not made below it");
-  return id;
-}
-
-// The whole grid in place ("count, then fill"), when every point has a
-// class. Then every cut edge lies in a cell with a surface whose corners all
-// have classes, so a slab's sweep makes exactly its cut edges' vertices
-// (count_cut_edges); those of its bottom plane's x/y edges are the slab
-// below's (its top layer made them). Prefix sums of the remaining counts
-// give each slab its first id, and each sweep writes its vertices straight
-// into `result` (PlacedVertices), its visitor visitor_for(s, worker, box,
-// first) their normals. Triangles are appended per slab, then copied into
-// place with the placeholders of each slab's first layer resolved. The
-// vertex and triangle order is the one-slab sweep's, as in extract_slabs
-// + stitch_slabs: a slab's own vertices follow the slab below's.
-// Returns false, having done nothing, when some point has no class (a cut
-// edge may then lie in no cell the sweep visits, and the count is only a
-// bound); the caller then takes extract_slabs, find_shared_plane_vertices
-// and stitch_slabs. buf.vbase gets each slab's first id and the total.
-// result.normals is sized when `normals` (for the visitors), else cleared.
-template <class VisitorFor>
-bool extract_slabs_in_place(const Grid& grid, const Classes& cls, float iso, int threads, int slabs, ExtractBuffers& buf,
-                            Mesh& result, bool normals, VisitorFor&& visitor_for) {
-  if (!cls.known.all_set(0, grid.size())) return false;
-  const CellBox all = all_cells(grid);
-  auto slab_box = [&](std::size_t s) {
-    CellBox b = all;
-    b.lo[2] = slab_lo(all.hi[2], slabs, int(s));
-    b.hi[2] = slab_lo(all.hi[2], slabs, int(s) + 1);
-    return b;
-  };
-  const std::size_t n = std::size_t(slabs);
-  buf.vbase.assign(n + 1, 0);
-  buf.parts.resize(n);
-  buf.stats.assign(n, ExtractStats{});
-  buf.top_x.resize(n);
-  buf.top_y.resize(n);
-  buf.top_first.assign(n, 0);
-  // Count: a slab's cut edges, less its bottom plane's x/y ones (for slabs after the first).
-  parallel_for(n, threads, [&](std::size_t s, int) {
-    const CellBox b = slab_box(s);
-    std::size_t own = count_cuts_of_layers(grid, cls, b.lo[2], b.hi[2]);
-    if (s > 0) own -= count_cuts_of_layers(grid, cls, b.lo[2], b.lo[2]);
-    buf.vbase[s + 1] = own;
-  });
-  for (std::size_t s = 0; s < n; ++s) buf.vbase[s + 1] += buf.vbase[s];
-  const std::size_t nv = buf.vbase[n];
-  if (nv > std::size_t(INT32_MAX)) throw std::length_error("extract: more vertices than 32-bit indices hold");
-  result.flags.clear();
-  if (!normals) result.normals.clear();
-  parallel_for(2, threads, [&](std::size_t a, int) {  // each array first touched on its own thread when fresh
-    if (a == 0) {
-      reserve_advised(result.keys, nv);
-      reserve_advised(result.positions, nv);
-      result.keys.resize(nv);
-      result.positions.resize(nv);
-    } else if (normals) {
-      reserve_advised(result.normals, nv);
-      result.normals.resize(nv);
-    }
-  });
-  // Fill: every slab's sweep, its vertices into place.
-  parallel_for(n, threads, [&](std::size_t s, int worker) {
-    const CellBox b = slab_box(s);
-    Mesh& part = buf.parts[s];
-    part.clear();
-    const std::size_t own = buf.vbase[s + 1] - buf.vbase[s];
-    reserve_advised(part.triangles, 6 * own + 64);
-    ExtractWorkspace& ws = buf.workspaces[std::size_t(worker)];
-    const std::int32_t first = std::int32_t(buf.vbase[s]);
-    const PlacedVertices placed{result.keys.data(), result.positions.data(), first, s > 0};
-    const std::int32_t next = sweep_cells<true>(grid, cls, iso, b, part, ws, &buf.stats[s],
-                                                visitor_for(s, worker, b, first), placed);
-    if (std::size_t(next) != buf.vbase[s + 1]) throw std::logic_error("extract: a slab made other vertices than it counted");
-    // Its top plane's ids, for the slab above (the workspace's tables are reset by its next sweep).
-    const int top = ((b.hi[2] - 1 - b.lo[2]) & 1) ^ 1;
-    std::swap(buf.top_x[s], ws.xe[top]);
-    std::swap(buf.top_y[s], ws.ye[top]);
-    buf.top_first[s] = ws.top_first;
-  });
-  // Triangles into place; a slab's placeholders (ids below its first) resolved.
-  std::vector<std::size_t> tbase(n + 1, 0);
-  for (std::size_t s = 0; s < n; ++s) tbase[s + 1] = tbase[s] + buf.parts[s].triangles.size();
-  reserve_advised(result.triangles, tbase[n]);
-  result.triangles.resize(tbase[n]);
-  parallel_for(n, threads, [&](std::size_t s, int) {
-    const std::vector<std::uint32_t>& from = buf.parts[s].triangles;
-    std::uint32_t* to = result.triangles.data() + tbase[s];
-    const std::int32_t first = std::int32_t(buf.vbase[s]);
-    for (std::size_t t = 0; t < from.size(); ++t) {
-      const std::int32_t id = std::int32_t(from[t]);
-      to[t] = id >= first ? std::uint32_t(id) : std::uint32_t(plane_vertex(buf, s, std::size_t(first - 1 - id)));
-    }
-  });
-  return true;
 }
 
 // Slabs for `threads` workers: several per worker so uneven surfaces balance.

@@ -34,7 +34,6 @@ struct ExtractStats {
 struct ExtractWorkspace {
   std::vector<std::int32_t> xe[2], ye[2], ze;      // vertex id per edge (current if >= the layer's first id)
   std::vector<std::uint64_t> known[2], below[2];   // class bits of two point layers, per row
-  std::int32_t top_first = 0;  // after a sweep: its last cell layer's first id (top-table entries from it on are current)
 };
 
 // Appends the triangles of the cells in `box` to `out` (vertices created on
@@ -50,12 +49,6 @@ struct ExtractBuffers {
   std::vector<ExtractStats> stats;
   std::vector<std::vector<std::int64_t>> local;  // per slab: own index or ~index in the previous slab
   std::vector<std::vector<std::int32_t>> plane_ids;  // per worker: a slab plane's x/y edges -> vertex, -1 = none
-  // The in-place path (count, then fill): per slab its first vertex id (and
-  // the total, last), and its top plane's x/y edge ids with the first id
-  // that is current there.
-  std::vector<std::size_t> vbase;
-  std::vector<std::vector<std::int32_t>> top_x, top_y;
-  std::vector<std::int32_t> top_first;
 };
 
 // Whole grid, split into z slabs over `threads` threads and merged into `out`
