@@ -1,13 +1,17 @@
-// extract_loop: classify + extract_with_normals on one input, 15 calls with
-// reused buffers (warm), the median and the minimum. For A/B runs of two
-// builds of core/ pinned to one vCPU and alternated (docs/PERFORMANCE.md,
-// "Session 16"), where a whole `isostream-bench --sections paired` run is too
-// coarse. Run from the repository root (mri-head reads ../shared/data).
-//   isostream-extract-loop marschner-lobb|sphere|mri-head ESTIMATOR THREADS
+// extract_loop: classify + extract_with_normals on one input, repeated, the
+// median and the minimum. Warm (the default) reuses the classes, mesh and
+// buffers across calls; fresh builds them anew for every call after handing
+// freed pages back (malloc_trim), so first-touch page faults count, as in
+// the bench's fresh mode. For A/B runs of two builds of core/ (bench/ab.sh
+// alternates them call pair by call pair; docs/PERFORMANCE.md, "Session 16"
+// and "Session 17"), where a whole `isostream-bench --sections paired` run is
+// too coarse. Run from the repository root (mri-head reads ../shared/data).
+//   isostream-extract-loop marschner-lobb|sphere|mri-head ESTIMATOR THREADS [warm|fresh] [CALLS]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <malloc.h>
 #include <string>
 #include <vector>
 
@@ -18,17 +22,22 @@
 using namespace iso;
 
 int main(int argc, char** argv) {
-  if (argc != 4) {
-    std::fprintf(stderr, "usage: isostream-extract-loop marschner-lobb|sphere|mri-head ESTIMATOR THREADS\n");
+  if (argc < 4 || argc > 6) {
+    std::fprintf(stderr,
+                 "usage: isostream-extract-loop marschner-lobb|sphere|mri-head ESTIMATOR THREADS [warm|fresh] [CALLS]\n");
     return 2;
   }
   const std::string input = argv[1];
   const auto estimator = parse_estimator(argv[2]);
   const int threads = std::atoi(argv[3]);
-  if (!estimator || threads < 1 || (input != "marschner-lobb" && input != "sphere" && input != "mri-head")) {
-    std::fprintf(stderr, "isostream-extract-loop: unknown input, estimator or thread count\n");
+  const std::string memory = argc > 4 ? argv[4] : "warm";
+  const int calls = argc > 5 ? std::atoi(argv[5]) : 15;
+  if (!estimator || threads < 1 || (input != "marschner-lobb" && input != "sphere" && input != "mri-head") ||
+      (memory != "warm" && memory != "fresh") || calls < 1 || calls > 1000) {
+    std::fprintf(stderr, "isostream-extract-loop: unknown input, estimator, thread count, memory mode or call count\n");
     return 2;
   }
+  const bool fresh = memory == "fresh";
   Grid g;
   float iso = 0;
   if (input == "mri-head") {
@@ -43,13 +52,21 @@ int main(int argc, char** argv) {
   Mesh mesh;
   ExtractNormalsBuffers buffers;
   std::vector<double> ms;
-  for (int rep = 0; rep < 15; ++rep) {
+  std::size_t vertices = 0;
+  for (int rep = 0; rep < calls; ++rep) {
+    if (fresh) {
+      cls = Classes{};
+      mesh = Mesh{};
+      buffers = ExtractNormalsBuffers{};
+      malloc_trim(0);
+    }
     const auto a = std::chrono::steady_clock::now();
     classify(g, iso, cls, threads);
     extract_with_normals(g, cls, iso, opt, threads, mesh, buffers);
     ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - a).count());
+    vertices = mesh.vertex_count();
   }
   std::sort(ms.begin(), ms.end());
-  std::printf("%s %s %d threads: median %.2f ms, min %.2f ms (%zu vertices)\n", input.c_str(), argv[2], threads,
-              ms[ms.size() / 2], ms.front(), mesh.vertex_count());
+  std::printf("%s %s %d threads %s: median %.2f ms, min %.2f ms (%zu vertices)\n", input.c_str(), argv[2], threads,
+              memory.c_str(), ms[ms.size() / 2], ms.front(), vertices);
 }
