@@ -844,7 +844,7 @@ void point_gradient_normals(const Grid& grid, const Classes& cls, float iso, con
     for (const NormalStats& s : part_stats) total.add(s);
     if (slabs > 1)
       for (std::size_t s = 1; s < std::size_t(slabs); ++s)
-        for (std::size_t v = 0; v < eb.parts[s].keys.size(); ++v)
+        for (std::size_t v = 0; v < eb.ownership[s].split; ++v)  // shared vertices are among the first
           if (eb.local[s][v] < 0) {
             --total.vertices;
             total.undefined -= marks[s][v] & 1u;
@@ -908,10 +908,10 @@ void last_cell_spline_normals(const Grid& grid, const Classes& cls, float iso, c
       const SplineChoices& p = buffers.choices[s];
       std::uint8_t* prev = buffers.choices[s - 1].choices.data();
       for (const std::uint32_t v : p.pending)
-        if (const std::int64_t own = eb.local[s][v]; own < 0) prev[std::size_t(~own)] |= p.choices[v];
+        if (const std::int64_t own = detail::own_index(eb, s, v); own < 0) prev[std::size_t(~own)] |= p.choices[v];
     });
     parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
-      finish_pending(s, eb.parts[s], [&](std::uint32_t v) { return eb.local[s][v] >= 0; });
+      finish_pending(s, eb.parts[s], [&](std::uint32_t v) { return detail::own_index(eb, s, v) >= 0; });
     });
     detail::stitch_slabs(threads, slabs, eb, out);  // carries the normals
     if (extract_stats)
@@ -998,7 +998,7 @@ void cell_term_normals(const Grid& grid, const Classes& cls, float iso, int thre
       into = n_into ? into + from : from;
       n_into = std::uint8_t(n_into + n_from);
     };
-    for (std::size_t v = 0; v < p.below.size(); ++v) {
+    for (std::size_t v = 0; v < eb.ownership[s].split; ++v) {  // shared vertices are among the first
       const std::int64_t own = eb.local[s][v];
       if (own >= 0) continue;
       const std::size_t f = std::size_t(~own);
@@ -1015,7 +1015,7 @@ void cell_term_normals(const Grid& grid, const Classes& cls, float iso, int thre
     const Mesh& m = eb.parts[s];
     NormalStats local;  // stored once: the counters of two workers share a line
     for (std::size_t v = 0; v < p.below.size(); ++v) {
-      const std::int64_t own = eb.local[s][v];
+      const std::int64_t own = detail::own_index(eb, s, v);
       if (own < 0) continue;
       out.normals[vbase[s] + std::size_t(own)] = direction_to_f(finish(p, v, m.keys[v], local));
     }

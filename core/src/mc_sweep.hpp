@@ -451,15 +451,19 @@ void extract_slabs(const Grid& grid, const Classes& cls, float iso, int threads,
 // looked up in a dense table of the plane's x and y edges (one per worker,
 // reset entry by entry after use): a hash map here cost a tenth of a
 // two-thread extraction, allocating a node per plane vertex.
+// Only the slab's first vertices can be shared, so local[s] covers those
+// (buf.ownership[s].split of them) and the rest follow by a shift: no
+// per-vertex table to write and read back for the bulk of the slab.
 inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs, ExtractBuffers& buf) {
   const std::size_t layer = std::size_t(grid.dims[0]) * grid.dims[1];
   const int nz = all_cells(grid).hi[2];
   buf.local.resize(std::size_t(slabs));
+  buf.ownership.assign(std::size_t(slabs), ExtractBuffers::SlabOwnership{});
   buf.plane_ids.resize(std::size_t(std::max(1, threads)));
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int worker) {
     const Mesh& p = buf.parts[s];
     std::vector<std::int64_t>& own = buf.local[s];
-    own.resize(p.keys.size());
+    own.clear();
     const std::size_t plane = std::size_t(slab_lo(nz, slabs, int(s)));
     std::vector<std::int32_t>& ids = buf.plane_ids[std::size_t(worker)];
     if (ids.size() != 2 * layer) ids.assign(2 * layer, -1);
@@ -486,9 +490,9 @@ inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs,
         const std::size_t z = key_point(key) / layer;
         if (z >= plane + 2) break;
         const std::int32_t match = z == plane && key_axis(key) != 2 ? ids[slot(key)] : -1;
-        own[v] = match < 0 ? n++ : ~std::int64_t(match);
+        own.push_back(match < 0 ? n++ : ~std::int64_t(match));
       }
-    for (; v < p.keys.size(); ++v) own[v] = n++;
+    buf.ownership[s] = {v, v - std::size_t(n), std::size_t(n) + (p.keys.size() - v)};
     if (s > 0) {
       const Mesh& q = buf.parts[s - 1];
       for (std::size_t u = first; u < last; ++u)
@@ -506,17 +510,18 @@ inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs,
 // its sweep, sized (for the caller to fill) when `size_normals`, else
 // dropped; flags are dropped. Returns each slab's first output vertex (and
 // the total, last).
+// Vertex v of slab s: its own index there (>= 0), or ~(its vertex in slab s-1).
+inline std::int64_t own_index(const ExtractBuffers& buf, std::size_t s, std::size_t v) {
+  const ExtractBuffers::SlabOwnership& o = buf.ownership[s];
+  return v < o.split ? buf.local[s][v] : std::int64_t(v - o.shift);
+}
+
 inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const ExtractBuffers& buf, Mesh& result,
                                              bool size_normals = false) {
   std::vector<std::size_t> vbase(std::size_t(slabs) + 1, 0), tbase(std::size_t(slabs) + 1, 0);
-  for (int s = 0; s < slabs; ++s) {
-    // Own indices run 0, 1, ... in vertex order: the last one gives the count.
-    const auto& loc = buf.local[std::size_t(s)];
-    std::size_t own = 0;
-    for (std::size_t v = loc.size(); v-- > 0;)
-      if (loc[v] >= 0) { own = std::size_t(loc[v]) + 1; break; }
-    vbase[std::size_t(s) + 1] = vbase[std::size_t(s)] + own;
-    tbase[std::size_t(s) + 1] = tbase[std::size_t(s)] + buf.parts[std::size_t(s)].triangles.size();
+  for (std::size_t s = 0; s < std::size_t(slabs); ++s) {
+    vbase[s + 1] = vbase[s] + buf.ownership[s].own;
+    tbase[s + 1] = tbase[s] + buf.parts[s].triangles.size();
   }
   bool normals = true;
   for (const Mesh& p : buf.parts) normals &= p.normals.size() == p.keys.size();
@@ -541,18 +546,25 @@ inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const Extra
   parallel_for(std::size_t(slabs), threads, [&](std::size_t s, int) {
     const Mesh& p = buf.parts[s];
     const auto& own = buf.local[s];
+    const ExtractBuffers::SlabOwnership& o = buf.ownership[s];
     auto final_index = [&](std::size_t v) -> std::uint32_t {
+      if (v >= o.split) return std::uint32_t(vbase[s] + v - o.shift);
       const std::int64_t x = own[v];
       if (x >= 0) return std::uint32_t(vbase[s] + std::size_t(x));
       const std::size_t pv = std::size_t(~x);  // own vertex of slab s-1 (its top plane)
-      return std::uint32_t(vbase[s - 1] + std::size_t(buf.local[s - 1][pv]));
+      return std::uint32_t(vbase[s - 1] + std::size_t(own_index(buf, s - 1, pv)));
     };
-    for (std::size_t v = 0; v < p.keys.size(); ++v)
+    for (std::size_t v = 0; v < o.split; ++v)
       if (own[v] >= 0) {
         result.keys[vbase[s] + std::size_t(own[v])] = p.keys[v];
         result.positions[vbase[s] + std::size_t(own[v])] = p.positions[v];
         if (normals) result.normals[vbase[s] + std::size_t(own[v])] = p.normals[v];
       }
+    // The rest in one block each.
+    const std::size_t tail = p.keys.size() - o.split, to = vbase[s] + o.split - o.shift;
+    std::copy_n(p.keys.begin() + std::ptrdiff_t(o.split), tail, result.keys.begin() + std::ptrdiff_t(to));
+    std::copy_n(p.positions.begin() + std::ptrdiff_t(o.split), tail, result.positions.begin() + std::ptrdiff_t(to));
+    if (normals) std::copy_n(p.normals.begin() + std::ptrdiff_t(o.split), tail, result.normals.begin() + std::ptrdiff_t(to));
     std::uint32_t* out = result.triangles.data() + tbase[s];
     for (std::size_t t = 0; t < p.triangles.size(); ++t) out[t] = final_index(p.triangles[t]);
   });

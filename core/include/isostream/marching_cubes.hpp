@@ -47,7 +47,15 @@ struct ExtractBuffers {
   std::vector<OwnLines<Mesh>> parts;  // filled side by side by the workers (cache_line.hpp)
   std::vector<ExtractWorkspace> workspaces;
   std::vector<ExtractStats> stats;
-  std::vector<std::vector<std::int64_t>> local;  // per slab: own index or ~index in the previous slab
+  // Per slab, after the plane search: local[s][v] for its first split
+  // vertices (where the ones it shares with the slab below are), own index
+  // or ~index in the previous slab; vertex v >= split is own vertex v -
+  // shift. `own` counts its own vertices.
+  struct SlabOwnership {
+    std::size_t split = 0, shift = 0, own = 0;
+  };
+  std::vector<std::vector<std::int64_t>> local;
+  std::vector<SlabOwnership> ownership;
   std::vector<std::vector<std::int32_t>> plane_ids;  // per worker: a slab plane's x/y edges -> vertex, -1 = none
 };
 
