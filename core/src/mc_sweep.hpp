@@ -126,7 +126,7 @@ inline std::size_t count_cut_edges(const Grid& grid, const Classes& cls, const C
 // points all have a class (cls.known all set): the cut edges are exactly
 // the class changes between neighbouring points, counted with word XORs of
 // the below bits shifted by 1, nx and nx * ny points. (The general count
-// realigns every row into words first, and took 2 ms per 256^3 grid.)
+// realigns every row into words first: 2-3 ms per 256^3 grid, against 0.8.)
 [[gnu::always_inline]] inline std::size_t count_cuts_of_layers_body(const Grid& grid, const Classes& cls, int z0, int z1) {
   const std::vector<std::uint64_t>& b = cls.below.words();
   const std::size_t nx = std::size_t(grid.dims[0]), ny = std::size_t(grid.dims[1]), layer = nx * ny;
@@ -501,6 +501,12 @@ inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs,
   });
 }
 
+// Vertex v of slab s: its own index there (>= 0), or ~(its vertex in slab s-1).
+inline std::int64_t own_index(const ExtractBuffers& buf, std::size_t s, std::size_t v) {
+  const ExtractBuffers::SlabOwnership& o = buf.ownership[s];
+  return v < o.split ? buf.local[s][v] : std::int64_t(v - o.shift);
+}
+
 // Pass 3: prefix sums give each slab its output offsets; every slab copies
 // its own vertices and its triangles (indices remapped) into place in parallel.
 // `result` is not cleared first: its arrays are resized, each on its own
@@ -510,12 +516,6 @@ inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs,
 // its sweep, sized (for the caller to fill) when `size_normals`, else
 // dropped; flags are dropped. Returns each slab's first output vertex (and
 // the total, last).
-// Vertex v of slab s: its own index there (>= 0), or ~(its vertex in slab s-1).
-inline std::int64_t own_index(const ExtractBuffers& buf, std::size_t s, std::size_t v) {
-  const ExtractBuffers::SlabOwnership& o = buf.ownership[s];
-  return v < o.split ? buf.local[s][v] : std::int64_t(v - o.shift);
-}
-
 inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const ExtractBuffers& buf, Mesh& result,
                                              bool size_normals = false) {
   std::vector<std::size_t> vbase(std::size_t(slabs) + 1, 0), tbase(std::size_t(slabs) + 1, 0);
