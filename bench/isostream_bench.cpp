@@ -822,6 +822,24 @@ void run_stages(const Options& o) {
                 phase[0], phase[1], phase[2]);
   }
   {
+    // The cut-edge count a one-shot extraction reserves from: word XORs of
+    // the class bits (a grid whose points all have classes) against the
+    // general count, which realigns every row first (docs/PERFORMANCE.md, "Session 17").
+    double best_xor = 1e9, best_rows = 1e9;
+    std::size_t n_xor = 0, n_rows = 0;
+    for (int r = 0; r < 5; ++r) {
+      const auto t0 = Clock::now();
+      n_xor = detail::count_cuts_of_layers(g, c, 0, g.dims[2] - 1);
+      const auto t1 = Clock::now();
+      n_rows = detail::count_cut_edges(g, c, all_cells(g));
+      const auto t2 = Clock::now();
+      best_xor = std::min(best_xor, ms(t1 - t0).count());
+      best_rows = std::min(best_rows, ms(t2 - t1).count());
+    }
+    std::printf("  cut-edge count (1 thread, min of 5): word XORs %.2f ms, row realignment %.2f ms (%zu and %zu edges)\n",
+                best_xor, best_rows, n_xor, n_rows);
+  }
+  {
     // The whole-grid fill (start-up, `isostream extract --dropout`): in
     // slabs, on 1 thread and on o.threads, alternated (`alternate`).
     const Grid dropped = dropout_d2(g, 0.05, 7);

@@ -14,9 +14,21 @@
 
 namespace iso::detail {
 
+// Bits [q, q + 64) of a bit mask (zero past its end).
+[[gnu::always_inline]] inline std::uint64_t bits_at(const std::uint64_t* W, std::size_t words, std::size_t q) {
+  const std::size_t w = q >> 6;
+  const unsigned s = unsigned(q & 63);
+  std::uint64_t x = w < words ? W[w] >> s : 0;
+  if (s && w + 1 < words) x |= W[w + 1] << (64 - s);
+  return x;
+}
+
 // Bits [p0, p0 + n) of a bit mask as words: out[w] holds bits p0 + 64w ..
 // p0 + 64w + 63 (zero past n), and out[nw] = 0 so a cell's "next point" bit
 // can always be shifted in from the following word.
+// (bits_at's realignment, without its end-of-mask test per word: this runs
+// for every row of every layer the sweep reads, and the test made the sweep
+// 1-4 % slower on the sphere, docs/PERFORMANCE.md "Session 17".)
 inline void load_row_bits(const std::vector<std::uint64_t>& mask, std::size_t p0, int n, std::uint64_t* out) {
   const int nw = (n + 63) / 64;
   const std::size_t w0 = p0 >> 6;
@@ -81,15 +93,6 @@ inline std::size_t count_cut_edges(const Grid& grid, const Classes& cls, const C
     }
   }
   return n;
-}
-
-// Bits [q, q + 64) of a bit mask (zero past its end).
-[[gnu::always_inline]] inline std::uint64_t bits_at(const std::uint64_t* W, std::size_t words, std::size_t q) {
-  const std::size_t w = q >> 6;
-  const unsigned s = unsigned(q & 63);
-  std::uint64_t x = w < words ? W[w] >> s : 0;
-  if (s && w + 1 < words) x |= W[w + 1] << (64 - s);
-  return x;
 }
 
 // The i in [0, n) whose bits a + i and a + off + i of the mask differ.
@@ -492,7 +495,7 @@ inline void find_shared_plane_vertices(const Grid& grid, int threads, int slabs,
         const std::int32_t match = z == plane && key_axis(key) != 2 ? ids[slot(key)] : -1;
         own.push_back(match < 0 ? n++ : ~std::int64_t(match));
       }
-    buf.ownership[s] = {v, v - std::size_t(n), std::size_t(n) + (p.keys.size() - v)};
+    buf.ownership[s] = {v, v - std::size_t(n)};
     if (s > 0) {
       const Mesh& q = buf.parts[s - 1];
       for (std::size_t u = first; u < last; ++u)
@@ -520,7 +523,7 @@ inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const Extra
                                              bool size_normals = false) {
   std::vector<std::size_t> vbase(std::size_t(slabs) + 1, 0), tbase(std::size_t(slabs) + 1, 0);
   for (std::size_t s = 0; s < std::size_t(slabs); ++s) {
-    vbase[s + 1] = vbase[s] + buf.ownership[s].own;
+    vbase[s + 1] = vbase[s] + buf.parts[s].keys.size() - buf.ownership[s].shift;  // all but the shared ones
     tbase[s + 1] = tbase[s] + buf.parts[s].triangles.size();
   }
   bool normals = true;

@@ -50,9 +50,9 @@ struct ExtractBuffers {
   // Per slab, after the plane search: local[s][v] for its first split
   // vertices (where the ones it shares with the slab below are), own index
   // or ~index in the previous slab; vertex v >= split is own vertex v -
-  // shift. `own` counts its own vertices.
+  // shift (so shift is also the number it shares).
   struct SlabOwnership {
-    std::size_t split = 0, shift = 0, own = 0;
+    std::size_t split = 0, shift = 0;
   };
   std::vector<std::vector<std::int64_t>> local;
   std::vector<SlabOwnership> ownership;
