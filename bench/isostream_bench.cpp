@@ -457,6 +457,19 @@ void register_incremental(const Options& o) {
       estimate_mesh_normals(*base, cls, 0, mesh, NormalOptions{}, o.threads);
     }
   })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+  // The same full extraction with the normals in the sweep (what `isostream
+  // extract` runs, section 1): the denominator above is the path the issue's
+  // figures were first given against, and this one is what a full remesh
+  // costs today, so both ratios are printed.
+  benchmark::RegisterBenchmark("incremental/full-one-sweep", [=](benchmark::State& st) {
+    Classes cls;
+    Mesh mesh;
+    ExtractNormalsBuffers buf;
+    for (auto _ : st) {
+      classify(*base, 0, cls, o.threads);
+      extract_with_normals(*base, cls, 0, NormalOptions{}, o.threads, mesh, buf);
+    }
+  })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
 }
 
 // ---- end to end over loopback TCP -------------------------------------------------
@@ -995,6 +1008,10 @@ int main(int argc, char** argv) {
       std::printf("incremental/%-8s %8.3f ms  = 1/%.0f (%.3f) of a full extraction (%.2f ms); it re-extracts %.3f of "
                   "the surface's vertices\n", k, it->second, m.at("incremental/full") / it->second,
                   it->second / m.at("incremental/full"), m.at("incremental/full"), share);
+      if (m.count("incremental/full-one-sweep"))
+        std::printf("  %-17s = 1/%.0f (%.3f) of a full extraction with the normals in one sweep (%.2f ms)\n", "",
+                    m.at("incremental/full-one-sweep") / it->second, it->second / m.at("incremental/full-one-sweep"),
+                    m.at("incremental/full-one-sweep"));
     }
   if (o.sections.count("stages")) run_stages(o);
   if (o.sections.count("paired")) run_paired(o);
