@@ -457,6 +457,36 @@ void register_incremental(const Options& o) {
       estimate_mesh_normals(*base, cls, 0, mesh, NormalOptions{}, o.threads);
     }
   })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+  // A Control (new isovalue) in the daemon: every brick re-extracted (auto,
+  // the daemon's default), against the one-sweep extraction of the whole
+  // grid with the same estimator; the isovalue alternates so every call
+  // changes the surface.
+  {
+    NormalOptions auto_opt;
+    auto_opt.method = Estimator::Auto;
+    auto live = std::make_shared<server::LiveSurface>(*base, 0, auto_opt, 16);
+    live->remesh(o.threads);
+    auto calls = std::make_shared<std::size_t>(0);
+    benchmark::RegisterBenchmark("incremental/control-auto", [=](benchmark::State& st) {
+      std::size_t changes = 0;
+      for (auto _ : st) {
+        live->reset_surface((*calls)++ % 2 ? 0.01f : 0.0f, auto_opt);
+        changes += live->remesh(o.threads).size();
+      }
+      st.counters["bricks_published"] = double(changes) / double(std::max<std::int64_t>(1, st.iterations()));
+    })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+    benchmark::RegisterBenchmark("incremental/full-one-sweep-auto", [=](benchmark::State& st) {
+      Classes cls;
+      Mesh mesh;
+      ExtractNormalsBuffers buf;
+      std::size_t k = 0;
+      for (auto _ : st) {
+        const float iso = k++ % 2 ? 0.01f : 0.0f;
+        classify(*base, iso, cls, o.threads);
+        extract_with_normals(*base, cls, iso, auto_opt, o.threads, mesh, buf);
+      }
+    })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+  }
   // The same full extraction with the normals in the sweep (what `isostream
   // extract` runs, section 1): the denominator above is the path the issue's
   // figures were first given against, and this one is what a full remesh
@@ -1013,6 +1043,11 @@ int main(int argc, char** argv) {
                     m.at("incremental/full-one-sweep") / it->second, it->second / m.at("incremental/full-one-sweep"),
                     m.at("incremental/full-one-sweep"));
     }
+  if (m.count("incremental/control-auto") && m.count("incremental/full-one-sweep-auto"))
+    std::printf("incremental/control-auto %.3f ms = %.2f x a one-sweep extraction of the whole grid (%.2f ms): "
+                "a new isovalue re-extracts every brick\n", m.at("incremental/control-auto"),
+                m.at("incremental/control-auto") / m.at("incremental/full-one-sweep-auto"),
+                m.at("incremental/full-one-sweep-auto"));
   if (o.sections.count("stages")) run_stages(o);
   if (o.sections.count("paired")) run_paired(o);
   if (o.sections.count("e2e")) {
