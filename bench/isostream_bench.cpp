@@ -470,7 +470,7 @@ void register_incremental(const Options& o) {
     benchmark::RegisterBenchmark("incremental/control-auto", [=](benchmark::State& st) {
       std::size_t changes = 0;
       for (auto _ : st) {
-        live->reset_surface((*calls)++ % 2 ? 0.01f : 0.0f, auto_opt);
+        live->reset_surface((*calls)++ % 2 ? 0.01f : 0.0f, auto_opt, o.threads);
         changes += live->remesh(o.threads).size();
       }
       st.counters["bricks_published"] = double(changes) / double(std::max<std::int64_t>(1, st.iterations()));

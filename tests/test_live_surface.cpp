@@ -4,7 +4,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <map>
 
 #include "isostream/fields.hpp"
 #include "isostream/random.hpp"
@@ -231,6 +233,61 @@ TEST(LiveSurface, AChangeFarFromAnyDropoutDirtiesNoMoreBricksWithEstimation) {
   estimate.write({{12, 12, 12}, {1, 1, 1}}, v);
   EXPECT_EQ(hole.dirty_count(), 1u);
   EXPECT_EQ(estimate.dirty_count(), 1u);
+}
+
+// A Control (new isovalue and estimator) after frames: every brick that has
+// a surface is reported again, each exactly as a surface started on the same
+// data with the new settings makes it, and a brick whose surface went away is
+// reported removed; the reclassification's thread count changes nothing.
+TEST(LiveSurface, AControlRemeshesEveryBrickAsASurfaceStartedWithItsSettingsWould) {
+  server::MissingOptions mo;
+  mo.policy = MissingPolicy::Estimate;
+  const Grid start = dropout_d2(sample_field(Field::SixPeaks, 30), 0.05, 11);
+  Grid mirror = start;
+  NormalOptions opt;
+  opt.method = Estimator::Auto;
+  server::LiveSurface s(start, 0, opt, 7, mo);
+  Mirror m;
+  for (auto& u : s.remesh(1)) m.apply(u);
+  for (int f = 0; f < 5; ++f) random_write(s, mirror, 91, f);
+  for (auto& u : s.remesh(2)) m.apply(u);
+  const struct {
+    float iso;
+    Estimator e;
+    int threads;
+  } controls[] = {{0.2f, Estimator::Spline, 1}, {-0.1f, Estimator::Lsn, 2}, {0.05f, Estimator::Auto, 3}};
+  for (const auto& c : controls) {
+    SCOPED_TRACE(std::string(estimator_name(c.e)) + " iso " + std::to_string(c.iso));
+    opt.method = c.e;
+    const std::map<int, Mesh> before = m.bricks;
+    s.reset_surface(c.iso, opt, c.threads);
+    const std::vector<server::BrickChange> changes = s.remesh(c.threads);
+    server::LiveSurface fresh(s.grid(), c.iso, opt, 7, mo);
+    std::map<int, const Mesh*> want;
+    const std::vector<server::BrickChange> fresh_changes = fresh.remesh(1);
+    for (const auto& u : fresh_changes) want[u.brick] = &u.mesh;
+    std::size_t reported = 0;
+    for (const auto& u : changes) {
+      if (u.removed) {
+        EXPECT_TRUE(before.count(u.brick)) << "brick " << u.brick << " removed but had no surface";
+        EXPECT_FALSE(want.count(u.brick)) << "brick " << u.brick << " removed but has a surface";
+        continue;
+      }
+      ++reported;
+      ASSERT_TRUE(want.count(u.brick)) << "brick " << u.brick;
+      const Mesh& w = *want[u.brick];
+      EXPECT_EQ(u.mesh.keys, w.keys) << "brick " << u.brick;
+      EXPECT_EQ(u.mesh.triangles, w.triangles) << "brick " << u.brick;
+      EXPECT_EQ(u.mesh.flags, w.flags) << "brick " << u.brick;
+      ASSERT_EQ(u.mesh.normals.size(), w.normals.size());
+      EXPECT_EQ(std::memcmp(u.mesh.positions.data(), w.positions.data(), w.positions.size() * sizeof(Vec3f)), 0);
+      EXPECT_EQ(std::memcmp(u.mesh.normals.data(), w.normals.data(), w.normals.size() * sizeof(Vec3f)), 0);
+    }
+    EXPECT_EQ(reported, want.size()) << "every brick with a surface is reported once more";
+    EXPECT_GT(reported, 10u);
+    for (auto& u : changes) m.apply(u);
+    ASSERT_TRUE(test::same_surface(m.merged(), test::full_mesh(mirror, c.iso, opt, mo.policy, mo.estimate_radius)));
+  }
 }
 
 TEST(LiveSurface, AValidSampleThatIsNotFiniteInTheStartingGridIsMissing) {

@@ -337,7 +337,7 @@ void Daemon::apply_control(const std::string& identity, std::string_view payload
   if (r.error.empty() && !store_ok_) r.error = "state store unavailable: nothing can change until it recovers";
   r.ok = r.error.empty();
   if (r.ok) {
-    surface_.reset_surface(iso, opt);
+    surface_.reset_surface(iso, opt, cfg_.threads);
     new_epoch();
     tick();  // the new settings are committed and published before the reply
     ++metrics_.controls_applied;

@@ -41,7 +41,7 @@ LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_
   block_changed_.assign(std::size_t(block_count()), 1);
   changed_blocks_.resize(block_changed_.size());
   for (std::size_t b = 0; b < changed_blocks_.size(); ++b) changed_blocks_[b] = int(b);
-  reset_surface(iso_, options_);
+  reset_surface(iso_, options_, threads);
 }
 
 Index3 block_counts(const Index3& dims, int edge) {
@@ -346,11 +346,11 @@ bool LiveSurface::crossing_near(std::size_t p) const {
   return false;
 }
 
-void LiveSurface::reset_surface(float iso, const NormalOptions& options) {
+void LiveSurface::reset_surface(float iso, const NormalOptions& options, int threads) {
   refill();
   iso_ = iso;
   options_ = options;
-  classes_ = classify(surface_grid(), iso_);
+  classify(surface_grid(), iso_, classes_, threads);  // into the previous classes' memory
   for (std::size_t b = 0; b < bricks_.size(); ++b) {
     bricks_[b].force = true;  // every non-empty brick is reported once more
     mark_brick(int(b));

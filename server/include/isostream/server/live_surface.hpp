@@ -95,9 +95,9 @@ class LiveSurface {
   // The earliest hold expiry, or -1 when nothing is held.
   std::int64_t next_hold_expiry() const;
 
-  // New isovalue and/or estimator: reclassifies and dirties every brick;
-  // every non-empty brick is reported by the next remesh().
-  void reset_surface(float iso, const NormalOptions& options);
+  // New isovalue and/or estimator: reclassifies (on `threads` threads) and
+  // dirties every brick; every non-empty brick is reported by the next remesh().
+  void reset_surface(float iso, const NormalOptions& options, int threads = 1);
 
   std::size_t dirty_count() const { return dirty_list_.size(); }
 
