@@ -216,10 +216,6 @@ TEST(Extract, ReusedOutputAndBuffersGiveAFreshCallsMesh) {
   }
 }
 
-// The whole-grid paths reserve their big arrays with huge-page advice: a
-// vector grown that way keeps its elements and takes new ones (8 MiB here,
-// past the advice threshold, at an unaligned heap address), and advice on
-// small, null or already-touched memory changes nothing.
 // A one-shot extraction (no capacity to reuse) reserves its arrays from a
 // count of the cut edges before it sweeps, so they are written once and
 // never copied on growth. On a grid whose points all have classes that count
@@ -242,6 +238,10 @@ TEST(Extract, AOneShotExtractionOfACompleteGridReservesExactlyItsVertices) {
   }
 }
 
+// The whole-grid paths reserve their big arrays with huge-page advice: a
+// vector grown that way keeps its elements and takes new ones (8 MiB here,
+// past the advice threshold, at an unaligned heap address), and advice on
+// small, null or already-touched memory changes nothing.
 TEST(HugePages, AdvisedReserveKeepsElementsAndTakesNewOnes) {
   std::vector<std::uint64_t> v{1, 2, 3};
   const std::size_t n = (std::size_t(8) << 20) / sizeof(std::uint64_t);
