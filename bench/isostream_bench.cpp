@@ -457,49 +457,43 @@ void register_incremental(const Options& o) {
       estimate_mesh_normals(*base, cls, 0, mesh, NormalOptions{}, o.threads);
     }
   })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
-  // A Control (new isovalue) in the daemon: every brick re-extracted (auto,
-  // the daemon's default), against the one-sweep extraction of the whole
-  // grid with the same estimator; the isovalue alternates so every call
-  // changes the surface.
-  {
-    NormalOptions auto_opt;
-    auto_opt.method = Estimator::Auto;
-    auto live = std::make_shared<server::LiveSurface>(*base, 0, auto_opt, 16);
-    live->remesh(o.threads);
-    auto calls = std::make_shared<std::size_t>(0);
-    benchmark::RegisterBenchmark("incremental/control-auto", [=](benchmark::State& st) {
-      std::size_t changes = 0;
-      for (auto _ : st) {
-        live->reset_surface((*calls)++ % 2 ? 0.01f : 0.0f, auto_opt, o.threads);
-        changes += live->remesh(o.threads).size();
-      }
-      st.counters["bricks_published"] = double(changes) / double(std::max<std::int64_t>(1, st.iterations()));
-    })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
-    benchmark::RegisterBenchmark("incremental/full-one-sweep-auto", [=](benchmark::State& st) {
+  // A full extraction with the normals in one sweep (what `isostream
+  // extract` runs, section 1): incremental/full above is the path the
+  // incremental targets were first given against, this is what a full
+  // remesh costs today, so the summary prints both ratios. With
+  // `alternate` the isovalue flips between 0 and 0.01, as the Control below
+  // flips it.
+  auto one_sweep = [&](const char* name, const NormalOptions& opt, bool alternate) {
+    benchmark::RegisterBenchmark(name, [=](benchmark::State& st) {
       Classes cls;
       Mesh mesh;
       ExtractNormalsBuffers buf;
       std::size_t k = 0;
       for (auto _ : st) {
-        const float iso = k++ % 2 ? 0.01f : 0.0f;
+        const float iso = alternate && k++ % 2 ? 0.01f : 0.0f;
         classify(*base, iso, cls, o.threads);
-        extract_with_normals(*base, cls, iso, auto_opt, o.threads, mesh, buf);
+        extract_with_normals(*base, cls, iso, opt, o.threads, mesh, buf);
       }
     })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
-  }
-  // The same full extraction with the normals in the sweep (what `isostream
-  // extract` runs, section 1): the denominator above is the path the issue's
-  // figures were first given against, and this one is what a full remesh
-  // costs today, so both ratios are printed.
-  benchmark::RegisterBenchmark("incremental/full-one-sweep", [=](benchmark::State& st) {
-    Classes cls;
-    Mesh mesh;
-    ExtractNormalsBuffers buf;
+  };
+  one_sweep("incremental/full-one-sweep", NormalOptions{}, false);
+  // A Control (new isovalue) in the daemon: every brick re-extracted (auto,
+  // the daemon's default), against the one-sweep extraction of the whole
+  // grid with the same estimator and isovalues.
+  NormalOptions auto_opt;
+  auto_opt.method = Estimator::Auto;
+  auto live = std::make_shared<server::LiveSurface>(*base, 0, auto_opt, 16);
+  live->remesh(o.threads);
+  auto calls = std::make_shared<std::size_t>(0);
+  benchmark::RegisterBenchmark("incremental/control-auto", [=](benchmark::State& st) {
+    std::size_t changes = 0;
     for (auto _ : st) {
-      classify(*base, 0, cls, o.threads);
-      extract_with_normals(*base, cls, 0, NormalOptions{}, o.threads, mesh, buf);
+      live->reset_surface((*calls)++ % 2 ? 0.01f : 0.0f, auto_opt, o.threads);
+      changes += live->remesh(o.threads).size();
     }
+    st.counters["bricks_published"] = double(changes) / double(std::max<std::int64_t>(1, st.iterations()));
   })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
+  one_sweep("incremental/full-one-sweep-auto", auto_opt, true);
 }
 
 // ---- end to end over loopback TCP -------------------------------------------------
