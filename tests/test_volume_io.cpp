@@ -191,6 +191,12 @@ TEST_F(Malformed, EachKindHasItsOwnError) {
   expect_error(write("bigskip.nrrd", kHdr + "byte skip: 99999999999999999\n\n" + data24), "beyond any file");
   expect_error(write("dir.nrrd", kHdr + "space directions: (1e200,0,0) (0,1e200,0) (0,0,1e200)\n\n" + data24),
                "spacing and origin must be finite");
+  // A zero spacing is the header's fault, and the error names the header
+  // (not the detached data file the grid is decoded from).
+  write("zero.raw", data24);
+  expect_error(write("zero.nhdr", kHdr + "spacings: 1 0 1\ndata file: zero.raw\n"), "spacing of axis 1 is 0");
+  expect_error(write("zerodir.nrrd", kHdr + "space directions: (1,0,0) (0,1,0) (0,0,0)\n\n" + data24),
+               "spacing of axis 2 is 0");
 }
 
 // `prefix` then `zeros` zero bytes, gzipped in 1 MiB steps (never holding the
@@ -316,6 +322,12 @@ TEST_F(Malformed, GoodFilesRoundTrip) {
                                                    "spacings: 0.5 2 3 nan\nencoding: raw\n\n" + data));
   EXPECT_EQ(v4s.grid.values, a.grid.values);
   EXPECT_EQ(v4s.grid.spacing, a.grid.spacing);
+  // teem writes nan for a spatial axis whose spacing is unknown: unit
+  // spacing. A negative spacing keeps its magnitude (the grid has no
+  // directions), as MetaImage's does.
+  const Volume un = load_volume(write("un.nrrd", kHdr + "spacings: nan -2 3\n\n" + data));
+  EXPECT_EQ(un.grid.values, a.grid.values);
+  EXPECT_EQ(un.grid.spacing, (std::array<double, 3>{1, 2, 3}));
   std::string text;
   for (int i = 0; i < 24; ++i) text += std::to_string(i) + (i % 4 == 3 ? "\n" : " ");
   const Volume t = load_volume(write("t.nrrd", kHdr.substr(0, kHdr.find("encoding")) + "spacings: 0.5 2 3\nencoding: ascii\n\n" + text));
@@ -394,6 +406,8 @@ TEST_F(Malformed, MetaImageLoadsLikeItsNrrdTwin) {
                "data is truncated");
   expect_error(write("garbage.mha", head + "this line has no equals sign\n"), "malformed MetaImage header line");
   expect_error(write("gone.mhd", head + "ElementDataFile = nowhere.raw\n"), "no such file");
+  expect_error(write("zero.mha", "DimSize = 4 3 2\nElementSpacing = 1 1 0\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n" + data),
+               "spacing of axis 2 is 0");
   expect_error(write("nan.mha", "DimSize = 4 3 2\nElementSpacing = 1 nan 1\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n" + data),
                "malformed MetaImage ElementSpacing");
 }

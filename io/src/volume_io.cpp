@@ -341,7 +341,11 @@ Volume load_nrrd(const std::string& path) {
     if (sizes[a] < 1 || sizes[a] > std::numeric_limits<int>::max())
       fail(path, "NRRD sizes '" + std::to_string(sizes[a]) + "': every dimension must be at least 1");
     dims[std::size_t(k)] = int(sizes[a]);
-    if (!axis_spacing.empty()) spacing[std::size_t(k)] = axis_spacing[a];
+    // NRRD writes nan for an axis whose spacing is not known (teem's
+    // "spacings: nan nan nan"): unit spacing, as with no field. A negative
+    // spacing gives the axis a direction, which a grid does not keep (as for
+    // MetaImage); zero is no grid and fails below, naming the header.
+    if (!axis_spacing.empty() && !std::isnan(axis_spacing[a])) spacing[std::size_t(k)] = std::fabs(axis_spacing[a]);
     if (!directions.empty()) {
       const std::string& d = directions[a];
       std::array<double, 3> v;
@@ -350,9 +354,11 @@ Volume load_nrrd(const std::string& path) {
       spacing[std::size_t(k)] = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
     }
   }
-  for (int a = 0; a < 3; ++a)
+  for (int a = 0; a < 3; ++a) {
     if (!std::isfinite(spacing[a]) || !std::isfinite(origin[a]))
       fail(path, "NRRD spacing and origin must be finite (axis " + std::to_string(a) + ")");
+    if (!(spacing[a] > 0)) fail(path, "NRRD spacing of axis " + std::to_string(a) + " is 0: samples would coincide");
+  }
   std::string payload;
   std::string source = path;
   if (!data_file.empty()) {
@@ -546,6 +552,8 @@ Volume load_metaimage(const std::string& path) {
     if (!std::isfinite(spacing[a]) || !std::isfinite(origin[a]))
       fail(path, "MetaImage spacing and origin must be finite (axis " + std::to_string(a) + ")");
   for (double& h : spacing) h = std::fabs(h);
+  for (int a = 0; a < 3; ++a)
+    if (!(spacing[a] > 0)) fail(path, "MetaImage spacing of axis " + std::to_string(a) + " is 0: samples would coincide");
   if (!type) fail(path, "MetaImage header has no ElementType");
   if (!have_dims) fail(path, "MetaImage header has no DimSize");
   const std::size_t volume_bytes = expected_bytes(path, dims, *type, 0) - 1;
