@@ -276,6 +276,25 @@ TEST(BitMask, AllSetIsTrueExactlyWhenEveryBitOfTheRunIsSet) {
   }
 }
 
+// set_bits(p, n, v) against set() bit by bit, for runs inside, at and
+// across word boundaries, and reading them back with bits().
+TEST(BitMask, SetBitsWritesExactlyTheRunAsSingleBitWritesWould) {
+  for (int trial = 0; trial < 40; ++trial) {
+    const std::size_t n = 1 + std::size_t(hash3(8, 1, std::uint64_t(trial)) % 300);
+    BitMask a(n, trial % 2 == 0), b = a;
+    for (int k = 0; k < 60; ++k) {
+      const std::size_t p = std::size_t(hash3(8, 2, std::uint64_t(trial) * 64 + std::uint64_t(k)) % n);
+      const int len = 1 + int(hash3(8, 3, std::uint64_t(trial) * 64 + std::uint64_t(k)) % std::min<std::size_t>(64, n - p));
+      const std::uint64_t v = hash3(8, 4, std::uint64_t(trial) * 64 + std::uint64_t(k));
+      a.set_bits(p, len, v);
+      for (int i = 0; i < len; ++i) b.set(p + std::size_t(i), (v >> i) & 1u);
+      ASSERT_EQ(a, b) << "n " << n << " p " << p << " len " << len;
+      const std::uint64_t low = len == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << len) - 1;
+      ASSERT_EQ(a.bits(p, len), v & low);
+    }
+  }
+}
+
 TEST(Extract, BrickFragmentsMergeToTheFullMesh) {
   const Grid g = sample_field(Field::Flower, 40);
   const Classes c = classify(g, 0);

@@ -173,11 +173,37 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
     }
   // The estimates: the taps with data (those off the grid are absent).
   const auto tap_offset = tap_offsets(std::ptrdiff_t(strides[1]), std::ptrdiff_t(strides[2]));
+  const std::ptrdiff_t sy = std::ptrdiff_t(strides[1]), sz = std::ptrdiff_t(strides[2]);
   for (Need& n : need) {
     std::uint32_t present = 0;
     double values[kKrigingTaps];
     const bool interior = n.x >= 2 && n.y >= 2 && n.z >= 2 && n.x + 2 < data.dims[0] && n.y + 2 < data.dims[1] &&
                           n.z + 2 < data.dims[2];
+    if (interior) {
+      // Every tap is on the grid: the block's presence as 9 rows of 3 bits
+      // (taps 3r .. 3r + 2 in kriging_taps' order; the centre row keeps its
+      // two ends), then the 6 axis taps; the values read without a test,
+      // since estimate() ignores those of absent taps.
+      const std::ptrdiff_t c = std::ptrdiff_t(n.p);
+      int shift = 0;
+      for (int dz = -1; dz <= 1; ++dz)
+        for (int dy = -1; dy <= 1; ++dy) {
+          const auto row = std::uint32_t(data.valid.bits(std::size_t(c + dz * sz + dy * sy - 1), 3));
+          const bool centre = dz == 0 && dy == 0;
+          present |= (centre ? (row & 1u) | ((row >> 1) & 2u) : row) << shift;
+          shift += centre ? 2 : 3;
+        }
+      present |= std::uint32_t(data.valid.get(std::size_t(c - 2))) << 26 | std::uint32_t(data.valid.get(std::size_t(c + 2))) << 27 |
+                 std::uint32_t(data.valid.get(std::size_t(c - 2 * sy))) << 28 |
+                 std::uint32_t(data.valid.get(std::size_t(c + 2 * sy))) << 29 |
+                 std::uint32_t(data.valid.get(std::size_t(c - 2 * sz))) << 30 |
+                 std::uint32_t(data.valid.get(std::size_t(c + 2 * sz))) << 31;
+      for (int t = 0; t < kKrigingTaps; ++t) values[t] = double(data.values[std::size_t(c + tap_offset[std::size_t(t)])]);
+      double v = 0;
+      model.estimate(present, values, v);  // the gate guarantees a present tap
+      n.value = stored_estimate(v);
+      continue;
+    }
     for (int t = 0; t < kKrigingTaps; ++t) {
       const auto& o = taps[std::size_t(t)];
       const int x = n.x + o[0], y = n.y + o[1], z = n.z + o[2];
@@ -198,14 +224,38 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
   for (const Need& n : need) outside += !within(wlo, whi, n.x, n.y, n.z);
   out.resize(out0 + std::size_t(whi[0] - wlo[0]) * std::size_t(whi[1] - wlo[1]) * std::size_t(whi[2] - wlo[2]) + outside);
   WriteBack write{filled, estimated, out.data() + out0};
+  // The source's points, a row of up to 64 at a time: every one gets a value
+  // (its data, or an estimate, always needed there), so the row's validity
+  // becomes all ones and its estimated bits the complement of its data's,
+  // written as words; a point changed if it had no value or another one.
   std::size_t k = 0;  // the next needed estimate, in scan order
   for (int z = wlo[2]; z < whi[2]; ++z)
     for (int y = wlo[1]; y < whi[1]; ++y) {
       std::size_t p = data.index(wlo[0], y, z);
-      for (int x = wlo[0]; x < whi[0]; ++x, ++p) {
-        while (k < need.size() && need[k].p < p) ++k;
-        if (data.valid.get(p)) write(p, true, data.values[p], false);
-        else write(p, true, need[k].value, true);  // within the source: always needed
+      for (int x0 = wlo[0]; x0 < whi[0]; x0 += 64) {
+        const int len = std::min(64, whi[0] - x0);
+        const std::uint64_t all = len == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << len) - 1;
+        const std::size_t p0 = p;
+        const std::uint64_t has = data.valid.bits(p0, len), had = filled.valid.bits(p0, len);
+        const std::uint64_t was_estimated = estimated.bits(p0, len);
+        for (int i = 0; i < len; ++i, ++p) {
+          float v;
+          if ((has >> i) & 1u) {
+            v = data.values[p];
+          } else {
+            while (need[k].p < p) ++k;
+            v = need[k].value;
+          }
+          std::uint32_t new_bits, old_bits;
+          std::memcpy(&new_bits, &v, sizeof v);
+          std::memcpy(&old_bits, &filled.values[p], sizeof v);
+          *write.next = p;
+          write.next += !((had >> i) & 1u) | (new_bits != old_bits);
+          filled.values[p] = v;
+        }
+        filled.valid.set_bits(p0, len, all);
+        estimated.set_bits(p0, len, ~has & all);
+        write.est_change += std::popcount(~has & all) - std::popcount(was_estimated);
       }
     }
   for (const Need& n : need)

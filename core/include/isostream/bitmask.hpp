@@ -35,6 +35,17 @@ class BitMask {
     if (s && s + n > 64) v |= words_[w + 1] << (64 - s);
     return n == 64 ? v : v & ((std::uint64_t{1} << n) - 1);
   }
+  // Bits [p, p + n) set to the low n bits of v (bit 0 -> bit p), as bits()
+  // reads them; 1 <= n <= 64, p + n <= size(). A run's writes in one or two
+  // word operations instead of n single-bit ones.
+  void set_bits(std::size_t p, int n, std::uint64_t v) {
+    const std::uint64_t low = n == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << n) - 1;
+    v &= low;
+    const std::size_t w = p >> 6;
+    const int s = int(p & 63);
+    words_[w] = (words_[w] & ~(low << s)) | (v << s);
+    if (s && s + n > 64) words_[w + 1] = (words_[w + 1] & ~(low >> (64 - s))) | (v >> (64 - s));
+  }
   // True when bits [p, p + n) are all set (and lie inside the mask); a word
   // test per 64 bits, for checks over whole runs of samples.
   bool all_set(std::size_t p, std::size_t n) const {
