@@ -1,6 +1,7 @@
 // prediction_floor.cpp: see prediction_floor.hpp.
 #include "isostream/eval/prediction_floor.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -68,14 +69,33 @@ std::vector<double> solve(std::vector<double> A, std::vector<double> b) {
 
 }  // namespace
 
-LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_samples) {
+bool on_surface(const Grid& g, float iso, int x, int y, int z) {
+  const std::size_t p = g.index(x, y, z);
+  if (!g.valid.get(p)) return false;
+  const bool below = g.values[p] < iso;
+  const int c[3] = {x, y, z};
+  for (int a = 0; a < 3; ++a)
+    for (int s : {-1, 1}) {
+      const int n = c[a] + s;
+      if (n < 0 || n >= g.dims[a]) continue;
+      const std::size_t q = std::size_t(std::ptrdiff_t(p) + s * std::ptrdiff_t(g.stride(a)));
+      if (g.valid.get(q) && (g.values[q] < iso) != below) return true;
+    }
+  return false;
+}
+
+namespace {
+
+// The least-squares fit over the `eligible` interior points `use` accepts
+// (a regular subset of at most about max_samples of them). Leaves the
+// weights empty when fewer points than unknowns have all their taps.
+template <class Use>
+LinearPredictor fit(const Grid& complete, std::size_t max_samples, std::size_t eligible, Use use) {
   LinearPredictor lp;
   lp.taps = predictor_taps();
   const std::size_t n = lp.taps.size() + 1;
   std::vector<double> A(n * n, 0), b(n, 0), phi(n);
-  const std::size_t interior = std::size_t(std::max(0, complete.dims[0] - 4)) * std::max(0, complete.dims[1] - 4) *
-                               std::max(0, complete.dims[2] - 4);
-  const std::size_t stride = std::max<std::size_t>(1, interior / std::max<std::size_t>(1, max_samples));
+  const std::size_t stride = std::max<std::size_t>(1, eligible / std::max<std::size_t>(1, max_samples));
   // A regular subset: every stride-th interior point in scan order (a stride
   // that is a multiple of a row length would sample one column, so nudge it).
   std::size_t step = stride;
@@ -84,7 +104,7 @@ LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_sampl
   for (int z = 2; z + 2 < complete.dims[2]; ++z)
     for (int y = 2; y + 2 < complete.dims[1]; ++y)
       for (int x = 2; x + 2 < complete.dims[0]; ++x) {
-        if (counter++ % step) continue;
+        if (!use(x, y, z) || counter++ % step) continue;
         const std::size_t p = complete.index(x, y, z);
         if (!complete.valid.get(p) || !std::isfinite(complete.values[p])) continue;
         if (!gather(complete, lp.taps, x, y, z, phi)) continue;
@@ -95,7 +115,7 @@ LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_sampl
         }
         ++lp.samples;
       }
-  if (lp.samples < n) throw std::runtime_error("fit_linear_predictor: the volume has too few interior samples");
+  if (lp.samples < n) return lp;
   // A tiny ridge keeps a constant region (all taps equal) solvable.
   double trace = 0;
   for (std::size_t r = 0; r < n; ++r) trace += A[r * n + r];
@@ -104,20 +124,54 @@ LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_sampl
   return lp;
 }
 
-Grid apply_linear_predictor(const LinearPredictor& lp, const Grid& complete, const Grid& dropped, const Grid& fallback) {
+}  // namespace
+
+LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_samples) {
+  const std::size_t interior = std::size_t(std::max(0, complete.dims[0] - 4)) * std::max(0, complete.dims[1] - 4) *
+                               std::max(0, complete.dims[2] - 4);
+  LinearPredictor lp = fit(complete, max_samples, interior, [](int, int, int) { return true; });
+  if (lp.weights.empty()) throw std::runtime_error("fit_linear_predictor: the volume has too few interior samples");
+  return lp;
+}
+
+LinearPredictor fit_surface_predictor(const Grid& complete, float iso, std::size_t max_samples) {
+  auto use = [&](int x, int y, int z) { return on_surface(complete, iso, x, y, z); };
+  std::size_t eligible = 0;
+  for (int z = 2; z + 2 < complete.dims[2]; ++z)
+    for (int y = 2; y + 2 < complete.dims[1]; ++y)
+      for (int x = 2; x + 2 < complete.dims[0]; ++x) eligible += use(x, y, z);
+  return fit(complete, max_samples, eligible, use);
+}
+
+namespace {
+
+template <class Use>
+Grid apply(const LinearPredictor& lp, const Grid& complete, const Grid& dropped, const Grid& fallback, Use use) {
   Grid out = fallback;
   std::vector<double> phi(lp.taps.size() + 1);
   for (int z = 0; z < dropped.dims[2]; ++z)
     for (int y = 0; y < dropped.dims[1]; ++y)
       for (int x = 0; x < dropped.dims[0]; ++x) {
         const std::size_t p = dropped.index(x, y, z);
-        if (dropped.valid.get(p) || !gather(complete, lp.taps, x, y, z, phi)) continue;
+        if (dropped.valid.get(p) || !use(x, y, z) || !gather(complete, lp.taps, x, y, z, phi)) continue;
         double v = 0;
         for (std::size_t q = 0; q < phi.size(); ++q) v += lp.weights[q] * phi[q];
         out.values[p] = float(v);
         out.valid.set(p, true);
       }
   return out;
+}
+
+}  // namespace
+
+Grid apply_linear_predictor(const LinearPredictor& lp, const Grid& complete, const Grid& dropped, const Grid& fallback) {
+  return apply(lp, complete, dropped, fallback, [](int, int, int) { return true; });
+}
+
+Grid apply_surface_predictor(const LinearPredictor& lp, float iso, const Grid& complete, const Grid& dropped,
+                             const Grid& fallback) {
+  if (lp.weights.empty()) return fallback;
+  return apply(lp, complete, dropped, fallback, [&](int x, int y, int z) { return on_surface(complete, iso, x, y, z); });
 }
 
 double estimate_residual(const Grid& complete, const Grid& dropped, const Grid& filled) {

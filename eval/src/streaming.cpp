@@ -132,15 +132,22 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
   // The prediction floor (prediction_floor.hpp): the oracle linear predictor,
   // reading the true neighbours, in place of our fill; shaded with auto.
   if (c.oracle) {
+    auto shade = [&](const char* method, const Grid& g) {
+      SurfaceStats st;
+      const Classes cls = classify(g, c.iso);
+      Mesh m = extract(g, cls, c.iso, 1, &st.extract);
+      NormalOptions no;
+      no.method = Estimator::Auto;
+      estimate_mesh_normals(g, cls, c.iso, m, no);
+      st.missing = g.size() - g.valid.count();
+      record(method, m, st, estimate_residual(complete, dropped, g));
+    };
     const Grid g = apply_linear_predictor(fit_linear_predictor(complete), complete, dropped, ours_filled);
-    SurfaceStats st;
-    const Classes cls = classify(g, c.iso);
-    Mesh m = extract(g, cls, c.iso, 1, &st.extract);
-    NormalOptions no;
-    no.method = Estimator::Auto;
-    estimate_mesh_normals(g, cls, c.iso, m, no);
-    st.missing = g.size() - g.valid.count();
-    record(kOracleMethod, m, st, estimate_residual(complete, dropped, g));
+    shade(kOracleMethod, g);
+    // The surface oracle: the fit that knows which samples decide the
+    // crossings at this isovalue, on those samples only.
+    const LinearPredictor surface = fit_surface_predictor(complete, c.iso);
+    if (!surface.weights.empty()) shade(kSurfaceOracleMethod, apply_surface_predictor(surface, c.iso, complete, dropped, g));
   }
 }
 
@@ -204,6 +211,10 @@ std::string streaming_report(const Results& r, const std::string& out_dir, Missi
        "32 neighbours, fitted on the complete volume itself and handed the neighbours' true values even where they "
        "dropped out too. No linear rule reading any part of that neighbourhood has a smaller residual, so what the "
        "oracle still loses is the part of the data a lost sample's neighbours do not predict, not the rule's. "
+       "The *surface oracle* is the same fit over only the samples on the complete surface at the isovalue (those "
+       "with a 6-neighbour on the other side, the only ones whose loss can change a crossing), applied to the lost "
+       "ones among them: it knows the isovalue and which samples decide the crossings, so it bounds a linear rule "
+       "on them more tightly than the volume-wide fit, whose squared error is mostly that of flat regions. "
        "Each number is the mean over the dataset's isovalues (listed); `isostream eval` writes "
        "every row to results.tsv.\n\n"
        "Targets: area and crossings kept >= 0.99 at p <= 5 %, >= 0.97 at 20 %; displacement <= 0.05 voxel at 5 %; "
@@ -235,13 +246,16 @@ std::string streaming_report(const Results& r, const std::string& out_dir, Missi
     }
     if (!std::isnan(get(d, *ps.rbegin(), kOracleMethod, "crossings_kept"))) {
       o << "\nPrediction floor:\n\n| p | residual ours | residual oracle | crossings ours | crossings oracle | "
-           "RMS auto ours | RMS auto oracle |\n|---|---|---|---|---|---|---|\n";
+           "crossings surface oracle | RMS auto ours | RMS auto oracle | RMS auto surface oracle |\n"
+           "|---|---|---|---|---|---|---|---|---|\n";
       for (double p : ps) {
         if (std::isnan(get(d, p, kOracleMethod, "crossings_kept"))) continue;
         o << "| " << num(100 * p) << " % | " << num(get(d, p, est_auto, "estimate_residual")) << " | "
           << num(get(d, p, kOracleMethod, "estimate_residual")) << " | " << num(get(d, p, est_auto, "crossings_kept"))
           << " | " << num(get(d, p, kOracleMethod, "crossings_kept")) << " | "
-          << num(get(d, p, est_auto, "rms_vs_cd")) << " | " << num(get(d, p, kOracleMethod, "rms_vs_cd")) << " |\n";
+          << num(get(d, p, kSurfaceOracleMethod, "crossings_kept")) << " | " << num(get(d, p, est_auto, "rms_vs_cd"))
+          << " | " << num(get(d, p, kOracleMethod, "rms_vs_cd")) << " | "
+          << num(get(d, p, kSurfaceOracleMethod, "rms_vs_cd")) << " |\n";
       }
     }
     // Plots against p: crossings kept and RMS vs CD.

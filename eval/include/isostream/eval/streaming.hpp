@@ -26,6 +26,10 @@ struct StreamingCase {
 // The method name of the prediction-floor rows: the oracle linear predictor
 // in place of our fill, auto normals.
 inline constexpr const char* kOracleMethod = "oracle/auto";
+// The surface oracle's (prediction_floor.hpp: fitted on the samples on the
+// complete data's surface at the case's isovalue, applied to the lost ones
+// among them; the other lost samples keep the oracle's value).
+inline constexpr const char* kSurfaceOracleMethod = "oracle-surface/auto";
 
 struct StreamingMethod {
   MissingPolicy policy;
