@@ -243,8 +243,8 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
           if ((has >> i) & 1u) {
             v = data.values[p];
           } else {
-            while (need[k].p < p) ++k;
-            v = need[k].value;
+            while (k + 1 < need.size() && need[k].p < p) ++k;
+            v = need[k].value;  // need[k].p == p: within the source, always needed
           }
           std::uint32_t new_bits, old_bits;
           std::memcpy(&new_bits, &v, sizeof v);
