@@ -166,6 +166,23 @@ TEST(Eval, NoEstimateFromNeighboursBeatsTheNoiseOfTheMissingSample) {
   }
 }
 
+// A sweep plot's axes fit the lines it draws: rows of a method it does not
+// draw (the report keeps more methods than each plot shows) change nothing.
+TEST(Eval, ASweepPlotIgnoresTheRowsOfMethodsItDoesNotDraw) {
+  Results drawn;
+  for (double p : {0.01, 0.05, 0.2}) {
+    drawn.add({"s", "vol", "p=" + std::to_string(p), "a", "m", 1 - p});
+    drawn.add({"s", "vol", "p=" + std::to_string(p), "b", "m", 0.5 - p});
+  }
+  Results more = drawn;
+  more.add({"s", "vol", "p=0.05", "c", "m", 100.0});  // would set the y axis
+  more.add({"s", "vol", "p=9", "c", "m", 0.1});       // would set the x axis
+  const std::vector<std::string> methods{"a", "b"};
+  const std::string want = sweep_svg(drawn, "s", "vol", "t", "p", methods, "m", "y");
+  EXPECT_EQ(sweep_svg(more, "s", "vol", "t", "p", methods, "m", "y"), want);
+  EXPECT_NE(sweep_svg(more, "s", "vol", "t", "p", {"a", "b", "c"}, "m", "y"), want);
+}
+
 // The surface oracle: on_surface marks exactly the endpoints of crossed
 // edges; the fit over them is the least-squares predictor of those samples,
 // so on them it beats the volume-wide fit (whose error is mostly that of

@@ -74,6 +74,8 @@ std::string sweep_svg(const Results& r, const std::string& e, const std::string&
   double xmax = 0, ymax = 0, xmin = 1e300;
   for (const Row& row : r.rows()) {
     if (row.experiment != e || row.dataset != d || row.metric != metric || std::isnan(row.value)) continue;
+    // Only the lines drawn set the axes: another method's rows would squash them.
+    if (std::find(methods.begin(), methods.end(), row.method) == methods.end()) continue;
     const double x = param_value(row.param);
     lines[row.method].push_back({x, row.value});
     xmax = std::max(xmax, x);
