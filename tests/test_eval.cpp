@@ -183,25 +183,12 @@ TEST(Eval, ASweepPlotIgnoresTheRowsOfMethodsItDoesNotDraw) {
   EXPECT_NE(sweep_svg(more, "s", "vol", "t", "p", {"a", "b", "c"}, "m", "y"), want);
 }
 
-// The surface oracle: on_surface marks exactly the endpoints of crossed
-// edges; the fit over them is the least-squares predictor of those samples,
-// so on them it beats the volume-wide fit (whose error is mostly that of
-// the flat regions); it is applied to those samples only; and with no
-// surface at all it has no weights and changes nothing.
+// The surface oracle: fitted over support_points (the endpoints of crossed
+// edges), it is the least-squares predictor of those samples, so on them it
+// beats the volume-wide fit (whose error is mostly that of the flat
+// regions); it is applied to those samples only; and with no surface at all
+// it has no weights and changes nothing.
 TEST(Eval, TheSurfaceOracleIsTheBestLinearPredictorOfTheSamplesOnTheSurface) {
-  Grid ramp;
-  ramp.dims = {6, 5, 5};
-  ramp.values.resize(ramp.size());
-  ramp.valid = BitMask(ramp.size(), true);
-  for (std::size_t p = 0; p < ramp.size(); ++p) ramp.values[p] = float(ramp.coords(p)[0]);
-  for (std::size_t p = 0; p < ramp.size(); ++p) {
-    const Index3 c = ramp.coords(p);
-    EXPECT_EQ(on_surface(ramp, 2.5f, c[0], c[1], c[2]), c[0] == 2 || c[0] == 3) << c[0];
-  }
-  ramp.valid.set(ramp.index(3, 2, 2), false);  // a missing neighbour is on no side
-  EXPECT_FALSE(on_surface(ramp, 2.5f, 2, 2, 2));
-  EXPECT_FALSE(on_surface(ramp, 2.5f, 3, 2, 2));
-
   Grid complete;
   complete.dims = {40, 36, 32};
   complete.values.resize(complete.size());
@@ -212,30 +199,34 @@ TEST(Eval, TheSurfaceOracleIsTheBestLinearPredictorOfTheSamplesOnTheSurface) {
                                4.0 * gaussian(11, 3, p));
   }
   const float iso = 20;
+  const BitMask surface = support_points(complete, classify(complete, iso));
   Grid none = complete;  // every sample lost, none with a value yet
   none.valid = BitMask(complete.size(), false);
   std::fill(none.values.begin(), none.values.end(), std::numeric_limits<float>::quiet_NaN());
-  const LinearPredictor surface = fit_surface_predictor(complete, iso), global = fit_linear_predictor(complete);
-  ASSERT_EQ(surface.weights.size(), surface.taps.size() + 1);
-  const Grid by_surface = apply_surface_predictor(surface, iso, complete, none, none);
-  const Grid by_global = apply_surface_predictor(global, iso, complete, none, none);
+  const LinearPredictor lp = fit_surface_predictor(complete, surface), global = fit_linear_predictor(complete);
+  ASSERT_EQ(lp.weights.size(), lp.taps.size() + 1);
+  const Grid by_surface = apply_surface_predictor(lp, surface, complete, none, none);
+  const Grid by_global = apply_surface_predictor(global, surface, complete, none, none);
   std::size_t on = 0;
   for (std::size_t p = 0; p < complete.size(); ++p) {
     const Index3 c = complete.coords(p);
     bool inner = true;
     for (int a = 0; a < 3; ++a) inner &= c[a] >= 2 && c[a] + 2 < complete.dims[a];
-    const bool want = inner && on_surface(complete, iso, c[0], c[1], c[2]);
+    const bool want = inner && surface.get(p);
     ASSERT_EQ(by_surface.valid.get(p), want) << p;
     on += want;
   }
-  EXPECT_EQ(surface.samples, on) << "the fit reads every surface sample of a grid this size";
+  EXPECT_GT(on, 1000u);
+  EXPECT_EQ(lp.samples, on) << "the fit reads every surface sample of a grid this size";
   const double r_surface = estimate_residual(complete, none, by_surface);
   const double r_global = estimate_residual(complete, none, by_global);
   EXPECT_LE(r_surface, r_global * (1 + 1e-9));
   EXPECT_GT(r_surface, 0.95 * 4.0) << "and it cannot know the noise either";
-  const LinearPredictor nothing = fit_surface_predictor(complete, 1e6f);
-  EXPECT_TRUE(nothing.weights.empty());
-  EXPECT_EQ(apply_surface_predictor(nothing, 1e6f, complete, none, none).valid.count(), 0u);
+  const BitMask nothing = support_points(complete, classify(complete, 1e6f));
+  EXPECT_EQ(nothing.count(), 0u);
+  const LinearPredictor empty = fit_surface_predictor(complete, nothing);
+  EXPECT_TRUE(empty.weights.empty());
+  EXPECT_EQ(apply_surface_predictor(empty, nothing, complete, none, none).valid.count(), 0u);
 }
 
 // `isostream eval --volume`: the streaming measurement on files it was not

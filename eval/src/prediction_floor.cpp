@@ -69,21 +69,6 @@ std::vector<double> solve(std::vector<double> A, std::vector<double> b) {
 
 }  // namespace
 
-bool on_surface(const Grid& g, float iso, int x, int y, int z) {
-  const std::size_t p = g.index(x, y, z);
-  if (!g.valid.get(p)) return false;
-  const bool below = g.values[p] < iso;
-  const int c[3] = {x, y, z};
-  for (int a = 0; a < 3; ++a)
-    for (int s : {-1, 1}) {
-      const int n = c[a] + s;
-      if (n < 0 || n >= g.dims[a]) continue;
-      const std::size_t q = std::size_t(std::ptrdiff_t(p) + s * std::ptrdiff_t(g.stride(a)));
-      if (g.valid.get(q) && (g.values[q] < iso) != below) return true;
-    }
-  return false;
-}
-
 namespace {
 
 // The least-squares fit over the `eligible` interior points `use` accepts
@@ -134,8 +119,8 @@ LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_sampl
   return lp;
 }
 
-LinearPredictor fit_surface_predictor(const Grid& complete, float iso, std::size_t max_samples) {
-  auto use = [&](int x, int y, int z) { return on_surface(complete, iso, x, y, z); };
+LinearPredictor fit_surface_predictor(const Grid& complete, const BitMask& surface, std::size_t max_samples) {
+  auto use = [&](int x, int y, int z) { return surface.get(complete.index(x, y, z)); };
   std::size_t eligible = 0;
   for (int z = 2; z + 2 < complete.dims[2]; ++z)
     for (int y = 2; y + 2 < complete.dims[1]; ++y)
@@ -168,10 +153,10 @@ Grid apply_linear_predictor(const LinearPredictor& lp, const Grid& complete, con
   return apply(lp, complete, dropped, fallback, [](int, int, int) { return true; });
 }
 
-Grid apply_surface_predictor(const LinearPredictor& lp, float iso, const Grid& complete, const Grid& dropped,
+Grid apply_surface_predictor(const LinearPredictor& lp, const BitMask& surface, const Grid& complete, const Grid& dropped,
                              const Grid& fallback) {
   if (lp.weights.empty()) return fallback;
-  return apply(lp, complete, dropped, fallback, [&](int x, int y, int z) { return on_surface(complete, iso, x, y, z); });
+  return apply(lp, complete, dropped, fallback, [&](int x, int y, int z) { return surface.get(complete.index(x, y, z)); });
 }
 
 double estimate_residual(const Grid& complete, const Grid& dropped, const Grid& filled) {

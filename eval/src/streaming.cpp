@@ -146,8 +146,9 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
     shade(kOracleMethod, g);
     // The surface oracle: the fit that knows which samples decide the
     // crossings at this isovalue, on those samples only.
-    const LinearPredictor surface = fit_surface_predictor(complete, c.iso);
-    if (!surface.weights.empty()) shade(kSurfaceOracleMethod, apply_surface_predictor(surface, c.iso, complete, dropped, g));
+    const BitMask surface = support_points(complete, full_cls);
+    const LinearPredictor lp = fit_surface_predictor(complete, surface);
+    if (!lp.weights.empty()) shade(kSurfaceOracleMethod, apply_surface_predictor(lp, surface, complete, dropped, g));
   }
 }
 

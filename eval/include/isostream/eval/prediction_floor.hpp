@@ -37,25 +37,22 @@ LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_sampl
 // samples whose taps leave the grid keep `fallback`'s value.
 Grid apply_linear_predictor(const LinearPredictor& lp, const Grid& complete, const Grid& dropped, const Grid& fallback);
 
-// Whether sample (x, y, z) of `g` is valid and an endpoint of an edge the
-// isosurface at `iso` crosses (a valid 6-neighbour on the other side): the
-// samples whose values decide which crossings exist.
-bool on_surface(const Grid& g, float iso, int x, int y, int z);
-
 // The surface oracle: the same least-squares fit, but over only the
-// interior samples of `complete` on its surface at `iso`. A lost sample
-// changes the crossings only if it is one of those, so this predictor,
-// which knows the isovalue and which samples they are, bounds any linear
-// rule on the crossings that matter more tightly than the volume-wide fit
-// (whose squared error is mostly that of flat regions).
-// Its weights are empty when fewer surface samples than unknowns (33) have
-// all their taps in the grid; apply_surface_predictor then changes nothing.
-LinearPredictor fit_surface_predictor(const Grid& complete, float iso, std::size_t max_samples = 200000);
+// interior samples of `complete` in `surface`, its samples on the surface
+// at an isovalue (support_points of sparse.hpp: the endpoints of the edges
+// the isosurface crosses). A lost sample changes the crossings only if it is
+// one of those, so this predictor, which knows the isovalue and which
+// samples they are, bounds any linear rule on the crossings that matter more
+// tightly than the volume-wide fit (whose squared error is mostly that of
+// flat regions). Its weights are empty when fewer surface samples than
+// unknowns (33) have all their taps in the grid; apply_surface_predictor
+// then changes nothing.
+LinearPredictor fit_surface_predictor(const Grid& complete, const BitMask& surface, std::size_t max_samples = 200000);
 
-// `fallback` with every sample missing in `dropped` that lies on the
-// surface of `complete` at `iso` replaced by lp's prediction from its taps'
-// true values (the other samples keep `fallback`'s value).
-Grid apply_surface_predictor(const LinearPredictor& lp, float iso, const Grid& complete, const Grid& dropped,
+// `fallback` with every sample missing in `dropped` that is in `surface`
+// replaced by lp's prediction from its taps' true values (the other samples
+// keep `fallback`'s value).
+Grid apply_surface_predictor(const LinearPredictor& lp, const BitMask& surface, const Grid& complete, const Grid& dropped,
                              const Grid& fallback);
 
 // RMS of filled - complete over the samples missing in `dropped` that
