@@ -36,3 +36,7 @@ target_link_libraries(isostream-machine-phases PRIVATE isostream_core Threads::T
 # One extraction with normals in a loop, for pinned A/B runs of two builds.
 add_executable(isostream-extract-loop extract_loop.cpp)
 target_link_libraries(isostream-extract-loop PRIVATE isostream_core isostream_io)
+# Other rules for a lost sample's value beside the fill, and the present-taps
+# oracle (docs/ALGORITHMS.md, "Missing samples").
+add_executable(isostream-fill-rules fill_rules.cpp)
+target_link_libraries(isostream-fill-rules PRIVATE isostream_eval isostream_io)

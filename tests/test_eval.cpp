@@ -229,6 +229,55 @@ TEST(Eval, TheSurfaceOracleIsTheBestLinearPredictorOfTheSamplesOnTheSurface) {
   EXPECT_EQ(apply_surface_predictor(empty, nothing, complete, none, none).valid.count(), 0u);
 }
 
+// The present-taps oracle: a lost sample whose taps all have data gets the
+// volume-wide oracle's prediction (the same normal equations); one with
+// taps lost too is still predicted from the rest, exactly on a linear field;
+// only interior samples with a tap with data change.
+TEST(Eval, ThePresentTapsOracleFitsTheTapsThatHaveData) {
+  Grid linear;
+  linear.dims = {30, 28, 26};
+  linear.values.resize(linear.size());
+  linear.valid = BitMask(linear.size(), true);
+  Grid noisy = linear;
+  for (std::size_t p = 0; p < linear.size(); ++p) {
+    const Index3 c = linear.coords(p);
+    linear.values[p] = float(3.0 * c[0] - 2.0 * c[1] + 0.5 * c[2] + 10);
+    noisy.values[p] = float(20 * std::sin(0.2 * c[0]) * std::cos(0.15 * c[1]) + 0.1 * c[2] * c[2] + 3.0 * gaussian(5, 1, p));
+  }
+  const Grid dropped = dropout_d2(linear, 0.2, 3);
+  Grid none = dropped;  // the fallback: no value anywhere lost
+  const Grid got = apply_present_tap_predictor(linear, dropped, none);
+  std::size_t predicted = 0, with_lost_taps = 0;
+  for (std::size_t p = 0; p < linear.size(); ++p) {
+    if (dropped.valid.get(p)) continue;
+    const Index3 c = linear.coords(p);
+    bool inner = true;
+    for (int a = 0; a < 3; ++a) inner &= c[a] >= 2 && c[a] + 2 < linear.dims[a];
+    ASSERT_EQ(got.valid.get(p), inner) << p;  // at 20 %, every interior sample has a tap with data
+    if (!inner) continue;
+    ++predicted;
+    EXPECT_NEAR(got.values[p], linear.values[p], 1e-3) << p;
+    bool lost = false;
+    for (int dz = -1; dz <= 1; ++dz)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) lost |= !dropped.valid.get(linear.index(c[0] + dx, c[1] + dy, c[2] + dz)) && (dx || dy || dz);
+    with_lost_taps += lost;
+  }
+  EXPECT_GT(predicted, 1000u);
+  EXPECT_GT(with_lost_taps, predicted / 2) << "most have lost neighbours at 20 %";
+
+  // On a noisy field, a lone lost sample (all its taps have data) gets the
+  // volume-wide oracle's value.
+  Grid lone = noisy;
+  const std::size_t p = noisy.index(15, 14, 13);
+  lone.valid.set(p, false);
+  lone.values[p] = std::numeric_limits<float>::quiet_NaN();
+  const float present = apply_present_tap_predictor(noisy, lone, lone).values[p];
+  const float global = apply_linear_predictor(fit_linear_predictor(noisy), noisy, lone, lone).values[p];
+  EXPECT_FLOAT_EQ(present, global);
+  EXPECT_GT(std::abs(present - noisy.values[p]), 0.0f) << "and it does not know the sample's noise";
+}
+
 // `isostream eval --volume`: the streaming measurement on files it was not
 // built for. Two volumes whose names collide stay apart; the rows are those
 // streaming_study gives the same case (so the seed and isovalues reach it);

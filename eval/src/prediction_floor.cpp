@@ -71,15 +71,20 @@ std::vector<double> solve(std::vector<double> A, std::vector<double> b) {
 
 namespace {
 
-// The least-squares fit over the `eligible` interior points `use` accepts
-// (a regular subset of at most about max_samples of them). Leaves the
-// weights empty when fewer points than unknowns have all their taps.
+// The normal equations (A w = b, A = sum phi phi^T, b = sum phi f, phi the
+// taps then 1) over the `eligible` interior points `use` accepts: a regular
+// subset of at most about max_samples of them.
+struct Moments {
+  std::vector<double> A, b;
+  std::size_t samples = 0;
+};
+
 template <class Use>
-LinearPredictor fit(const Grid& complete, std::size_t max_samples, std::size_t eligible, Use use) {
-  LinearPredictor lp;
-  lp.taps = predictor_taps();
-  const std::size_t n = lp.taps.size() + 1;
-  std::vector<double> A(n * n, 0), b(n, 0), phi(n);
+Moments moments(const Grid& complete, const std::vector<std::array<int, 3>>& taps, std::size_t max_samples,
+                std::size_t eligible, Use use) {
+  const std::size_t n = taps.size() + 1;
+  Moments m{std::vector<double>(n * n, 0), std::vector<double>(n, 0), 0};
+  std::vector<double> phi(n);
   const std::size_t stride = std::max<std::size_t>(1, eligible / std::max<std::size_t>(1, max_samples));
   // A regular subset: every stride-th interior point in scan order (a stride
   // that is a multiple of a row length would sample one column, so nudge it).
@@ -92,29 +97,48 @@ LinearPredictor fit(const Grid& complete, std::size_t max_samples, std::size_t e
         if (!use(x, y, z) || counter++ % step) continue;
         const std::size_t p = complete.index(x, y, z);
         if (!complete.valid.get(p) || !std::isfinite(complete.values[p])) continue;
-        if (!gather(complete, lp.taps, x, y, z, phi)) continue;
+        if (!gather(complete, taps, x, y, z, phi)) continue;
         const double f = complete.values[p];
         for (std::size_t r = 0; r < n; ++r) {
-          b[r] += phi[r] * f;
-          for (std::size_t c = 0; c < n; ++c) A[r * n + c] += phi[r] * phi[c];
+          m.b[r] += phi[r] * f;
+          for (std::size_t c = 0; c < n; ++c) m.A[r * n + c] += phi[r] * phi[c];
         }
-        ++lp.samples;
+        ++m.samples;
       }
-  if (lp.samples < n) return lp;
-  // A tiny ridge keeps a constant region (all taps equal) solvable.
+  return m;
+}
+
+// Solves A w = b with a tiny ridge, which keeps a constant region (all taps
+// equal) solvable.
+std::vector<double> ridge_solve(std::vector<double> A, std::vector<double> b) {
+  const std::size_t n = b.size();
   double trace = 0;
   for (std::size_t r = 0; r < n; ++r) trace += A[r * n + r];
   for (std::size_t r = 0; r < n; ++r) A[r * n + r] += 1e-12 * trace / double(n);
-  lp.weights = solve(std::move(A), std::move(b));
+  return solve(std::move(A), std::move(b));
+}
+
+std::size_t interior_points(const Grid& g) {
+  return std::size_t(std::max(0, g.dims[0] - 4)) * std::max(0, g.dims[1] - 4) * std::max(0, g.dims[2] - 4);
+}
+
+// The least-squares fit over the points moments() reads. Leaves the weights
+// empty when fewer points than unknowns have all their taps.
+template <class Use>
+LinearPredictor fit(const Grid& complete, std::size_t max_samples, std::size_t eligible, Use use) {
+  LinearPredictor lp;
+  lp.taps = predictor_taps();
+  Moments m = moments(complete, lp.taps, max_samples, eligible, use);
+  lp.samples = m.samples;
+  if (lp.samples < lp.taps.size() + 1) return lp;
+  lp.weights = ridge_solve(std::move(m.A), std::move(m.b));
   return lp;
 }
 
 }  // namespace
 
 LinearPredictor fit_linear_predictor(const Grid& complete, std::size_t max_samples) {
-  const std::size_t interior = std::size_t(std::max(0, complete.dims[0] - 4)) * std::max(0, complete.dims[1] - 4) *
-                               std::max(0, complete.dims[2] - 4);
-  LinearPredictor lp = fit(complete, max_samples, interior, [](int, int, int) { return true; });
+  LinearPredictor lp = fit(complete, max_samples, interior_points(complete), [](int, int, int) { return true; });
   if (lp.weights.empty()) throw std::runtime_error("fit_linear_predictor: the volume has too few interior samples");
   return lp;
 }
@@ -157,6 +181,45 @@ Grid apply_surface_predictor(const LinearPredictor& lp, const BitMask& surface, 
                              const Grid& fallback) {
   if (lp.weights.empty()) return fallback;
   return apply(lp, complete, dropped, fallback, [&](int x, int y, int z) { return surface.get(complete.index(x, y, z)); });
+}
+
+Grid apply_present_tap_predictor(const Grid& complete, const Grid& dropped, const Grid& fallback,
+                                 std::size_t max_samples) {
+  const auto taps = predictor_taps();
+  const std::size_t n = taps.size() + 1;
+  const Moments m = moments(complete, taps, max_samples, interior_points(complete), [](int, int, int) { return true; });
+  Grid out = fallback;
+  if (m.samples < n) return out;
+  std::vector<std::size_t> present;
+  std::vector<double> A, b;
+  for (int z = 2; z + 2 < dropped.dims[2]; ++z)
+    for (int y = 2; y + 2 < dropped.dims[1]; ++y)
+      for (int x = 2; x + 2 < dropped.dims[0]; ++x) {
+        const std::size_t p = dropped.index(x, y, z);
+        if (dropped.valid.get(p)) continue;
+        present.clear();
+        for (std::size_t t = 0; t < taps.size(); ++t) {
+          const std::size_t q = dropped.index(x + taps[t][0], y + taps[t][1], z + taps[t][2]);
+          if (dropped.valid.get(q) && std::isfinite(dropped.values[q])) present.push_back(t);
+        }
+        if (present.empty()) continue;
+        present.push_back(n - 1);  // the constant
+        const std::size_t k = present.size();
+        A.resize(k * k);
+        b.resize(k);
+        for (std::size_t r = 0; r < k; ++r) {
+          b[r] = m.b[present[r]];
+          for (std::size_t c = 0; c < k; ++c) A[r * k + c] = m.A[present[r] * n + present[c]];
+        }
+        const std::vector<double> w = ridge_solve(A, b);
+        double v = 0;
+        for (std::size_t r = 0; r + 1 < k; ++r)
+          v += w[r] * double(dropped.values[dropped.index(x + taps[present[r]][0], y + taps[present[r]][1], z + taps[present[r]][2])]);
+        v += w[k - 1];
+        out.values[p] = float(v);
+        out.valid.set(p, true);
+      }
+  return out;
 }
 
 double estimate_residual(const Grid& complete, const Grid& dropped, const Grid& filled) {

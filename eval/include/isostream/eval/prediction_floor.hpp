@@ -55,6 +55,18 @@ LinearPredictor fit_surface_predictor(const Grid& complete, const BitMask& surfa
 Grid apply_surface_predictor(const LinearPredictor& lp, const BitMask& surface, const Grid& complete, const Grid& dropped,
                              const Grid& fallback);
 
+// The present-taps oracle, the fairest of the three where a lost sample's
+// neighbours are lost too (a fifth of them at 20 %): each interior sample
+// missing in `dropped` gets the least-squares prediction from exactly its
+// taps that have data in `dropped` (and a constant), the normal equations
+// taken from the complete volume's second moments (the same subset of at
+// most max_samples points as fit_linear_predictor). It reads what our fill
+// reads, plus the statistics of the complete volume. Samples without a tap
+// with data keep `fallback`'s value. One small solve per sample: for
+// measurement tools (bench/fill_rules.cpp), not the report.
+Grid apply_present_tap_predictor(const Grid& complete, const Grid& dropped, const Grid& fallback,
+                                 std::size_t max_samples = 200000);
+
 // RMS of filled - complete over the samples missing in `dropped` that
 // `filled` has a value for (data units); NaN when there are none.
 double estimate_residual(const Grid& complete, const Grid& dropped, const Grid& filled);
