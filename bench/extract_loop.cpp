@@ -19,7 +19,7 @@
 #include "isostream/fields.hpp"
 #include "isostream/io/volume_io.hpp"
 
-using namespace iso;
+using namespace isostream;
 
 int main(int argc, char** argv) {
   if (argc < 4 || argc > 6) {

@@ -34,7 +34,7 @@
 #include "isostream/normals.hpp"
 #include "isostream/sparse.hpp"
 
-using namespace iso;
+using namespace isostream;
 
 namespace {
 

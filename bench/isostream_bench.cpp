@@ -30,8 +30,8 @@
 #include <sstream>
 #include <thread>
 
-#include "isostream/client/clone_client.hpp"
-#include "isostream/client/gateway_link.hpp"
+#include "isostream/subscriber/clone_client.hpp"
+#include "isostream/gateway/gateway_link.hpp"
 #include "isostream/server/sample_blocks.hpp"
 #include <filesystem>
 #include "isostream/extract_normals.hpp"
@@ -51,7 +51,7 @@
 
 namespace {
 
-using namespace iso;
+using namespace isostream;
 using Clock = std::chrono::steady_clock;
 
 struct Options {
@@ -582,9 +582,9 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base, co
   std::vector<std::thread> subs;
   for (int s = 0; s < 2; ++s)
     subs.emplace_back([&, s] {
-      client::CloneOptions co{cfg.publish_endpoint, cfg.snapshot_endpoint};
+      subscriber::CloneOptions co{cfg.publish_endpoint, cfg.snapshot_endpoint};
       co.curve = keys("sub");
-      client::CloneClient c(ctx, co);
+      subscriber::CloneClient c(ctx, co);
       c.sync();
       ++synced;
       while (!done) {
@@ -725,11 +725,11 @@ Durable run_durable(const Options& o, StoreMode mode, int n, int port_base) {
     const int stop = eventfd(0, 0);
     std::thread dt([&] { daemon.run(stop); });
     while (!metrics.ready) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    client::LinkOptions lo;
+    gateway::LinkOptions lo;
     lo.frames_endpoint = cfg.frames_endpoint;
     lo.publish_endpoint = cfg.publish_endpoint;
     lo.snapshot_endpoint = cfg.snapshot_endpoint;
-    client::GatewayLink link(ctx, lo, "bench", 0);
+    gateway::GatewayLink link(ctx, lo, "bench", 0);
     std::uint64_t seq = link.open();
     std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the ack subscription is in
     // Throughput: one-brick frames as fast as acks allow.
@@ -783,7 +783,7 @@ Durable run_durable(const Options& o, StoreMode mode, int n, int port_base) {
     std::thread dt([&] { daemon.run(stop); });
     while (!metrics.ready) std::this_thread::sleep_for(std::chrono::milliseconds(1));
     r.ready_s = std::chrono::duration<double>(Clock::now() - t0).count();
-    client::CloneClient c(ctx, {cfg.publish_endpoint, cfg.snapshot_endpoint, std::chrono::milliseconds(30000)});
+    subscriber::CloneClient c(ctx, {cfg.publish_endpoint, cfg.snapshot_endpoint, std::chrono::milliseconds(30000)});
     c.sync();
     r.restart_s = std::chrono::duration<double>(Clock::now() - t0).count();
     const std::uint64_t one = 1;

@@ -31,7 +31,7 @@
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
 
-using namespace iso;
+using namespace isostream;
 using Clock = std::chrono::steady_clock;
 
 namespace {

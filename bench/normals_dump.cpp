@@ -8,7 +8,7 @@
 #include "isostream/normals.hpp"
 #include "isostream/random.hpp"
 #include "isostream/sparse.hpp"
-using namespace iso;
+using namespace isostream;
 int main(int argc, char** argv) {
   if (argc != 2) { std::fprintf(stderr, "usage: isostream-normals-dump OUT_FILE\n"); return 2; }
   FILE* f = std::fopen(argv[1], "wb");

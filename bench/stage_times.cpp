@@ -8,7 +8,7 @@
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
-using namespace iso;
+using namespace isostream;
 int main(int argc, char** argv) {
   const int n = argc > 1 ? std::atoi(argv[1]) : 128;
   Grid g = sample_field(Field::MarschnerLobb, n);

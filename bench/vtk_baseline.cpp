@@ -14,7 +14,7 @@
 #include <cstring>
 #include <stdexcept>
 
-namespace iso::bench {
+namespace isostream::bench {
 
 #ifdef ISOSTREAM_HAVE_VTK
 struct VtkFlyingEdges::Impl {
@@ -60,4 +60,4 @@ VtkFlyingEdges::~VtkFlyingEdges() = default;
 std::size_t VtkFlyingEdges::run(float, bool) { throw std::runtime_error("built without VTK"); }
 #endif
 
-}  // namespace iso::bench
+}  // namespace isostream::bench

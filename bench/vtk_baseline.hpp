@@ -6,7 +6,7 @@
 
 #include "isostream/grid.hpp"
 
-namespace iso::bench {
+namespace isostream::bench {
 
 bool vtk_available();
 void vtk_set_threads(int threads);  // once per process (TBB)
@@ -24,4 +24,4 @@ class VtkFlyingEdges {
   std::unique_ptr<Impl> impl_;
 };
 
-}  // namespace iso::bench
+}  // namespace isostream::bench

@@ -35,7 +35,7 @@ target_link_libraries(test_frame_path PRIVATE isostream_proto_schema)  # forges 
 isostream_test(test_http test_http.cpp)
 isostream_test(test_state_store test_state_store.cpp)
 
-set(ISOSTREAM_TEST_LIBS isostream_server isostream_client isostream_proto_schema)
+set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway isostream_subscriber isostream_proto_schema)
 isostream_test(test_mesh_store test_mesh_store.cpp)
 isostream_test(test_daemon test_daemon.cpp)
 add_dependencies(test_daemon isostreamd)

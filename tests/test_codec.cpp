@@ -11,7 +11,7 @@
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 namespace v1 = ::isostream::v1;
@@ -317,4 +317,4 @@ TEST(Transport, BrickTopicsAreMortonOctalMostSignificantLevelFirst) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -10,7 +10,7 @@
 #include <limits>
 
 #include "isostream.pb.h"
-#include "isostream/client/clone_client.hpp"
+#include "isostream/subscriber/clone_client.hpp"
 #include "isostream/fields.hpp"
 #include "isostream/marching_cubes.hpp"
 #include "isostream/random.hpp"
@@ -18,7 +18,7 @@
 #include "support/mesh_compare.hpp"
 #include "support/random_frames.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 using namespace std::chrono_literals;
@@ -26,7 +26,7 @@ namespace v1 = ::isostream::v1;  // forging malformed messages field by field
 using proto::Kind;
 
 // Follows the stream until the client has applied everything published.
-void catch_up(client::CloneClient& c, test::DaemonHarness& d) {
+void catch_up(subscriber::CloneClient& c, test::DaemonHarness& d) {
   const auto until = std::chrono::steady_clock::now() + 10s;
   while (std::chrono::steady_clock::now() < until) {
     c.poll(20ms);
@@ -52,7 +52,7 @@ TEST(Daemon, IncrementalEqualsFullAndLateJoinerConverges) {
   Grid g = sample_field(Field::SixPeaks, 32);
   Grid mirror = g;
   test::DaemonHarness d(g, 0, NormalOptions{}, 8, /*tick_ms=*/5);
-  client::CloneClient early(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
+  subscriber::CloneClient early(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
   early.sync();
   Gateway gw(d.ctx, d.cfg.frames_endpoint);
   std::uint64_t sent = 0;
@@ -69,7 +69,7 @@ TEST(Daemon, IncrementalEqualsFullAndLateJoinerConverges) {
   }
   EXPECT_EQ(d.metrics.frames_accepted, sent);
   EXPECT_GT(early.stats().deltas_applied, 0u);
-  client::CloneClient late(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
+  subscriber::CloneClient late(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
   late.sync();
   catch_up(late, d);
   EXPECT_TRUE(test::same_surface(late.store().merged(), early.store().merged()));
@@ -88,7 +88,7 @@ TEST(Daemon, EstimatedSurfaceStreamsWithVertexFlagsThatAnIndependentDecoderSees)
   sub.set(zmq::sockopt::subscribe, "M/");
   sub.set(zmq::sockopt::rcvhwm, 0);
   sub.connect(d.cfg.publish_endpoint);
-  client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
+  subscriber::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
   c.sync();
   std::this_thread::sleep_for(100ms);  // the raw SUB's subscription reaches the daemon
   EXPECT_EQ(c.grid_info().missing, MissingPolicy::Estimate);
@@ -185,13 +185,13 @@ TEST(Daemon, EachBadInputKindIsRejectedAndCountedWhileValidTrafficContinues) {
 TEST(Daemon, ControlMessageStartsANewEpochAndSubscribersResync) {
   Grid g = sample_field(Field::Flower, 28);
   test::DaemonHarness d(g, 0, NormalOptions{}, 8);
-  client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
+  subscriber::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint});
   c.sync();
   const std::uint64_t first_epoch = c.epoch();
   proto::Control ctl;
   ctl.isovalue = 0.1f;
   ctl.estimator = Estimator::Lsn;
-  const auto reply = client::send_control(d.ctx, d.cfg.snapshot_endpoint, ctl, 5s);
+  const auto reply = subscriber::send_control(d.ctx, d.cfg.snapshot_endpoint, ctl, 5s);
   ASSERT_TRUE(reply.ok) << reply.error;
   EXPECT_GT(reply.epoch, first_epoch);  // epochs are ordered
   std::this_thread::sleep_for(50ms);
@@ -205,7 +205,7 @@ TEST(Daemon, ControlMessageStartsANewEpochAndSubscribersResync) {
   // A bad control is refused and counted; the epoch stays.
   proto::Control bad;
   bad.isovalue = std::numeric_limits<float>::quiet_NaN();
-  const auto r2 = client::send_control(d.ctx, d.cfg.snapshot_endpoint, bad, 5s);
+  const auto r2 = subscriber::send_control(d.ctx, d.cfg.snapshot_endpoint, bad, 5s);
   EXPECT_FALSE(r2.ok);
   EXPECT_EQ(r2.epoch, reply.epoch);
   EXPECT_EQ(d.metrics.requests_rejected, 1u);
@@ -273,12 +273,12 @@ TEST(Daemon, SnapshotPeersThatNeverReadBlockNobodyAndAreDropped) {
   const auto t0 = std::chrono::steady_clock::now();
   proto::Control ctl;
   ctl.isovalue = 0.05f;
-  EXPECT_TRUE(client::send_control(d.ctx, d.cfg.snapshot_endpoint, ctl, 2s).ok);
+  EXPECT_TRUE(subscriber::send_control(d.ctx, d.cfg.snapshot_endpoint, ctl, 2s).ok);
   EXPECT_LT(std::chrono::steady_clock::now() - t0, 1s);
   Gateway gw(d.ctx, d.cfg.frames_endpoint);
   test::send_frame(gw.push, "g", test::dense_frame("g", 1, {{1, 1, 1}, {2, 2, 2}}, std::vector<float>(8, 1.0f)));
   ASSERT_TRUE(d.wait_handled(1, 2s));
-  client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 5000ms});
+  subscriber::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 5000ms});
   c.sync();
   EXPECT_GT(c.store().bricks(), 100u);
   EXPECT_GE(d.metrics.snapshots_dropped, 4u);
@@ -319,7 +319,7 @@ TEST(Daemon, PeersThatKeepAskingAndNeverReadCannotStarveAReadingClient) {
   });
   std::this_thread::sleep_for(100ms);
   for (int i = 0; i < 3; ++i) {
-    client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 3000ms});
+    subscriber::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 3000ms});
     EXPECT_NO_THROW(c.sync()) << "reading client " << i;
     EXPECT_GT(c.store().bricks(), 100u);
   }
@@ -380,7 +380,7 @@ TEST(Daemon, ASubscriberThatDropsUpdatesResyncsAndConverges) {
   Grid g = sample_field(Field::SixPeaks, 33);
   Grid mirror = g;
   test::DaemonHarness d(g, 0, NormalOptions{}, 4, 0, /*pub_hwm=*/4);
-  client::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 5000ms, /*rcvhwm=*/4});
+  subscriber::CloneClient c(d.ctx, {d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 5000ms, /*rcvhwm=*/4});
   c.sync();
   c.poll(300ms);
   Gateway gw(d.ctx, d.cfg.frames_endpoint);
@@ -410,7 +410,7 @@ TEST(Daemon, SigtermStopsTheRealBinaryCleanlyWithinTwoSeconds) {
     _exit(127);
   }
   zmq::context_t ctx;
-  client::CloneClient c(ctx, {p, s, 10000ms});
+  subscriber::CloneClient c(ctx, {p, s, 10000ms});
   c.sync();  // the daemon is up and serving
   EXPECT_GT(c.store().bricks(), 0u);
   const auto t0 = std::chrono::steady_clock::now();
@@ -425,4 +425,4 @@ TEST(Daemon, SigtermStopsTheRealBinaryCleanlyWithinTwoSeconds) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

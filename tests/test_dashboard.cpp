@@ -21,11 +21,11 @@
 #include <map>
 #include <thread>
 
-#include "dashboard/brick_wire.hpp"
-#include "dashboard/prom_text.hpp"
-#include "dashboard/web_server.hpp"
+#include "isostream/dashboard/brick_wire.hpp"
+#include "isostream/dashboard/prom_text.hpp"
+#include "isostream/dashboard/web_server.hpp"
 
-namespace iso::dashboard {
+namespace isostream::dashboard {
 namespace {
 
 namespace asio = boost::asio;
@@ -317,4 +317,4 @@ TEST(DashboardServer, AMissingThreeJsOrBadAddressIsAClearStartUpError) {
 }
 
 }  // namespace
-}  // namespace iso::dashboard
+}  // namespace isostream::dashboard

@@ -16,8 +16,8 @@
 #include <random>
 #include <thread>
 
-#include "isostream/client/clone_client.hpp"
-#include "isostream/client/gateway_link.hpp"
+#include "isostream/subscriber/clone_client.hpp"
+#include "isostream/gateway/gateway_link.hpp"
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/server/http.hpp"
 #include "support/daemon_harness.hpp"
@@ -25,7 +25,7 @@
 #include "support/same_ply.hpp"
 #include "support/scratch_test.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 using namespace std::chrono_literals;
@@ -57,9 +57,9 @@ class Durability : public test::ScratchTest {
                           path(tag));
   }
   // A GatewayLink's options for this test's daemon.
-  client::LinkOptions link_options(std::chrono::milliseconds connect_timeout = 10000ms,
+  gateway::LinkOptions link_options(std::chrono::milliseconds connect_timeout = 10000ms,
                                    std::chrono::milliseconds resend_after = 1000ms) const {
-    client::LinkOptions o;
+    gateway::LinkOptions o;
     o.frames_endpoint = frames;
     o.publish_endpoint = pub;
     o.snapshot_endpoint = snap;
@@ -70,14 +70,14 @@ class Durability : public test::ScratchTest {
   // Where the daemon says the gateway's stream stands (its committed record).
   std::pair<std::uint64_t, std::uint64_t> stream_standing() {
     zmq::context_t ctx;
-    client::GatewayLink q(ctx, link_options(), "gw", 0);
+    gateway::GatewayLink q(ctx, link_options(), "gw", 0);
     const std::uint64_t next = q.open();
     return {next - 1, q.stats().daemon_applied};
   }
   // The daemon's surface now, through the client library, as a PLY file.
   void snapshot_ply(const std::string& out) {
     zmq::context_t ctx;
-    client::CloneClient c(ctx, {pub, snap, 10000ms});
+    subscriber::CloneClient c(ctx, {pub, snap, 10000ms});
     c.sync();
     write_ply(c.store().merged(), out);
   }
@@ -119,7 +119,7 @@ using test::corner_frame;
 TEST_F(Durability, FramesLostWithADaemonThatNeverCommittedThemAreResentNotSkipped) {
   Process d = daemon("daemon0");
   zmq::context_t ctx;
-  client::GatewayLink link(ctx, link_options(10000ms, 500ms), "gw", 0);
+  gateway::GatewayLink link(ctx, link_options(10000ms, 500ms), "gw", 0);
   ASSERT_EQ(link.open(), 1u);
   std::this_thread::sleep_for(300ms);  // the frame connection's handshake done: sends go out at once
   // Frames 1..50 go into a daemon that never reads them, then dies: no
@@ -144,7 +144,7 @@ TEST_F(Durability, FramesLostWithADaemonThatNeverCommittedThemAreResentNotSkippe
 TEST_F(Durability, AStreamTheDaemonForgotIsReopenedAtTheOldestUnacknowledgedFrame) {
   Process d = daemon("daemon0");
   zmq::context_t ctx;
-  client::GatewayLink link(ctx, link_options(10000ms, 500ms), "gw", 0);
+  gateway::GatewayLink link(ctx, link_options(10000ms, 500ms), "gw", 0);
   ASSERT_EQ(link.open(), 1u);
   for (std::uint64_t seq = 1; seq <= 20; ++seq) link.send(corner_frame(seq));
   ASSERT_TRUE(link.flush(30s));
@@ -170,7 +170,7 @@ TEST_F(Durability, ALinkToldToWaitANegativeTimeDoesNotWaitForEver) {
   // whose daemon died with its frames then waited for an ack that never
   // came, and its ack timeout never fired (the kill -9 test hung so).
   zmq::context_t ctx;
-  client::GatewayLink link(ctx, link_options(), "gw", 0);  // no daemon: no ack will ever come
+  gateway::GatewayLink link(ctx, link_options(), "gw", 0);  // no daemon: no ack will ever come
   link.send(corner_frame(1));
   std::promise<void> returned;
   std::thread t([&] {
@@ -205,7 +205,7 @@ TEST_F(Durability, AQuestionAskedOfADaemonThatDiedIsAskedAgainOfTheNextOne) {
     (void)proto::receive(dying, true);
   };
   auto asked = std::async(std::launch::async, [&] {
-    client::GatewayLink q(ctx, link_options(8000ms), "gw", 0);
+    gateway::GatewayLink q(ctx, link_options(8000ms), "gw", 0);
     return q.open();
   });
   swallow_one_request();
@@ -215,7 +215,7 @@ TEST_F(Durability, AQuestionAskedOfADaemonThatDiedIsAskedAgainOfTheNextOne) {
   EXPECT_EQ(d.wait(5s), 0) << Process::slurp(d.err);
 
   auto synced = std::async(std::launch::async, [&] {
-    client::CloneClient c(ctx, {pub, snap, 8000ms});
+    subscriber::CloneClient c(ctx, {pub, snap, 8000ms});
     c.sync();
     return c.store().bricks();
   });
@@ -233,7 +233,7 @@ TEST_F(Durability, ACleanRestartKeepsEpochAndSeqSoASubscriberNeverResyncs) {
     ASSERT_EQ(gw.wait(60s), 0) << gw.read_err();
   }
   zmq::context_t ctx;
-  client::CloneClient c(ctx, {pub, snap, 10000ms});
+  subscriber::CloneClient c(ctx, {pub, snap, 10000ms});
   c.sync();
   const std::uint64_t epoch = c.epoch();
   d.signal(SIGTERM);
@@ -264,7 +264,7 @@ TEST_F(Durability, DamagedOrForeignStoresAreRefusedByNameAndResetStartsFresh) {
   {
     Process d = daemon("first");
     zmq::context_t ctx;
-    client::CloneClient c(ctx, {pub, snap, 10000ms});
+    subscriber::CloneClient c(ctx, {pub, snap, 10000ms});
     c.sync();  // up, and its initial state committed
     d.signal(SIGTERM);
     ASSERT_EQ(d.wait(5s), 0) << Process::slurp(d.err);
@@ -287,7 +287,7 @@ TEST_F(Durability, DamagedOrForeignStoresAreRefusedByNameAndResetStartsFresh) {
   Process fresh = daemon("fresh", {"--state-reset"});
   {
     zmq::context_t ctx;
-    client::CloneClient c(ctx, {pub, snap, 10000ms});
+    subscriber::CloneClient c(ctx, {pub, snap, 10000ms});
     EXPECT_NO_THROW(c.sync());
     EXPECT_GT(c.store().bricks(), 0u);
   }
@@ -345,4 +345,4 @@ TEST_F(Durability, AFullDiskStopsAcksAndReadinessUntilSpaceReturns) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -14,7 +14,7 @@
 #include <set>
 #include <thread>
 
-#include "isostream/client/clone_client.hpp"
+#include "isostream/subscriber/clone_client.hpp"
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/random.hpp"
 #include "isostream/proto/transport.hpp"
@@ -23,7 +23,7 @@
 #include "support/same_ply.hpp"
 #include "support/scratch_test.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 using namespace std::chrono_literals;
@@ -178,7 +178,7 @@ TEST_F(EndToEnd, DaemonSettingsComeFromFlagsThenEnvironmentThenConfigFile) {
     for (auto& a : extra_args) argv.push_back(a);
     Process d = Process::start(argv, path(tag));
     zmq::context_t ctx;
-    client::CloneClient c(ctx, {pub, snap, 10000ms});
+    subscriber::CloneClient c(ctx, {pub, snap, 10000ms});
     c.sync();
     d.signal(SIGTERM);
     EXPECT_EQ(d.wait(5s), 0);
@@ -226,7 +226,7 @@ TEST_F(EndToEnd, AWatcherExitsOnTimeUnderAControlFlood) {
   Process d = daemon("daemon");
   {
     zmq::context_t ctx;
-    client::CloneClient probe(ctx, {pub, snap, 10000ms});
+    subscriber::CloneClient probe(ctx, {pub, snap, 10000ms});
     probe.sync();  // the daemon is up
   }
   const auto t0 = std::chrono::steady_clock::now();
@@ -240,7 +240,7 @@ TEST_F(EndToEnd, AWatcherExitsOnTimeUnderAControlFlood) {
     for (int i = 0; !stop; ++i) {
       proto::Control c;
       c.isovalue = (i % 2) ? 0.01f : -0.01f;
-      try { client::send_control(ctx, snap, c, 1000ms); } catch (const std::exception&) {}
+      try { subscriber::send_control(ctx, snap, c, 1000ms); } catch (const std::exception&) {}
       std::this_thread::sleep_for(10ms);
     }
   });
@@ -285,4 +285,4 @@ TEST_F(EndToEnd, GatewayFailsClearlyWhenTheDaemonIsUnreachable) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -18,7 +18,7 @@
 #include "isostream/sparse.hpp"
 #include "support/test_util.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 namespace {
 
 TEST(Eval, CentralBeatsSparseEstimatorsOnSmoothFieldsWithAFullGrid) {
@@ -359,4 +359,4 @@ TEST(Eval, TheVolumeStudyMeasuresAnyVolumeFileLikeTheStreamingSection) {
 }
 
 }  // namespace
-}  // namespace iso::eval
+}  // namespace isostream::eval

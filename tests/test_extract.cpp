@@ -16,7 +16,7 @@
 #include "isostream/sparse.hpp"
 #include "support/test_util.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 std::set<std::uint64_t> intersected_edges(const Grid& g, const Classes& c) {
@@ -330,4 +330,4 @@ TEST(Extract, CellsWithUnknownCornersAreHolesNotGuesses) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -13,7 +13,7 @@
 #include "isostream/server/frame_sequencer.hpp"
 #include "isostream/server/publish_pacer.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 using server::Reject;
@@ -250,4 +250,4 @@ TEST(PublishPacer, AStreamAtOneFramePerTickCatchesUpAfterABurst) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -17,7 +17,7 @@
 
 #include "isostream/server/http.hpp"
 
-using namespace iso::server;
+using namespace isostream::server;
 using namespace std::chrono_literals;
 
 namespace {

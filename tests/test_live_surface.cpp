@@ -16,7 +16,7 @@
 #include "support/mesh_compare.hpp"
 #include "support/random_frames.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 struct Mirror {
@@ -350,9 +350,9 @@ TEST(LiveSurface, AFrameIsReestimatedAsOneBoxHoweverItsChangedSamplesAreSplit) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream
 
-namespace iso {
+namespace isostream {
 namespace {
 
 TEST(LiveSurface, StoredBlocksGiveBackEverySampleAndItsStateAndOnlyChangedBlocksAreNamed) {
@@ -392,4 +392,4 @@ TEST(LiveSurface, StoredBlocksGiveBackEverySampleAndItsStateAndOnlyChangedBlocks
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -11,7 +11,7 @@
 #include "isostream/random.hpp"
 #include "support/test_util.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 using Seg = std::pair<int, int>;
@@ -223,4 +223,4 @@ TEST(McTable, TetLutCoversEveryIntersectedEdge) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -11,7 +11,7 @@
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 Mesh sphere_mesh() {
@@ -74,4 +74,4 @@ TEST(MeshIo, PlyRoundTrips) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -1,9 +1,9 @@
 // MeshStore: replacement by version, removal, and the merged surface.
 #include <gtest/gtest.h>
 
-#include "isostream/client/mesh_store.hpp"
+#include "isostream/subscriber/mesh_store.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 proto::BrickMessage brick(Index3 at, std::uint64_t version, std::vector<std::uint64_t> keys) {
@@ -20,7 +20,7 @@ proto::BrickMessage brick(Index3 at, std::uint64_t version, std::vector<std::uin
 }
 
 TEST(MeshStore, NewerVersionsReplaceOlderOnesAreIgnored) {
-  client::MeshStore s;
+  subscriber::MeshStore s;
   EXPECT_TRUE(s.apply(brick({0, 0, 0}, 2, {1, 2, 3})));
   EXPECT_FALSE(s.apply(brick({0, 0, 0}, 2, {7, 8, 9})));  // same version
   EXPECT_FALSE(s.apply(brick({0, 0, 0}, 1, {7, 8, 9})));  // older
@@ -31,7 +31,7 @@ TEST(MeshStore, NewerVersionsReplaceOlderOnesAreIgnored) {
 }
 
 TEST(MeshStore, RemovalForgetsTheBrickAndSharedVerticesMergeByKey) {
-  client::MeshStore s;
+  subscriber::MeshStore s;
   s.apply(brick({0, 0, 0}, 1, {1, 2, 3}));
   s.apply(brick({1, 0, 0}, 1, {3, 4, 5}));  // key 3 lies on the shared face
   EXPECT_EQ(s.vertices(), 6u);
@@ -49,26 +49,26 @@ TEST(MeshStore, RemovalForgetsTheBrickAndSharedVerticesMergeByKey) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream
 
 #include <set>
 
-#include "isostream/client/gateway.hpp"
+#include "isostream/gateway/frame_source.hpp"
 
-namespace iso {
+namespace isostream {
 
 TEST(GatewayParts, PartsOfAnArrayAreDisjointAndTogetherCoverIt) {
-  auto src = client::make_field_source(Field::SixPeaks, 40, client::Evolution::None, 8);
-  const std::size_t tiles = client::tile_boxes(src->geometry().dims, 8).size();  // 125
+  auto src = gateway::make_field_source(Field::SixPeaks, 40, gateway::Evolution::None, 8);
+  const std::size_t tiles = gateway::tile_boxes(src->geometry().dims, 8).size();  // 125
   std::set<std::array<int, 3>> seen;
   for (int part = 1; part <= 3; ++part) {
-    client::FrameBuilder fb;
+    gateway::FrameBuilder fb;
     fb.box = 8;
     fb.part = part;
     fb.parts = 3;
     std::set<std::array<int, 3>> mine;
     for (std::uint64_t i = 0; i < 2 * tiles; ++i) {
-      const auto f = client::build_frame(*src, {}, fb, i, 0, i + 1);
+      const auto f = gateway::build_frame(*src, {}, fb, i, 0, i + 1);
       mine.insert({f.box.lo[0], f.box.lo[1], f.box.lo[2]});
     }
     for (const auto& lo : mine) EXPECT_TRUE(seen.insert(lo).second) << "tile sent by two parts";
@@ -76,4 +76,4 @@ TEST(GatewayParts, PartsOfAnArrayAreDisjointAndTogetherCoverIt) {
   EXPECT_EQ(seen.size(), tiles);
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -20,7 +20,7 @@
 #include "isostream/sparse.hpp"
 #include "isostream/surface.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
@@ -670,4 +670,4 @@ TEST(Surface, EstimationKeepsTheSurfaceThatHolesLose) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -13,7 +13,7 @@
 #include "isostream/random.hpp"
 #include "isostream/sparse.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 NormalOptions with(Estimator e) {
@@ -670,4 +670,4 @@ TEST(Fields, SamplingUsesTheLongestAxisAndTheDomain) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -11,7 +11,7 @@
 #include "isostream/normals.hpp"
 #include "isostream/io/render.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 Mesh sphere_mesh() {
@@ -67,4 +67,4 @@ TEST(Render, WritesAPng) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -12,15 +12,15 @@
 #include <fstream>
 #include <thread>
 
-#include "isostream/client/clone_client.hpp"
-#include "isostream/client/gateway_link.hpp"
+#include "isostream/subscriber/clone_client.hpp"
+#include "isostream/gateway/gateway_link.hpp"
 #include "isostream/fields.hpp"
 #include "isostream/proto/curve.hpp"
 #include "isostream/server/http.hpp"
 #include "support/daemon_harness.hpp"
 #include "support/process.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 using namespace std::chrono_literals;
@@ -129,8 +129,8 @@ class Security : public ::testing::Test {
                                                  100000, server::MissingOptions{},
                                                  [this](server::DaemonConfig& c) { c.security = security(); });
   }
-  client::LinkOptions link(const test::DaemonHarness& d, const std::string& key) const {
-    client::LinkOptions o;
+  gateway::LinkOptions link(const test::DaemonHarness& d, const std::string& key) const {
+    gateway::LinkOptions o;
     o.frames_endpoint = d.cfg.frames_endpoint;
     o.publish_endpoint = d.cfg.publish_endpoint;
     o.snapshot_endpoint = d.cfg.snapshot_endpoint;
@@ -139,8 +139,8 @@ class Security : public ::testing::Test {
     if (!key.empty()) o.curve = curve(key);
     return o;
   }
-  client::CloneOptions clone(const test::DaemonHarness& d, const std::string& key) const {
-    client::CloneOptions o{d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 1500ms};
+  subscriber::CloneOptions clone(const test::DaemonHarness& d, const std::string& key) const {
+    subscriber::CloneOptions o{d.cfg.publish_endpoint, d.cfg.snapshot_endpoint, 1500ms};
     if (!key.empty()) o.curve = curve(key);
     return o;
   }
@@ -162,9 +162,9 @@ TEST_F(Security, AllowedPeersWorkEndToEndAndEveryRefusedOneGetsNothingAndIsCount
   zmq::context_t ctx;
   // Allowed: a gateway's frames are applied and acknowledged, a subscriber
   // syncs and follows deltas, an operator changes the isovalue.
-  client::CloneClient viewer(ctx, clone(*d, "viewer"));
+  subscriber::CloneClient viewer(ctx, clone(*d, "viewer"));
   viewer.sync();
-  client::GatewayLink gw1(ctx, link(*d, "gw-1"), "gw-1", 0);
+  gateway::GatewayLink gw1(ctx, link(*d, "gw-1"), "gw-1", 0);
   ASSERT_EQ(gw1.open(), 1u);
   for (std::uint64_t s = 1; s <= 10; ++s) gw1.send(corner_frame(s));
   ASSERT_TRUE(gw1.flush(10s));
@@ -175,7 +175,7 @@ TEST_F(Security, AllowedPeersWorkEndToEndAndEveryRefusedOneGetsNothingAndIsCount
   })) << "the subscriber saw no delta";
   proto::Control c;
   c.isovalue = 0.5f;
-  EXPECT_TRUE(client::send_control(ctx, d->cfg.snapshot_endpoint, c, 5s, curve("op")).ok);
+  EXPECT_TRUE(subscriber::send_control(ctx, d->cfg.snapshot_endpoint, c, 5s, curve("op")).ok);
   ASSERT_TRUE(d->wait_handled(10));
   ASSERT_TRUE(eventually([&] {
     viewer.poll(20ms);
@@ -191,14 +191,14 @@ TEST_F(Security, AllowedPeersWorkEndToEndAndEveryRefusedOneGetsNothingAndIsCount
   proto::apply_curve(stranger_sub, curve("stranger"));
   stranger_sub.set(zmq::sockopt::subscribe, "");
   stranger_sub.connect(d->cfg.publish_endpoint);
-  client::CloneClient stranger_clone(ctx, clone(*d, "stranger"));
-  EXPECT_THROW(stranger_clone.sync(), client::SnapshotTimeout);
+  subscriber::CloneClient stranger_clone(ctx, clone(*d, "stranger"));
+  EXPECT_THROW(stranger_clone.sync(), proto::SnapshotTimeout);
   // An unknown key, a subscriber's key and another gateway's key push frames.
-  client::GatewayLink stranger(ctx, link(*d, "stranger"), "stranger", 0);
-  EXPECT_THROW(stranger.open(), client::LinkError);
-  client::GatewayLink as_viewer(ctx, link(*d, "viewer"), "viewer", 0);
+  gateway::GatewayLink stranger(ctx, link(*d, "stranger"), "stranger", 0);
+  EXPECT_THROW(stranger.open(), gateway::LinkError);
+  gateway::GatewayLink as_viewer(ctx, link(*d, "viewer"), "viewer", 0);
   ASSERT_EQ(as_viewer.open(), 1u);  // a known key may ask where a stream stands
-  client::GatewayLink impostor(ctx, link(*d, "gw-2"), "gw-1", 0);  // gw-2's key, gw-1's name
+  gateway::GatewayLink impostor(ctx, link(*d, "gw-2"), "gw-1", 0);  // gw-2's key, gw-1's name
   ASSERT_EQ(impostor.open(), 11u);
   for (std::uint64_t s = 1; s <= 5; ++s) {
     stranger.send(corner_frame(s));
@@ -206,11 +206,11 @@ TEST_F(Security, AllowedPeersWorkEndToEndAndEveryRefusedOneGetsNothingAndIsCount
     impostor.send(corner_frame(10 + s));
   }
   // A gateway's key and a subscriber's key try Control.
-  EXPECT_THROW(client::send_control(ctx, d->cfg.snapshot_endpoint, c, 5s, curve("gw-1")), client::RequestRefused);
-  EXPECT_THROW(client::send_control(ctx, d->cfg.snapshot_endpoint, c, 5s, curve("viewer")), client::RequestRefused);
+  EXPECT_THROW(subscriber::send_control(ctx, d->cfg.snapshot_endpoint, c, 5s, curve("gw-1")), proto::RequestRefused);
+  EXPECT_THROW(subscriber::send_control(ctx, d->cfg.snapshot_endpoint, c, 5s, curve("viewer")), proto::RequestRefused);
   // A gateway's key asks for a snapshot: not a subscriber.
-  client::CloneClient gw_clone(ctx, clone(*d, "gw-1"));
-  EXPECT_THROW(gw_clone.sync(), client::RequestRefused);
+  subscriber::CloneClient gw_clone(ctx, clone(*d, "gw-1"));
+  EXPECT_THROW(gw_clone.sync(), proto::RequestRefused);
 
   // Each refusal is counted under its socket and reason.
   EXPECT_TRUE(eventually([&] {
@@ -303,8 +303,8 @@ class SecurityProcess : public Security {
       return server::http_get_status("http://127.0.0.1:" + std::to_string(port) + "/readyz", 500) == 200;
     });
   }
-  client::LinkOptions link(const std::string& key) const {
-    client::LinkOptions o;
+  gateway::LinkOptions link(const std::string& key) const {
+    gateway::LinkOptions o;
     o.frames_endpoint = frames;
     o.publish_endpoint = pub;
     o.snapshot_endpoint = snap;
@@ -319,9 +319,9 @@ TEST_F(SecurityProcess, ARevokedKeyIsRefusedAfterSighupAndItsOpenConnectionsAreC
   test::Process d = daemon("daemon", secure_flags());
   ASSERT_TRUE(ready()) << test::Process::slurp(d.err) << d.read_out();
   zmq::context_t ctx;
-  client::CloneClient viewer(ctx, {pub, snap, 3000ms, 100000, 1, false, curve("viewer")});
+  subscriber::CloneClient viewer(ctx, {pub, snap, 3000ms, 100000, 1, false, curve("viewer")});
   viewer.sync();
-  client::GatewayLink gw(ctx, link("gw-1"), "gw-1", 0);
+  gateway::GatewayLink gw(ctx, link("gw-1"), "gw-1", 0);
   ASSERT_EQ(gw.open(), 1u);
   std::uint64_t seq = 0;
   auto send_some = [&] {
@@ -357,8 +357,8 @@ TEST_F(SecurityProcess, ARevokedKeyIsRefusedAfterSighupAndItsOpenConnectionsAreC
     return metric("isostream_auth_failures_total{socket=\"publish\",reason=\"unknown_key\"}") > unknown_before;
   })) << "the revoked key's reconnection was not refused";
   // A new connection with the revoked key gets no snapshot.
-  client::CloneClient again(ctx, {pub, snap, 1500ms, 100000, 1, false, curve("viewer")});
-  EXPECT_THROW(again.sync(), client::SnapshotTimeout);
+  subscriber::CloneClient again(ctx, {pub, snap, 1500ms, 100000, 1, false, curve("viewer")});
+  EXPECT_THROW(again.sync(), proto::SnapshotTimeout);
   d.signal(SIGTERM);
   EXPECT_EQ(d.wait(10s), 0) << d.read_out();
 }
@@ -403,4 +403,4 @@ TEST_F(SecurityProcess, TheHttpSideServesLoopbackOnlyUnlessTold) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

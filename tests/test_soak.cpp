@@ -21,7 +21,7 @@
 #include <fstream>
 #include <thread>
 
-#include "isostream/client/clone_client.hpp"
+#include "isostream/subscriber/clone_client.hpp"
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
@@ -31,7 +31,7 @@
 #include "support/process.hpp"
 #include "support/same_ply.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 using namespace std::chrono_literals;
@@ -161,7 +161,7 @@ TEST(Soak, EverythingHostileAtOnceStaysBoundedAndEndsExact) {
       proto::Control c;
       c.isovalue = (i % 2) ? 0.05f : -0.05f;
       try {
-        if (client::send_control(ctx, snap, c, 2000ms).ok) ++controls_ok;
+        if (subscriber::send_control(ctx, snap, c, 2000ms).ok) ++controls_ok;
       } catch (const std::exception&) {
       }
       for (int k = 0; k < 10 && load; ++k) std::this_thread::sleep_for(100ms);
@@ -220,7 +220,7 @@ TEST(Soak, EverythingHostileAtOnceStaysBoundedAndEndsExact) {
     zmq::context_t ctx;
     proto::Control c;
     c.isovalue = 0.0f;
-    ASSERT_TRUE(client::send_control(ctx, snap, c, 5000ms).ok);
+    ASSERT_TRUE(subscriber::send_control(ctx, snap, c, 5000ms).ok);
   }
   EXPECT_EQ(w1.wait(90s), 0) << w1.read_err();
   EXPECT_EQ(w2.wait(90s), 0) << w2.read_err();
@@ -271,4 +271,4 @@ TEST(Soak, EverythingHostileAtOnceStaysBoundedAndEndsExact) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

@@ -8,7 +8,7 @@
 
 #include "isostream/server/state_store.hpp"
 
-using namespace iso::server;
+using namespace isostream::server;
 namespace fs = std::filesystem;
 
 namespace {

@@ -14,7 +14,7 @@
 #include "support/sha256.hpp"
 #include "support/test_util.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 namespace fs = std::filesystem;
@@ -427,4 +427,4 @@ TEST_F(Malformed, AMetaImageHeaderOnASharedVolumeReadsWhatItsNrrdHeaderReads) {
 }
 
 }  // namespace
-}  // namespace iso
+}  // namespace isostream

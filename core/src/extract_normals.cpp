@@ -25,7 +25,7 @@
 #include "lsn_rules.hpp"
 #include "spline_term.hpp"
 
-namespace iso {
+namespace isostream {
 
 void CellTermSums::resize(std::size_t n) {
   below.resize(n);
@@ -1073,4 +1073,4 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
       });
 }
 
-}  // namespace iso
+}  // namespace isostream

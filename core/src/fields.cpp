@@ -7,7 +7,7 @@
 #include <limits>
 #include <stdexcept>
 
-namespace iso {
+namespace isostream {
 namespace {
 
 // Forward-mode dual number with a 3-component derivative.
@@ -178,4 +178,4 @@ float quantize_u8(Grid& g, float iso) {
   return float(q(iso));
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -14,7 +14,7 @@
 #include "isostream/mc_table.hpp"
 #include "isostream/parallel.hpp"
 
-namespace iso {
+namespace isostream {
 
 double Grid::min_spacing() const { return std::min({spacing[0], spacing[1], spacing[2]}); }
 
@@ -121,4 +121,4 @@ Vec3 edge_vertex(const Grid& grid, std::size_t p0, int axis, float iso) {
   return x;
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -8,7 +8,7 @@
 #include <unistd.h>
 #endif
 
-namespace iso {
+namespace isostream {
 
 void advise_huge_pages(const void* data, std::size_t bytes) {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
@@ -23,4 +23,4 @@ void advise_huge_pages(const void* data, std::size_t bytes) {
 #endif
 }
 
-}  // namespace iso
+}  // namespace isostream

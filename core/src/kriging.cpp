@@ -6,7 +6,7 @@
 #include <cmath>
 #include <stdexcept>
 
-namespace iso {
+namespace isostream {
 
 namespace {
 
@@ -341,4 +341,4 @@ bool KrigingModel::estimate(std::uint32_t present, const double* values, double&
   return true;
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -11,7 +11,7 @@
 #pragma once
 #include "isostream/normals.hpp"
 
-namespace iso::detail {
+namespace isostream::detail {
 
 // The face's edge holding W: from P to P + d, from Q to Q + d, or the far
 // edge from P + d to Q + d.
@@ -52,4 +52,4 @@ inline Vec3 master_perp(const Vec3& below, const Vec3& above, int nb, int na, Ls
   return n ? (1.0 / n) * sum : Vec3{};
 }
 
-}  // namespace iso::detail
+}  // namespace isostream::detail

@@ -30,7 +30,7 @@
 
 #include "mc_sweep.hpp"
 
-namespace iso {
+namespace isostream {
 
 CellBox all_cells(const Grid& grid) {
   return {{0, 0, 0}, {std::max(0, grid.dims[0] - 1), std::max(0, grid.dims[1] - 1),
@@ -82,4 +82,4 @@ Mesh extract(const Grid& grid, const Classes& cls, float iso, int threads, Extra
   return m;
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -12,7 +12,7 @@
 #include "isostream/marching_cubes.hpp"
 #include "isostream/parallel.hpp"
 
-namespace iso::detail {
+namespace isostream::detail {
 
 // Bits [q, q + 64) of a bit mask (zero past its end).
 [[gnu::always_inline]] inline std::uint64_t bits_at(const std::uint64_t* W, std::size_t words, std::size_t q) {
@@ -577,4 +577,4 @@ inline std::vector<std::size_t> stitch_slabs(int threads, int slabs, const Extra
 // Slabs for `threads` workers: several per worker so uneven surfaces balance.
 inline int slab_count(int threads, int nz) { return threads <= 1 ? 1 : std::min(nz, threads * 4); }
 
-}  // namespace iso::detail
+}  // namespace isostream::detail

@@ -12,7 +12,7 @@
 
 #include "isostream/vec.hpp"
 
-namespace iso {
+namespace isostream {
 namespace {
 
 Vec3 corner_pos(int c) { return {double(kCorner[c][0]), double(kCorner[c][1]), double(kCorner[c][2])}; }
@@ -291,4 +291,4 @@ const McTable& mc_table() {
 std::string rotation_class_label(int r) { return kClassNames.at(std::size_t(r)).label; }
 int rotation_class_rep(int r) { return kClassNames.at(std::size_t(r)).rep; }
 
-}  // namespace iso
+}  // namespace isostream

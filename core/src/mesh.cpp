@@ -3,7 +3,7 @@
 
 #include <unordered_map>
 
-namespace iso {
+namespace isostream {
 
 void append_merged(Mesh& into, const Mesh& part) {
   std::unordered_map<std::uint64_t, std::uint32_t> index;
@@ -38,4 +38,4 @@ std::size_t count_degenerate(const Mesh& mesh, double h) {
   return n;
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -11,7 +11,7 @@
 #include <memory>
 #include <numeric>
 
-namespace iso {
+namespace isostream {
 
 std::string_view missing_policy_name(MissingPolicy p) {
   switch (p) {
@@ -533,4 +533,4 @@ Grid fill_missing(const Grid& data, int radius, BitMask* estimated, int threads)
   return filled;
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -41,7 +41,7 @@
 #include "lsn_rules.hpp"
 #include "spline_term.hpp"
 
-namespace iso {
+namespace isostream {
 
 void NormalStats::add(const NormalStats& o) {
   vertices += o.vertices;
@@ -584,4 +584,4 @@ std::vector<std::string> estimator_names() {
   return v;
 }
 
-}  // namespace iso
+}  // namespace isostream

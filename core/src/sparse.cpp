@@ -8,7 +8,7 @@
 
 #include "isostream/random.hpp"
 
-namespace iso {
+namespace isostream {
 
 namespace {
 constexpr std::uint64_t kStreamD1 = 1, kStreamD2 = 2, kStreamNoise = 3;
@@ -107,4 +107,4 @@ Grid add_noise(const Grid& full, double fraction, std::uint64_t seed) {
   return out;
 }
 
-}  // namespace iso
+}  // namespace isostream

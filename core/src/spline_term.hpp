@@ -18,7 +18,7 @@
 #include "isostream/mc_table.hpp"
 #include "isostream/normals.hpp"
 
-namespace iso::detail {
+namespace isostream::detail {
 
 // s (f_beside - f_apex) when the sample beside the apex has a value; else
 // the same difference at the other apex (§6.6), counted as a fallback; else
@@ -63,4 +63,4 @@ template <int A, class TetGradient>
   return gr;
 }
 
-}  // namespace iso::detail
+}  // namespace isostream::detail

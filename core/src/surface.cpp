@@ -3,7 +3,7 @@
 
 #include "isostream/extract_normals.hpp"
 
-namespace iso {
+namespace isostream {
 
 void flag_inferred_vertices(Mesh& mesh, const Grid& grid, const BitMask& inferred, const BitMask* also) {
   mesh.flags.clear();
@@ -42,4 +42,4 @@ Mesh extract_surface(const Grid& data, float iso, const SurfaceOptions& o, Surfa
   return mesh;
 }
 
-}  // namespace iso
+}  // namespace isostream

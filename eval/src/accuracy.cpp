@@ -7,7 +7,7 @@
 
 #include "isostream/fields.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 void ErrorStats::merge(const ErrorStats& o) {
   vertices += o.vertices;
@@ -146,4 +146,4 @@ std::array<bool, 256> at_risk_cases(LsnFaceRule rule, double threshold) {
   return risk;
 }
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -13,7 +13,7 @@
 #include "isostream/marching_cubes.hpp"
 #include "isostream/sparse.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 void Results::add(Row r) { rows_.push_back(std::move(r)); }
 void Results::merge(const Results& o) { rows_.insert(rows_.end(), o.rows_.begin(), o.rows_.end()); }
@@ -203,4 +203,4 @@ std::vector<float> isovalues_for(const Grid& g, int count, bool integer_data) {
   return out;
 }
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -5,7 +5,7 @@
 #include <cmath>
 #include <stdexcept>
 
-namespace iso::eval {
+namespace isostream::eval {
 
 namespace {
 
@@ -234,4 +234,4 @@ double estimate_residual(const Grid& complete, const Grid& dropped, const Grid& 
   return n ? std::sqrt(sum / double(n)) : std::nan("");
 }
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -12,7 +12,7 @@
 #include "isostream/io/render.hpp"
 #include "isostream/sparse.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 std::string format_number(double v, int precision) {
   if (std::isnan(v)) return "–";
@@ -337,4 +337,4 @@ std::string markdown_report(const Results& r, const EvalConfig& cfg, double seco
   return o.str();
 }
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -15,7 +15,7 @@
 #include "isostream/parallel.hpp"
 #include "isostream/io/volume_io.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 namespace {
 
@@ -162,4 +162,4 @@ Results run_all(const EvalConfig& cfg) {
   return all;
 }
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

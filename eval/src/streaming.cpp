@@ -19,7 +19,7 @@
 #include "isostream/sparse.hpp"
 #include "isostream/surface.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 double surface_area(const Mesh& m) {
   double a = 0;
@@ -312,4 +312,4 @@ std::vector<std::string> render_streaming_pictures(const Grid& complete, float i
   return {file};
 }
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -14,7 +14,7 @@
 #include "isostream/io/volume_io.hpp"
 #include "isostream/parallel.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 std::vector<float> volume_study_isovalues(const Grid& g) {
   bool integral = true;
@@ -90,4 +90,4 @@ Results run_volume_study(const VolumeStudyConfig& cfg) {
   return all;
 }
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -10,7 +10,7 @@
 #include <sstream>
 #include <stdexcept>
 
-namespace iso {
+namespace isostream {
 
 namespace {
 Vec3f unit(Vec3f n) { return to_f(normalized(to_d(n))); }
@@ -161,4 +161,4 @@ void write_glb(const Mesh& m, const std::string& path) {
     throw std::runtime_error(path + ": glTF write failed");
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -10,7 +10,7 @@
 #include <limits>
 #include <stdexcept>
 
-namespace iso {
+namespace isostream {
 
 std::size_t Image::foreground_pixels() const {
   if (rgb.size() < 3) return 0;
@@ -158,4 +158,4 @@ void write_png(const Image& img, const std::string& path) {
   if (std::fclose(fp) != 0) throw std::runtime_error(path + ": PNG write failed");
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -19,7 +19,7 @@
 #include <sstream>
 #include <vector>
 
-namespace iso {
+namespace isostream {
 namespace {
 
 [[noreturn]] void fail(const std::string& path, const std::string& what) {
@@ -689,4 +689,4 @@ void save_nrrd(const Grid& g, const std::string& path) {
   if (!out) throw VolumeError(path + ": write failed");
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -12,7 +12,7 @@
 
 #include "isostream.pb.h"
 
-namespace iso::proto {
+namespace isostream::proto {
 
 namespace v1 = ::isostream::v1;
 
@@ -447,4 +447,4 @@ StreamQuery decode_stream_query(std::string_view bytes) {
   return {m.gateway_id(), m.array_id()};
 }
 
-}  // namespace iso::proto
+}  // namespace isostream::proto

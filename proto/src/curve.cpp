@@ -11,7 +11,7 @@
 #include <ctime>
 #include <filesystem>
 
-namespace iso::proto {
+namespace isostream::proto {
 
 namespace {
 
@@ -206,4 +206,4 @@ void apply_curve(zmq::socket_t& s, const CurveClient& c) {
   s.set(zmq::sockopt::curve_secretkey, c.secret_key);
 }
 
-}  // namespace iso::proto
+}  // namespace isostream::proto

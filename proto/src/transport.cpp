@@ -7,7 +7,7 @@
 
 #include "isostream/proto/codec.hpp"
 
-namespace iso::proto {
+namespace isostream::proto {
 
 std::string frame_topic(std::string_view gateway) { return std::string(kFramePrefix) + std::string(gateway); }
 std::string ack_topic(std::string_view gateway) { return std::string(kAckPrefix) + std::string(gateway); }
@@ -84,4 +84,4 @@ RouteResult send_to(zmq::socket_t& router, std::string_view identity, std::strin
   return RouteResult::Sent;
 }
 
-}  // namespace iso::proto
+}  // namespace isostream::proto

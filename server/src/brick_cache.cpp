@@ -4,7 +4,7 @@
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 BrickCache::Entry BrickCache::apply(BrickChange&& c) {
   proto::BrickMessage msg;
@@ -34,4 +34,4 @@ std::vector<BrickCache::Entry> BrickCache::snapshot(std::string_view prefix) con
   return out;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -13,7 +13,7 @@
 #include "isostream/server/publish_pacer.hpp"
 #include "isostream/server/sample_blocks.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 using Clock = std::chrono::steady_clock;
 using proto::Kind;
@@ -743,4 +743,4 @@ int Daemon::run(int stop_fd, int reload_fd) {
   return rc;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

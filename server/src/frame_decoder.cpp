@@ -8,7 +8,7 @@
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 std::string_view reject_name(Reject r) {
   switch (r) {
@@ -110,4 +110,4 @@ std::variant<DecodedFrame, Rejection> decode_frame(const std::vector<std::string
   return out;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -1,7 +1,7 @@
 // frame_sequencer.cpp: see frame_sequencer.hpp.
 #include "isostream/server/frame_sequencer.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 void FrameSequencer::expire(Clock::time_point now) {
   for (auto it = streams_.begin(); it != streams_.end();) {
@@ -74,4 +74,4 @@ std::vector<std::pair<std::string, std::uint32_t>> FrameSequencer::take_expired(
   return out;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -22,7 +22,7 @@
 #include <stdexcept>
 #include <thread>
 
-namespace iso::server {
+namespace isostream::server {
 
 namespace asio = boost::asio;
 namespace beast = boost::beast;
@@ -303,4 +303,4 @@ int http_get_status(const std::string& url, int timeout_ms, std::string* body) {
   return status;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

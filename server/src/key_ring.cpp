@@ -6,7 +6,7 @@
 
 #include "isostream/proto/curve.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 const char* auth_socket_name(AuthSocket s) {
   switch (s) {
@@ -95,4 +95,4 @@ bool lost_any(const KeyRing& before, const KeyRing& after) {
   return false;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -13,7 +13,7 @@
 #include "isostream/parallel.hpp"
 #include "isostream/surface.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_size, MissingOptions missing, int threads)
     : grid_(std::move(grid)), kriging_(grid_.spacing), iso_(iso), options_(options), missing_(missing), brick_(brick_size) {
@@ -453,4 +453,4 @@ std::vector<BrickChange> LiveSurface::remesh(int threads) {
   return changes;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

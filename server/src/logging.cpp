@@ -6,7 +6,7 @@
 #include <algorithm>
 #include <spdlog/sinks/stdout_sinks.h>
 
-namespace iso::server {
+namespace isostream::server {
 
 namespace {
 class JsonMessage : public spdlog::custom_flag_formatter {
@@ -63,4 +63,4 @@ void RateLimitedLog::write(spdlog::logger& log, spdlog::level::level_enum level,
   s.suppressed = 0;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

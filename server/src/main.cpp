@@ -23,32 +23,32 @@
 namespace {
 
 struct ServeArgs {
-  iso::cli::SourceOptions source;
+  isostream::cli::SourceOptions source;
   std::string init;
   std::vector<double> origin;
   float iso = 0;
   std::string normals = "auto";
-  iso::cli::MissingArgs missing;
+  isostream::cli::MissingArgs missing;
   long long hold_ms = 5000;
-  iso::NormalOptions opt;
-  iso::server::DaemonConfig cfg;
+  isostream::NormalOptions opt;
+  isostream::server::DaemonConfig cfg;
   std::string metrics = "127.0.0.1:9100";
-  iso::server::HttpLimits http;
+  isostream::server::HttpLimits http;
   int brick = 16;
   std::string log_level = "info";
   long long gateway_idle_s = 600;
-  iso::server::StoreOptions store;
+  isostream::server::StoreOptions store;
   std::string sync = "full";
   int sync_interval_ms = 1000;
 };
 
 // The grid the flags describe. geometry_only: a stored state will supply
 // the samples, so a --field need not be sampled.
-iso::Grid initial_grid(const ServeArgs& a, bool geometry_only) {
+isostream::Grid initial_grid(const ServeArgs& a, bool geometry_only) {
   if (!a.source.field.empty() || !a.init.empty()) {
-    iso::cli::SourceOptions s = a.source;
+    isostream::cli::SourceOptions s = a.source;
     s.path = a.init;
-    iso::Grid g = iso::cli::load_source(s, geometry_only);
+    isostream::Grid g = isostream::cli::load_source(s, geometry_only);
     if (a.origin.size() == 3) g.origin = {a.origin[0], a.origin[1], a.origin[2]};
     return g;
   }
@@ -57,7 +57,7 @@ iso::Grid initial_grid(const ServeArgs& a, bool geometry_only) {
   std::array<double, 3> h{1, 1, 1}, o{0, 0, 0};
   if (a.source.spacing.size() == 3) h = {a.source.spacing[0], a.source.spacing[1], a.source.spacing[2]};
   if (a.origin.size() == 3) o = {a.origin[0], a.origin[1], a.origin[2]};
-  iso::Grid g = iso::make_grid({a.source.dims[0], a.source.dims[1], a.source.dims[2]}, h, o);
+  isostream::Grid g = isostream::make_grid({a.source.dims[0], a.source.dims[1], a.source.dims[2]}, h, o);
   g.valid.assign(g.size(), false);
   std::fill(g.values.begin(), g.values.end(), std::numeric_limits<float>::quiet_NaN());
   return g;
@@ -80,53 +80,53 @@ int serve(const ServeArgs& a) {
   const int hup_fd = signalfd(-1, &hup, SFD_CLOEXEC | SFD_NONBLOCK);
   if (sfd < 0 || hup_fd < 0) throw std::runtime_error("signalfd failed");
 
-  auto log = iso::server::make_json_logger("isostreamd", a.log_level);
-  iso::NormalOptions opt = a.opt;
-  iso::cli::finish_estimator_options(opt, a.normals);
+  auto log = isostream::server::make_json_logger("isostreamd", a.log_level);
+  isostream::NormalOptions opt = a.opt;
+  isostream::cli::finish_estimator_options(opt, a.normals);
   float iso = a.iso;
   if (!std::isfinite(iso)) throw std::runtime_error("--iso must be finite");
-  iso::server::Durability durable;
+  isostream::server::Durability durable;
   std::vector<std::size_t> held;
   if (!a.store.dir.empty()) {
-    iso::server::StoreOptions so = a.store;
-    so.sync = a.sync == "periodic" ? iso::server::SyncMode::Periodic : iso::server::SyncMode::Full;
-    durable.store = std::make_unique<iso::server::StateStore>(so);
+    isostream::server::StoreOptions so = a.store;
+    so.sync = a.sync == "periodic" ? isostream::server::SyncMode::Periodic : isostream::server::SyncMode::Full;
+    durable.store = std::make_unique<isostream::server::StateStore>(so);
     durable.sync_interval_ms = a.sync_interval_ms;
     durable.restored = durable.store->load();
   }
-  iso::Grid grid = initial_grid(a, durable.restored.has_value());
+  isostream::Grid grid = initial_grid(a, durable.restored.has_value());
   if (durable.store) {
     if (durable.restored) {
       // The store's samples, isovalue and estimator (Control may have changed
       // them) replace the flags'; dims, spacing, origin and brick must agree.
-      iso::server::restore_grid(*durable.restored, durable.store->data_file(), a.brick, grid, iso, opt.method, held);
+      isostream::server::restore_grid(*durable.restored, durable.store->data_file(), a.brick, grid, iso, opt.method, held);
       log->info("state restored from {} iso={} normals={}", durable.store->data_file(), iso,
-                iso::estimator_name(opt.method));
+                isostream::estimator_name(opt.method));
     } else {
       log->info("state store {} is new", durable.store->data_file());
     }
   }
   log->info("grid dims={}x{}x{} iso={} normals={} missing={} brick={}", grid.dims[0], grid.dims[1], grid.dims[2],
-            iso, iso::estimator_name(opt.method), a.missing.policy, a.brick);
-  iso::server::MissingOptions missing;
+            iso, isostream::estimator_name(opt.method), a.missing.policy, a.brick);
+  isostream::server::MissingOptions missing;
   missing.policy = a.missing.parsed();
   missing.estimate_radius = a.missing.radius;
   missing.hold_ms = a.hold_ms;
-  iso::server::LiveSurface surface(std::move(grid), iso, opt, a.brick, missing, a.cfg.threads);
+  isostream::server::LiveSurface surface(std::move(grid), iso, opt, a.brick, missing, a.cfg.threads);
   surface.restore_held(held, std::chrono::duration_cast<std::chrono::milliseconds>(
                                  std::chrono::steady_clock::now().time_since_epoch()).count());
-  iso::server::Metrics metrics;
-  std::unique_ptr<iso::server::HttpEndpoint> http;
+  isostream::server::Metrics metrics;
+  std::unique_ptr<isostream::server::HttpEndpoint> http;
   if (!a.metrics.empty()) {
-    http = std::make_unique<iso::server::HttpEndpoint>(metrics, a.metrics, a.http);
+    http = std::make_unique<isostream::server::HttpEndpoint>(metrics, a.metrics, a.http);
     log->info("metrics on http://{}/metrics", a.metrics);
   }
   int rc;
   {
     zmq::context_t ctx(1);
-    iso::server::DaemonConfig cfg = a.cfg;
+    isostream::server::DaemonConfig cfg = a.cfg;
     cfg.sequencer.idle_expiry = std::chrono::seconds(a.gateway_idle_s);
-    iso::server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics, std::move(durable));
+    isostream::server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics, std::move(durable));
     rc = daemon.run(sfd, hup_fd);
   }
   close(sfd);
@@ -146,7 +146,7 @@ int main(int argc, char** argv) {
       "  isostreamd probe http://127.0.0.1:9100/healthz\n"
       "Every option can also be set as ISOSTREAM_<NAME> (upper case, '-' as '_'), e.g. ISOSTREAM_ISO=0.5.");
   ServeArgs a;
-  app.add_option("--field", a.source.field, "start from a built-in field: " + iso::cli::field_names());
+  app.add_option("--field", a.source.field, "start from a built-in field: " + isostream::cli::field_names());
   app.add_option("--n", a.source.n, "samples along the longest axis of --field")->capture_default_str();
   app.add_option("--init", a.init, "start from a volume file");
   app.add_option("--dims", a.source.dims, "grid dims for an empty start (all samples missing), or of a raw --init")->expected(3);
@@ -154,8 +154,8 @@ int main(int argc, char** argv) {
   app.add_option("--spacing", a.source.spacing, "grid spacing hx hy hz")->expected(3);
   app.add_option("--origin", a.origin, "grid origin x y z")->expected(3);
   app.add_option("--iso", a.iso, "isovalue")->capture_default_str();
-  iso::cli::add_estimator_options(app, a.opt, a.normals);
-  iso::cli::add_missing_options(app, a.missing, true);
+  isostream::cli::add_estimator_options(app, a.opt, a.normals);
+  isostream::cli::add_missing_options(app, a.missing, true);
   app.add_option("--hold-ms", a.hold_ms, "--missing hold: how long a dropped-out sample keeps its last value")
       ->capture_default_str()->check(CLI::Range(0LL, 86400000LL));
   app.add_option("--frames", a.cfg.frames_endpoint, "PULL endpoint for gateways' frames")->capture_default_str();
@@ -193,7 +193,7 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", a.log_level, "trace, debug, info, warn, error")->capture_default_str()
           ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
 
-  iso::cli::env_from_option_names(app, "ISOSTREAM_");
+  isostream::cli::env_from_option_names(app, "ISOSTREAM_");
 
   std::string probe_url = "http://127.0.0.1:9100/healthz";
   int probe_timeout = 2000;
@@ -204,7 +204,7 @@ int main(int argc, char** argv) {
 
   try {
     // Environment before config file; flags still win (see env.hpp).
-    std::vector<std::string> args = iso::cli::args_with_env_first(app, "ISOSTREAM_", argc, argv);
+    std::vector<std::string> args = isostream::cli::args_with_env_first(app, "ISOSTREAM_", argc, argv);
     std::vector<char*> cargs;
     for (auto& s : args) cargs.push_back(s.data());
     app.parse(int(cargs.size()), cargs.data());
@@ -213,7 +213,7 @@ int main(int argc, char** argv) {
   }
   try {
     if (*probe) {
-      const int status = iso::server::http_get_status(probe_url, probe_timeout);
+      const int status = isostream::server::http_get_status(probe_url, probe_timeout);
       std::cout << probe_url << " -> " << (status ? std::to_string(status) : "unreachable") << "\n";
       return status == 200 ? 0 : 1;
     }

@@ -3,7 +3,7 @@
 
 #include <sstream>
 
-namespace iso::server {
+namespace isostream::server {
 
 void Histogram::observe(double s) {
   std::size_t i = 0;
@@ -94,4 +94,4 @@ std::string Metrics::render() const {
   return o.str();
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -3,7 +3,7 @@
 
 #include <algorithm>
 
-namespace iso::server {
+namespace isostream::server {
 
 PublishPacer::PublishPacer(std::chrono::nanoseconds tick, double burst, Clock::time_point now)
     : tick_(tick), burst_(burst), tokens_(burst), refilled_(now) {}
@@ -31,4 +31,4 @@ PublishPacer::Clock::duration PublishPacer::wait(Clock::time_point now) {
   return std::chrono::ceil<Clock::duration>((1 - tokens_) / kHeadroom * std::chrono::duration<double, std::nano>(tick_));
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

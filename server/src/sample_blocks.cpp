@@ -9,7 +9,7 @@
 
 #include "isostream/proto/codec.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 namespace {
 constexpr char kLayout = 1;
@@ -95,4 +95,4 @@ void restore_grid(const StoredState& state, const std::string& file, int brick, 
   estimator = info.estimator;
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

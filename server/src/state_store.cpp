@@ -11,7 +11,7 @@
 #include <cstring>
 #include <filesystem>
 
-namespace iso::server {
+namespace isostream::server {
 
 namespace fs = std::filesystem;
 
@@ -236,4 +236,4 @@ void StateStore::sync() {
   if (rc != 0) throw StoreError("state store " + data_file() + ": sync: " + mdb_strerror(rc));
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

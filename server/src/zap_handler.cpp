@@ -5,7 +5,7 @@
 #include <future>
 #include <optional>
 
-namespace iso::server {
+namespace isostream::server {
 
 namespace {
 
@@ -122,4 +122,4 @@ void ZapHandler::answer(zmq::socket_t& rep, const std::vector<zmq::message_t>& r
   reply("200", "OK", e->name);
 }
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -11,14 +11,14 @@
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   const std::string_view text(reinterpret_cast<const char*>(data), size);
   try {
-    const iso::proto::CurveKey k = iso::proto::parse_certificate(text, "fuzz.key");
+    const isostream::proto::CurveKey k = isostream::proto::parse_certificate(text, "fuzz.key");
     std::uint8_t raw[32];
     if (k.public_key.size() != 40 || !zmq_z85_decode(raw, k.public_key.c_str())) __builtin_trap();
     if (!k.secret_key.empty()) {
       char derived[41] = {};
       if (zmq_curve_public(derived, k.secret_key.c_str()) != 0 || k.public_key != derived) __builtin_trap();
     }
-  } catch (const iso::proto::CertificateError&) {
+  } catch (const isostream::proto::CertificateError&) {
   }
   return 0;
 }

@@ -35,7 +35,7 @@ void check(bool ok) {
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  using namespace iso;
+  using namespace isostream;
   if (size < 8) return 0;
   const Index3 dims{1 + data[0] % 12, 1 + data[1] % 12, 1 + data[2] % 12};
   static const double kSpacing[4] = {1, 0.5, 7, 1e-3};

@@ -31,7 +31,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     out.write(reinterpret_cast<const char*>(data) + 1, std::streamsize(size - 1));
   }
   try {
-    const iso::Volume v = iso::load_volume(path);
+    const isostream::Volume v = isostream::load_volume(path);
     const auto& g = v.grid;
     const std::size_t n = std::size_t(g.dims[0]) * std::size_t(g.dims[1]) * std::size_t(g.dims[2]);
     if (g.values.size() != n) __builtin_trap();

@@ -9,13 +9,13 @@
 #include "isostream/proto/codec.hpp"
 
 namespace {
-bool finite(const iso::Vec3f& v) { return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z); }
+bool finite(const isostream::Vec3f& v) { return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z); }
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   if (size == 0) return 0;
   const std::string_view bytes(reinterpret_cast<const char*>(data) + 1, size - 1);
-  using namespace iso::proto;
+  using namespace isostream::proto;
   try {
     switch (data[0] % 11) {
       case 0: {

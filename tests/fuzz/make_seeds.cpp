@@ -17,7 +17,7 @@
 #include "support/gzip.hpp"
 
 namespace fs = std::filesystem;
-using namespace iso;
+using namespace isostream;
 
 namespace {
 void put(const fs::path& dir, const std::string& name, const std::string& bytes) {
@@ -31,7 +31,7 @@ std::string pod(T v) {
   std::memcpy(s.data(), &v, sizeof v);
   return s;
 }
-using iso::test::gzip;
+using isostream::test::gzip;
 // A NIfTI-1 single file: 348-byte header, 4 bytes of extension flag, data.
 std::string nifti(int nx, int ny, int nz) {
   std::string h(352, '\0');

@@ -17,7 +17,7 @@
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
 
-namespace iso::test {
+namespace isostream::test {
 
 inline std::string unique_ipc(const std::string& what) {
   static std::atomic<int> counter{0};
@@ -114,4 +114,4 @@ inline void send_frame(zmq::socket_t& push, const std::string& gateway, const st
   proto::send(push, proto::frame_topic(gateway), proto::make_header(proto::Kind::Frame, 0, 0), payload);
 }
 
-}  // namespace iso::test
+}  // namespace isostream::test

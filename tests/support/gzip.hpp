@@ -5,7 +5,7 @@
 
 #include <string>
 
-namespace iso::test {
+namespace isostream::test {
 
 inline std::string gzip(const std::string& raw) {
   z_stream z{};
@@ -21,4 +21,4 @@ inline std::string gzip(const std::string& raw) {
   return out;
 }
 
-}  // namespace iso::test
+}  // namespace isostream::test

@@ -10,7 +10,7 @@
 
 #include "isostream/mesh.hpp"
 
-namespace iso::test {
+namespace isostream::test {
 
 inline ::testing::AssertionResult same_surface(const Mesh& a, const Mesh& b, double normal_tol = 1e-5) {
   if (a.vertex_count() != b.vertex_count())
@@ -39,4 +39,4 @@ inline ::testing::AssertionResult same_surface(const Mesh& a, const Mesh& b, dou
   return ::testing::AssertionSuccess();
 }
 
-}  // namespace iso::test
+}  // namespace isostream::test

@@ -16,7 +16,7 @@
 #include <thread>
 #include <vector>
 
-namespace iso::test {
+namespace isostream::test {
 
 struct Process {
   pid_t pid = -1;
@@ -98,4 +98,4 @@ inline long json_field(const std::string& json, const std::string& key) {
   return std::stol(json.substr(at + key.size() + 3));
 }
 
-}  // namespace iso::test
+}  // namespace isostream::test

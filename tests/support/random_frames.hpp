@@ -19,7 +19,7 @@
 #include "isostream/random.hpp"
 #include "isostream/server/live_surface.hpp"
 
-namespace iso::test {
+namespace isostream::test {
 
 struct RandomBox {
   PointBox box;
@@ -92,4 +92,4 @@ inline Mesh full_mesh(const Grid& g, float iso, Estimator e) {
   return full_mesh(g, iso, opt);
 }
 
-}  // namespace iso::test
+}  // namespace isostream::test

@@ -11,7 +11,7 @@
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/vec.hpp"
 
-namespace iso::test {
+namespace isostream::test {
 
 // Same surface from two PLY files: identical triangle sets (as position
 // triples) and the same normal at every position, up to rounding.
@@ -39,4 +39,4 @@ inline ::testing::AssertionResult same_ply(const std::string& a_path, const std:
   return ::testing::AssertionSuccess();
 }
 
-}  // namespace iso::test
+}  // namespace isostream::test

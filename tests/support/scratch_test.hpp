@@ -11,7 +11,7 @@
 #include <filesystem>
 #include <string>
 
-namespace iso::test {
+namespace isostream::test {
 
 class ScratchTest : public ::testing::Test {
  protected:
@@ -31,4 +31,4 @@ class ScratchTest : public ::testing::Test {
   const std::filesystem::path dir;
 };
 
-}  // namespace iso::test
+}  // namespace isostream::test

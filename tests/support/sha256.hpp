@@ -7,7 +7,7 @@
 #include <string>
 #include <string_view>
 
-namespace iso::test {
+namespace isostream::test {
 
 inline std::string sha256_hex(std::string_view data) {
   static constexpr std::uint32_t K[64] = {
@@ -57,4 +57,4 @@ inline std::string sha256_hex(std::string_view data) {
   return out;
 }
 
-}  // namespace iso::test
+}  // namespace isostream::test

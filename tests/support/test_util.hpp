@@ -8,7 +8,7 @@
 
 #include "isostream/mesh.hpp"
 
-namespace iso::test {
+namespace isostream::test {
 
 // shared/data beside the checkout, or $ISOSTREAM_DATA.
 inline std::filesystem::path data_dir() {
@@ -41,4 +41,4 @@ inline Topology topology(const Mesh& m) {
   return top;
 }
 
-}  // namespace iso::test
+}  // namespace isostream::test

@@ -5,7 +5,7 @@
 #include <cstdint>
 #include <vector>
 
-namespace iso {
+namespace isostream {
 
 class BitMask {
  public:
@@ -73,4 +73,4 @@ class BitMask {
   std::vector<std::uint64_t> words_;
 };
 
-}  // namespace iso
+}  // namespace isostream

@@ -3,7 +3,7 @@
 #pragma once
 #include <cstddef>
 
-namespace iso {
+namespace isostream {
 
 // Results that workers build side by side in one array (a mesh per slab or
 // per brick, counters per slab) must not share a cache line: a worker
@@ -25,4 +25,4 @@ inline constexpr std::size_t kCacheLineBytes = 64;
 template <class T>
 struct alignas(kCacheLineBytes) OwnLines : T {};
 
-}  // namespace iso
+}  // namespace isostream

@@ -43,7 +43,7 @@
 #include "isostream/marching_cubes.hpp"
 #include "isostream/normals.hpp"
 
-namespace iso {
+namespace isostream {
 
 // Per vertex of one z slab: the sums and counts of the cell terms from cells
 // below and above the plane of the vertex's lower endpoint (a z edge's cells
@@ -119,4 +119,4 @@ void extract_with_normals(const Grid& grid, const Classes& cls, float iso, const
                           Mesh& out, ExtractNormalsBuffers& buffers, ExtractStats* extract_stats = nullptr,
                           NormalStats* normal_stats = nullptr);
 
-}  // namespace iso
+}  // namespace isostream

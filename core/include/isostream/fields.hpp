@@ -11,7 +11,7 @@
 #include "isostream/grid.hpp"
 #include "isostream/vec.hpp"
 
-namespace iso {
+namespace isostream {
 
 enum class Field { MarschnerLobb, Genus3, Peaks, SixPeaks, Flower, Sphere };
 
@@ -40,4 +40,4 @@ Grid field_geometry(Field f, int n);
 // isovalue that `iso` maps to, rounded to an integer.
 float quantize_u8(Grid& g, float iso);
 
-}  // namespace iso
+}  // namespace isostream

@@ -15,7 +15,7 @@
 #include "isostream/bitmask.hpp"
 #include "isostream/vec.hpp"
 
-namespace iso {
+namespace isostream {
 
 using Index3 = std::array<int, 3>;
 
@@ -100,4 +100,4 @@ inline std::uint64_t vertex_key(std::size_t p0, int axis) { return std::uint64_t
 inline std::size_t key_point(std::uint64_t key) { return std::size_t(key / 3); }
 inline int key_axis(std::uint64_t key) { return int(key % 3); }
 
-}  // namespace iso
+}  // namespace isostream

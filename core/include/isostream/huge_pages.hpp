@@ -9,7 +9,7 @@
 #include <cstddef>
 #include <vector>
 
-namespace iso {
+namespace isostream {
 
 // Advises the whole 4 KiB pages inside [data, data + bytes) when bytes is at
 // least kHugePageAdviceBytes. Harmless on memory already touched (it only
@@ -25,4 +25,4 @@ void reserve_advised(std::vector<T, A>& v, std::size_t n) {
   advise_huge_pages(v.data(), v.capacity() * sizeof(T));
 }
 
-}  // namespace iso
+}  // namespace isostream

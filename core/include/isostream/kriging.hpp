@@ -33,7 +33,7 @@
 #include <cstdint>
 #include <vector>
 
-namespace iso {
+namespace isostream {
 
 inline constexpr int kKrigingTaps = 32;
 inline constexpr double kVariogramExponent = 1.9;
@@ -79,4 +79,4 @@ class KrigingModel {
   std::array<double, 9 * 9 * 9> gamma_{};   // the variogram at every lag between two taps
 };
 
-}  // namespace iso
+}  // namespace isostream

@@ -13,7 +13,7 @@
 #include "isostream/mc_table.hpp"
 #include "isostream/mesh.hpp"
 
-namespace iso {
+namespace isostream {
 
 // Cells [lo, hi) by their minimum corner; cell (i,j,k) spans points i..i+1.
 struct CellBox {
@@ -66,4 +66,4 @@ void extract(const Grid& grid, const Classes& cls, float iso, int threads, Mesh&
 Mesh extract(const Grid& grid, const Classes& cls, float iso, int threads = 1,
              ExtractStats* stats = nullptr);
 
-}  // namespace iso
+}  // namespace isostream

@@ -16,7 +16,7 @@
 #include <cstdint>
 #include <string>
 
-namespace iso {
+namespace isostream {
 
 inline constexpr int kTableVersion = 1;
 
@@ -65,4 +65,4 @@ inline constexpr int kRotationClasses = 23;
 // the corner that corner c moves to.
 const std::array<std::array<int, 8>, 24>& cube_rotations();
 
-}  // namespace iso
+}  // namespace isostream

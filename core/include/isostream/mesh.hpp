@@ -7,7 +7,7 @@
 
 #include "isostream/vec.hpp"
 
-namespace iso {
+namespace isostream {
 
 struct Mesh {
   std::vector<std::uint64_t> keys;      // vertex_key(p0, axis), one per vertex
@@ -31,4 +31,4 @@ void append_merged(Mesh& into, const Mesh& part);
 // Triangles with area <= eps * h^2 (spec §2.3), counted, never removed.
 std::size_t count_degenerate(const Mesh& mesh, double h);
 
-}  // namespace iso
+}  // namespace isostream

@@ -32,7 +32,7 @@
 #include "isostream/grid.hpp"
 #include "isostream/kriging.hpp"
 
-namespace iso {
+namespace isostream {
 
 enum class MissingPolicy {
   Hole,      // a missing sample stays missing: its cells are holes (the paper's setting)
@@ -79,4 +79,4 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
 // on the thread count.
 Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr, int threads = 1);
 
-}  // namespace iso
+}  // namespace isostream

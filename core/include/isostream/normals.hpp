@@ -25,7 +25,7 @@
 #include "isostream/grid.hpp"
 #include "isostream/vec.hpp"
 
-namespace iso {
+namespace isostream {
 
 enum class Estimator { Central, Lsn, Spline, EdgeTrilinear, Auto };
 // Every estimator, in the order the docs and --help list them.
@@ -76,4 +76,4 @@ std::string_view estimator_name(Estimator e);
 std::optional<Estimator> parse_estimator(std::string_view name);
 std::vector<std::string> estimator_names();  // of kEstimators, for option checks
 
-}  // namespace iso
+}  // namespace isostream

@@ -9,7 +9,7 @@
 #include <thread>
 #include <vector>
 
-namespace iso {
+namespace isostream {
 
 template <class Fn>
 void parallel_for(std::size_t n, int threads, Fn&& fn) {
@@ -40,4 +40,4 @@ void parallel_for(std::size_t n, int threads, Fn&& fn) {
 // Hardware threads, at least 1.
 inline int hardware_threads() { return std::max(1u, std::thread::hardware_concurrency()); }
 
-}  // namespace iso
+}  // namespace isostream

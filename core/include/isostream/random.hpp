@@ -5,7 +5,7 @@
 #include <cmath>
 #include <cstdint>
 
-namespace iso {
+namespace isostream {
 
 inline std::uint64_t splitmix64(std::uint64_t x) {
   x += 0x9E3779B97F4A7C15ull;
@@ -30,4 +30,4 @@ inline double gaussian(std::uint64_t seed, std::uint64_t stream, std::uint64_t i
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2);
 }
 
-}  // namespace iso
+}  // namespace isostream

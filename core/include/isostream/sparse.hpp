@@ -6,7 +6,7 @@
 
 #include "isostream/grid.hpp"
 
-namespace iso {
+namespace isostream {
 
 // The grid and the classes an estimator sees after a conversion.
 struct SparseGrid {
@@ -33,4 +33,4 @@ Grid dropout_d2(const Grid& full, double p, std::uint64_t seed);
 // Additive Gaussian noise with sigma = fraction * (max - min) of valid values.
 Grid add_noise(const Grid& full, double fraction, std::uint64_t seed);
 
-}  // namespace iso
+}  // namespace isostream

@@ -7,7 +7,7 @@
 #include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
 
-namespace iso {
+namespace isostream {
 
 struct SurfaceOptions {
   MissingPolicy missing = MissingPolicy::Estimate;  // Hold acts as Estimate offline (no history)
@@ -30,4 +30,4 @@ void flag_inferred_vertices(Mesh& mesh, const Grid& grid, const BitMask& inferre
 
 Mesh extract_surface(const Grid& data, float iso, const SurfaceOptions& options, SurfaceStats* stats = nullptr);
 
-}  // namespace iso
+}  // namespace isostream

@@ -3,7 +3,7 @@
 #pragma once
 #include <cmath>
 
-namespace iso {
+namespace isostream {
 
 struct Vec3 {
   double x = 0, y = 0, z = 0;
@@ -44,4 +44,4 @@ inline Vec3 to_d(Vec3f a) { return {a.x, a.y, a.z}; }
   return to_f(a);
 }
 
-}  // namespace iso
+}  // namespace isostream

@@ -6,7 +6,7 @@
 
 #include <string>
 
-namespace iso::cli {
+namespace isostream::cli {
 
 struct CurveArgs {
   std::string server;  // the daemon's public certificate (NAME.key)
@@ -20,4 +20,4 @@ inline void add_curve_options(CLI::App* cmd, CurveArgs& a) {
                   "this client's secret certificate (isostream keygen's NAME.key_secret); a gateway's NAME is its --id");
 }
 
-}  // namespace iso::cli
+}  // namespace isostream::cli

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-namespace iso::cli {
+namespace isostream::cli {
 
 inline void env_from_option_names(CLI::App& app, const std::string& prefix) {
   for (CLI::Option* o : app.get_options()) {
@@ -22,9 +22,9 @@ inline void env_from_option_names(CLI::App& app, const std::string& prefix) {
   }
 }
 
-}  // namespace iso::cli
+}  // namespace isostream::cli
 
-namespace iso::cli {
+namespace isostream::cli {
 
 // CLI11 lets a config file win over the environment. To get the documented
 // order (flags > environment > config file > defaults), single-value options
@@ -46,4 +46,4 @@ inline std::vector<std::string> args_with_env_first(CLI::App& app, const std::st
   return args;
 }
 
-}  // namespace iso::cli
+}  // namespace isostream::cli

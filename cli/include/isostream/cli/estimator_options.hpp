@@ -8,7 +8,7 @@
 
 #include "isostream/normals.hpp"
 
-namespace iso::cli {
+namespace isostream::cli {
 
 inline void add_estimator_options(CLI::App& app, NormalOptions& o, std::string& normals) {
   app.add_option("--normals", normals, "orientation estimator")
@@ -35,4 +35,4 @@ inline void finish_estimator_options(NormalOptions& o, const std::string& normal
   o.method = *parse_estimator(normals);
 }
 
-}  // namespace iso::cli
+}  // namespace isostream::cli

@@ -7,7 +7,7 @@
 
 #include "isostream/missing.hpp"
 
-namespace iso::cli {
+namespace isostream::cli {
 
 struct MissingArgs {
   std::string policy = "estimate";
@@ -28,4 +28,4 @@ inline void add_missing_options(CLI::App& app, MissingArgs& m, bool with_hold) {
       ->capture_default_str();
 }
 
-}  // namespace iso::cli
+}  // namespace isostream::cli

@@ -11,7 +11,7 @@
 #include "isostream/fields.hpp"
 #include "isostream/io/volume_io.hpp"
 
-namespace iso::cli {
+namespace isostream::cli {
 
 struct SourceOptions {
   std::string path;               // volume file
@@ -60,4 +60,4 @@ inline Grid load_source(const SourceOptions& s, bool geometry_only = false) {
   return load_volume(s.path, raw).grid;
 }
 
-}  // namespace iso::cli
+}  // namespace isostream::cli

@@ -13,7 +13,7 @@
 #include "isostream/mesh.hpp"
 #include "isostream/normals.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 struct ErrorStats {
   std::size_t vertices = 0;   // all vertices seen
@@ -53,4 +53,4 @@ std::vector<std::array<int, 4>> incident_cases(const Grid& grid, const Classes& 
 // MC mesh normal at that vertex by >= threshold.
 std::array<bool, 256> at_risk_cases(LsnFaceRule rule, double threshold_rad);
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -13,7 +13,7 @@
 #include "isostream/fields.hpp"
 #include "isostream/missing.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 struct Row {
   std::string experiment, dataset, param, method, metric;
@@ -75,4 +75,4 @@ struct EvalConfig {
 // progress on stderr; writes results.tsv, RESULTS.md and the pictures.
 Results run_all(const EvalConfig& cfg);
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -20,7 +20,7 @@
 
 #include "isostream/grid.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 struct LinearPredictor {
   std::vector<std::array<int, 3>> taps;  // neighbour offsets
@@ -71,4 +71,4 @@ Grid apply_present_tap_predictor(const Grid& complete, const Grid& dropped, cons
 // `filled` has a value for (data units); NaN when there are none.
 double estimate_residual(const Grid& complete, const Grid& dropped, const Grid& filled);
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -5,7 +5,7 @@
 
 #include "isostream/eval/experiments.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 // A line plot of metric "rms" against the numeric part of `param` for each
 // method of one (experiment, dataset); returns SVG text.
@@ -26,4 +26,4 @@ std::string markdown_report(const Results& r, const EvalConfig& cfg, double seco
 std::vector<std::string> render_pictures(const Grid& g, float iso, const std::string& label, const std::string& out_dir);
 std::vector<std::string> render_undefined_picture(const Grid& g8, float iso, const std::string& out_dir);
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

@@ -12,7 +12,7 @@
 #include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 struct StreamingCase {
   std::string dataset;
@@ -59,4 +59,4 @@ std::string streaming_report(const Results& r, const std::string& out_dir, Missi
 std::vector<std::string> render_streaming_pictures(const Grid& complete, float iso, double p, std::uint64_t seed,
                                                    const std::string& label, const std::string& out_dir);
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

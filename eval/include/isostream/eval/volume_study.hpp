@@ -11,7 +11,7 @@
 #include "isostream/eval/experiments.hpp"
 #include "isostream/missing.hpp"
 
-namespace iso::eval {
+namespace isostream::eval {
 
 struct VolumeStudyConfig {
   std::vector<std::string> files;              // any format load_volume reads
@@ -40,4 +40,4 @@ std::string volume_study_name(const std::string& file);
 // throws its VolumeError before anything runs.
 Results run_volume_study(const VolumeStudyConfig& cfg);
 
-}  // namespace iso::eval
+}  // namespace isostream::eval

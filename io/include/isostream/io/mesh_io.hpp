@@ -7,10 +7,10 @@
 
 #include "isostream/mesh.hpp"
 
-namespace iso {
+namespace isostream {
 
 void write_ply(const Mesh& mesh, const std::string& path);
 Mesh read_ply(const std::string& path);  // reads what write_ply writes (for tests and tools)
 void write_glb(const Mesh& mesh, const std::string& path);
 
-}  // namespace iso
+}  // namespace isostream

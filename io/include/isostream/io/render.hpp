@@ -9,7 +9,7 @@
 
 #include "isostream/mesh.hpp"
 
-namespace iso {
+namespace isostream {
 
 struct Camera {
   double azimuth_deg = 35;     // around +z, from +x
@@ -49,4 +49,4 @@ void write_png(const Image& image, const std::string& path);
 // published anchor colours).
 Vec3 colormap(double t);
 
-}  // namespace iso
+}  // namespace isostream

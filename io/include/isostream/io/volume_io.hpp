@@ -9,7 +9,7 @@
 
 #include "isostream/grid.hpp"
 
-namespace iso {
+namespace isostream {
 
 enum class DType { U8, I8, U16, I16, U32, I32, F32, F64 };
 std::string_view dtype_name(DType t);
@@ -50,4 +50,4 @@ std::string read_file_bytes(const std::string& path, bool gunzip_if_gz, std::siz
 // tool can read it back; invalid samples are written as NaN.
 void save_nrrd(const Grid& grid, const std::string& path);
 
-}  // namespace iso
+}  // namespace isostream

@@ -10,7 +10,7 @@
 
 #include "isostream/proto/messages.hpp"
 
-namespace iso::proto {
+namespace isostream::proto {
 
 enum class Fault {
   Header,    // the Header does not parse
@@ -67,4 +67,4 @@ Ack decode_ack(std::string_view bytes);
 std::string encode_stream_query(const StreamQuery& q);
 StreamQuery decode_stream_query(std::string_view bytes);
 
-}  // namespace iso::proto
+}  // namespace isostream::proto

@@ -14,7 +14,7 @@
 #include <string>
 #include <string_view>
 
-namespace iso::proto {
+namespace isostream::proto {
 
 class CertificateError : public std::runtime_error {
  public:
@@ -62,4 +62,4 @@ CurveClient load_curve_client(const std::string& server_file, const std::string&
 // Sets the socket's CURVE client options (before connect); no-op when off.
 void apply_curve(zmq::socket_t& s, const CurveClient& c);
 
-}  // namespace iso::proto
+}  // namespace isostream::proto

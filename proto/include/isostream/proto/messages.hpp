@@ -14,7 +14,7 @@
 #include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
 
-namespace iso::proto {
+namespace isostream::proto {
 
 inline constexpr std::uint32_t kSchema = 1;
 
@@ -121,4 +121,4 @@ struct StreamQuery {
   std::uint32_t array_id = 0;
 };
 
-}  // namespace iso::proto
+}  // namespace isostream::proto

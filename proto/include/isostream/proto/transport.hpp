@@ -12,7 +12,7 @@
 
 #include "isostream/proto/messages.hpp"
 
-namespace iso::proto {
+namespace isostream::proto {
 
 // Topics (frame 0). A subscriber that checks seq subscribes to every topic
 // beginning "M/", "H/" and "I/" of a shard (shard "00" for now).
@@ -67,4 +67,4 @@ enum class RouteResult { Sent, WouldBlock, Unreachable };
 RouteResult send_to(zmq::socket_t& router, std::string_view identity, std::string_view topic,
                     std::string_view header, std::string_view payload);
 
-}  // namespace iso::proto
+}  // namespace isostream::proto

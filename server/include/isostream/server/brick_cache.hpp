@@ -11,7 +11,7 @@
 
 #include "isostream/server/live_surface.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 class BrickCache {
  public:
@@ -34,4 +34,4 @@ class BrickCache {
   std::size_t bytes_ = 0;
 };
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -28,7 +28,7 @@
 #include "isostream/server/state_store.hpp"
 #include "isostream/server/zap_handler.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 struct DaemonConfig {
   std::string frames_endpoint = "tcp://*:5558";
@@ -162,4 +162,4 @@ class Daemon {
 // previous + 1 if the clock has not moved past it, so epochs only increase.
 std::uint64_t next_epoch(std::uint64_t previous);
 
-}  // namespace iso::server
+}  // namespace isostream::server

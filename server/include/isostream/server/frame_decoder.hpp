@@ -13,7 +13,7 @@
 #include "isostream/proto/messages.hpp"
 #include "isostream/server/reject.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 inline constexpr std::size_t kMaxGatewayIdBytes = 64;
 // A finite sample beyond this magnitude is treated as a dropout (and
@@ -43,4 +43,4 @@ std::variant<DecodedFrame, Rejection> decode_frame(const std::vector<std::string
 // A printable, length-bounded rendering of peer bytes for logs.
 std::string printable_prefix(std::string_view s, std::size_t max = 64);
 
-}  // namespace iso::server
+}  // namespace isostream::server

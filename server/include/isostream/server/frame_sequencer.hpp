@@ -24,7 +24,7 @@
 
 #include "isostream/server/reject.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 struct SequencerLimits {
   std::size_t max_streams = 4096;
@@ -75,4 +75,4 @@ class FrameSequencer {
   std::vector<std::pair<std::string, std::uint32_t>> expired_keys_;
 };
 
-}  // namespace iso::server
+}  // namespace isostream::server

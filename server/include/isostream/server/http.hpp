@@ -16,7 +16,7 @@
 
 #include "isostream/server/metrics.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 struct HttpLimits {
   int max_connections = 256;   // open connections at once (--http-max-connections)
@@ -47,4 +47,4 @@ class HttpEndpoint {
 // server cannot be reached or does not answer within timeout_ms in all.
 int http_get_status(const std::string& url, int timeout_ms, std::string* body = nullptr);
 
-}  // namespace iso::server
+}  // namespace isostream::server

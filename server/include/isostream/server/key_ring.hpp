@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-namespace iso::server {
+namespace isostream::server {
 
 enum Role : unsigned { kGateway = 1, kSubscriber = 2, kOperator = 4 };
 
@@ -70,4 +70,4 @@ KeyRing load_key_ring(const SecurityOptions& o);
 // Keys of `before` that `after` no longer admits with the same roles.
 bool lost_any(const KeyRing& before, const KeyRing& after);
 
-}  // namespace iso::server
+}  // namespace isostream::server

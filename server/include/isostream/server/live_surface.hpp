@@ -36,7 +36,7 @@
 #include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 // One brick whose mesh changed: its new mesh (unit normals, zero where
 // undefined; flags when a vertex rests on a held or estimated sample), or
@@ -189,4 +189,4 @@ class LiveSurface {
   std::size_t nonempty_ = 0, vertices_ = 0, triangles_ = 0;
 };
 
-}  // namespace iso::server
+}  // namespace isostream::server

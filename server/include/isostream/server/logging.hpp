@@ -8,7 +8,7 @@
 #include <memory>
 #include <string>
 
-namespace iso::server {
+namespace isostream::server {
 
 // A logger writing JSON lines to stdout: {"ts","lvl","logger","msg"}, the
 // message JSON-escaped. Not registered globally.
@@ -39,4 +39,4 @@ class RateLimitedLog {
   std::map<std::string, Slot> slots_;
 };
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -10,7 +10,7 @@
 #include "isostream/server/key_ring.hpp"
 #include "isostream/server/reject.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 class Histogram {
  public:
@@ -75,4 +75,4 @@ struct Metrics {
   std::string render() const;
 };
 
-}  // namespace iso::server
+}  // namespace isostream::server

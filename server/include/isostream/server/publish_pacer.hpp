@@ -12,7 +12,7 @@
 #pragma once
 #include <chrono>
 
-namespace iso::server {
+namespace isostream::server {
 
 class PublishPacer {
  public:
@@ -31,4 +31,4 @@ class PublishPacer {
   Clock::time_point refilled_;
 };
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -6,7 +6,7 @@
 #include <array>
 #include <string_view>
 
-namespace iso::server {
+namespace isostream::server {
 
 enum class Reject {
   // decode_frame: the message
@@ -35,4 +35,4 @@ inline constexpr std::array<Reject, 17> kAllRejects = {
     Reject::Stale,  Reject::Duplicate, Reject::SeqJump,  Reject::Gap,     Reject::Gateways};
 std::string_view reject_name(Reject r);
 
-}  // namespace iso::server
+}  // namespace isostream::server

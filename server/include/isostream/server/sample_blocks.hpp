@@ -13,7 +13,7 @@
 #include "isostream/server/live_surface.hpp"
 #include "isostream/server/state_store.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 std::string encode_block(const LiveSurface& surface, int block);
 
@@ -30,4 +30,4 @@ void decode_block(const std::string& bytes, int block, int edge, Grid& grid, std
 void restore_grid(const StoredState& state, const std::string& file, int brick, Grid& grid, float& iso,
                   Estimator& estimator, std::vector<std::size_t>& held);
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -22,7 +22,7 @@
 #include <utility>
 #include <vector>
 
-namespace iso::server {
+namespace isostream::server {
 
 class StoreError : public std::runtime_error {
  public:
@@ -87,4 +87,4 @@ class StateStore {
   int lock_fd_ = -1;
 };
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -23,7 +23,7 @@
 #include "isostream/server/logging.hpp"
 #include "isostream/server/metrics.hpp"
 
-namespace iso::server {
+namespace isostream::server {
 
 class ZapHandler {
  public:
@@ -51,4 +51,4 @@ class ZapHandler {
   std::thread thread_;
 };
 
-}  // namespace iso::server
+}  // namespace isostream::server

@@ -1,0 +1,229 @@
+// isostream dashboard: a live browser view of the surface. A Clone
+// subscriber (the client library) follows the daemon on this thread; a
+// dashboard::WebServer serves the page and streams what changed to every
+// browser over WebSocket (dashboard/, protocol in
+// docs/PROTOCOL.md "Browser dashboard"). A daemon that is down or restarts
+// is waited for and resynced; the page shows the connection state.
+#include <signal.h>
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <iostream>
+#include <memory>
+#include <thread>
+
+#include "commands.hpp"
+#include "isostream/dashboard/brick_wire.hpp"
+#include "isostream/dashboard/web_server.hpp"
+#include "isostream/cli/env.hpp"
+#include "isostream/subscriber/clone_client.hpp"
+#include "isostream/missing.hpp"
+#include "isostream/normals.hpp"
+#include "isostream/proto/codec.hpp"
+
+namespace isostream::cli {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+
+struct DashboardArgs {
+  subscriber::CloneOptions clone;
+  CurveArgs curve;
+  dashboard::WebOptions web;
+  double duration = 0;
+  bool quiet = false;
+  std::size_t max_queue_mib = 64;
+  double silence_s = 3;
+};
+
+// A delta carries the daemon's send time and the subscriber's seq after it
+// was applied; a brick of a full state carries zeros there.
+dashboard::BrickPayload brick_payload(const subscriber::CloneClient& c, const subscriber::BrickKey& key,
+                                      std::uint64_t sent_unix_ns, bool delta) {
+  const subscriber::StoredBrick* b = c.store().find(key);
+  dashboard::BrickStamp s{key.x, key.y, key.z, b ? b->version : 0, double(sent_unix_ns) * 1e-6, c.epoch(),
+                          delta ? c.seq() : 0};
+  return {key, std::make_shared<const std::string>(dashboard::encode_brick(s, b ? &b->mesh : nullptr)), b == nullptr};
+}
+
+std::string state_json(const subscriber::CloneClient& c, bool control, bool connected) {
+  const proto::GridInfo& g = c.grid_info();
+  nlohmann::json j;
+  j["type"] = "state";
+  j["connected"] = connected;
+  j["epoch"] = std::to_string(c.epoch());  // 64-bit: a string, exact in JavaScript
+  j["seq"] = c.seq();
+  j["bricks"] = c.store().bricks();
+  j["control"] = control;
+  j["estimators"] = estimator_names();
+  j["grid"] = {{"dims", {g.dims[0], g.dims[1], g.dims[2]}},
+               {"spacing", {g.spacing[0], g.spacing[1], g.spacing[2]}},
+               {"origin", {g.origin[0], g.origin[1], g.origin[2]}},
+               {"isovalue", g.isovalue},
+               {"estimator", std::string(estimator_name(g.estimator))},
+               {"missing", std::string(missing_policy_name(g.missing))},
+               {"brick_size", g.brick_size}};
+  return j.dump();
+}
+
+void send_state(dashboard::WebServer& web, const subscriber::CloneClient& c, bool control, bool connected) {
+  std::vector<dashboard::BrickPayload> all;
+  all.reserve(c.store().bricks());
+  for (const auto& [key, b] : c.store().all()) all.push_back(brick_payload(c, key, 0, false));
+  web.full_state(state_json(c, control, connected), std::move(all));
+}
+
+void answer_control(dashboard::WebServer& web, zmq::context_t& ctx, const DashboardArgs& a, const dashboard::ControlAsk& ask) {
+  nlohmann::json r{{"type", "control_result"}, {"ok", false}};
+  proto::Control c;
+  c.isovalue = ask.isovalue;
+  if (ask.estimator) {
+    c.estimator = parse_estimator(*ask.estimator);
+    if (!c.estimator) {
+      r["message"] = "unknown estimator " + *ask.estimator;
+      return web.reply(ask.session, r.dump());
+    }
+  }
+  try {
+    const auto reply = subscriber::send_control(ctx, a.clone.snapshot_endpoint, c, std::chrono::seconds(3), a.clone.curve);
+    r["ok"] = reply.ok;
+    r["message"] = reply.ok ? "new epoch " + std::to_string(reply.epoch) : "daemon refused: " + reply.error;
+  } catch (const std::exception& e) {
+    r["message"] = std::string("daemon did not answer: ") + e.what();
+  }
+  web.reply(ask.session, r.dump());
+}
+
+int run(DashboardArgs a) {
+  sigset_t mask;
+  sigemptyset(&mask);
+  sigaddset(&mask, SIGINT);
+  sigaddset(&mask, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &mask, nullptr);  // before the web thread starts: it inherits the mask
+
+  a.clone.track_changes = true;
+  a.clone.curve = load_curve(a.curve);
+  dashboard::WebServer web(a.web);
+  std::cerr << "dashboard: open http://" << a.web.address.substr(0, a.web.address.rfind(':')) << ":" << web.port()
+            << "/ in a browser" << (a.web.control ? " (Control enabled)" : " (read-only)") << std::endl;
+  zmq::context_t ctx(1);
+  subscriber::CloneClient c(ctx, a.clone);
+  bool connected = false;
+  const auto t0 = Clock::now();
+  auto last_status = t0, retry_at = t0, last_heard = t0;
+  std::uint64_t heard = 0;  // messages from the daemon so far (heartbeats, deltas, snapshots)
+  std::uint64_t deltas_at_status = 0;
+  while (true) {
+    timespec zero{0, 0};
+    if (sigtimedwait(&mask, nullptr, &zero) > 0) break;
+    const auto now = Clock::now();
+    if (a.duration > 0 && now - t0 >= std::chrono::duration<double>(a.duration)) break;
+    if (!connected && now < retry_at) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    } else {
+      try {
+        if (!connected) c.sync();
+        c.poll(std::chrono::milliseconds(50));
+        if (!connected) std::cerr << "dashboard: following the daemon, epoch " << c.epoch() << std::endl;
+        connected = true;
+      } catch (const std::exception& e) {
+        // Down or restarting: say so on the pages and try again shortly.
+        if (connected || now == t0) std::cerr << "dashboard: daemon not answering (" << e.what() << "); retrying" << std::endl;
+        if (connected) send_state(web, c, a.web.control, false);
+        connected = false;
+        retry_at = Clock::now() + std::chrono::milliseconds(500);
+      }
+    }
+    // The daemon heartbeats every second: silence means it is gone (the
+    // SUB socket alone cannot tell). Say so, then resync until it answers.
+    const auto& st = c.stats();
+    if (st.heartbeats + st.deltas_applied + st.snapshots != heard) {
+      heard = st.heartbeats + st.deltas_applied + st.snapshots;
+      last_heard = Clock::now();
+    }
+    if (connected && Clock::now() - last_heard > std::chrono::duration<double>(a.silence_s)) {
+      std::cerr << "dashboard: nothing from the daemon for " << a.silence_s << " s; resyncing" << std::endl;
+      connected = false;
+      send_state(web, c, a.web.control, false);
+    }
+    const subscriber::CloneChanges ch = c.take_changes();
+    if (ch.reset) {
+      send_state(web, c, a.web.control, connected);
+    } else if (!ch.bricks.empty()) {
+      std::vector<dashboard::BrickPayload> out;
+      out.reserve(ch.bricks.size());
+      for (const auto& [key, sent] : ch.bricks) out.push_back(brick_payload(c, key, sent, true));
+      web.deltas(std::move(out));
+    }
+    if (auto ask = web.take_control()) answer_control(web, ctx, a, *ask);
+    if (Clock::now() - last_status >= std::chrono::seconds(1)) {
+      const auto& s = c.stats();
+      const double dt = std::chrono::duration<double>(Clock::now() - last_status).count();
+      nlohmann::json j{{"type", "status"},
+                       {"connected", connected},
+                       {"epoch", std::to_string(c.epoch())},
+                       {"seq", c.seq()},
+                       {"daemon_seq", s.daemon_seq},
+                       {"bricks", c.store().bricks()},
+                       {"triangles", c.store().triangles()},
+                       {"vertices", c.store().vertices()},
+                       {"deltas_per_s", double(s.deltas_applied - deltas_at_status) / dt},
+                       {"lag_ms", s.last_delta_age_s * 1e3},
+                       {"resyncs", s.resyncs},
+                       {"gaps", s.gaps},
+                       {"browsers", web.stats().browsers.load()},
+                       {"full_states", web.stats().full_states.load()},
+                       {"overflows", web.stats().overflows.load()}};
+      web.status(j.dump());
+      deltas_at_status = s.deltas_applied;
+      last_status = Clock::now();
+      if (!a.quiet)
+        std::cerr << "dashboard: " << (connected ? "connected" : "waiting for the daemon") << ", seq " << c.seq()
+                  << ", bricks " << c.store().bricks() << ", triangles " << c.store().triangles() << ", browsers "
+                  << web.stats().browsers.load() << "\n";
+    }
+  }
+  std::cerr << "dashboard: stopped" << std::endl;
+  return 0;
+}
+}  // namespace
+
+void add_dashboard(CLI::App& app) {
+  auto a = std::make_shared<DashboardArgs>();
+  a->clone.snapshot_timeout = std::chrono::milliseconds(2000);
+  CLI::App* cmd = app.add_subcommand("dashboard", "serve a live 3D view of the surface to web browsers");
+  cmd->footer(
+      "Example:\n"
+      "  isostream dashboard --publish tcp://127.0.0.1:5557 --snapshot tcp://127.0.0.1:5556 \\\n"
+      "      --http 127.0.0.1:8080 --daemon-metrics http://127.0.0.1:9100/metrics\n"
+      "then open http://127.0.0.1:8080/ in a browser.");
+  cmd->add_option("--publish", a->clone.publish_endpoint, "daemon PUB endpoint")->capture_default_str();
+  cmd->add_option("--snapshot", a->clone.snapshot_endpoint, "daemon snapshot/control endpoint")->capture_default_str();
+  cmd->add_option("--http", a->web.address, "HOST:PORT the page is served on (port 0 = any free one)")->capture_default_str();
+  cmd->add_option("--daemon-metrics", a->web.daemon_metrics_url,
+                  "the daemon's /metrics URL, read once a second for the page's status panel (empty = not shown)");
+  cmd->add_flag("--control", a->web.control,
+                "let pages change the isovalue and estimator (Control); without it the page is read-only");
+  cmd->add_option("--three-dir", a->web.three_dir, "folder of Debian's libjs-three")->capture_default_str();
+  cmd->add_option("--max-browsers", a->web.max_browsers, "WebSocket sessions at once")->capture_default_str()->check(CLI::Range(1, 10000));
+  cmd->add_option("--max-queue-mib", a->max_queue_mib, "MiB of deltas queued per browser before it gets a fresh full state instead")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 4096));
+  cmd->add_option("--snapshot-timeout-ms", a->clone.snapshot_timeout, "wait this long for a snapshot");
+  add_curve_options(cmd, a->curve);  // with --control, the key must be an operator's
+  cmd->add_option("--silence-s", a->silence_s, "no heartbeat from the daemon this long = not answering (resync)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.5, 3600.0));
+  cmd->add_option("--duration", a->duration, "exit after this many seconds (0 = run until SIGINT/SIGTERM)");
+  cmd->add_flag("--quiet", a->quiet, "no status line each second");
+  env_from_option_names(*cmd, "ISOSTREAM_DASHBOARD_");
+  cmd->callback([a] {
+    a->web.max_queue_bytes = a->max_queue_mib << 20;
+    const int rc = run(*a);
+    if (rc != 0) std::exit(rc);
+  });
+}
+
+}  // namespace isostream::cli

@@ -1,0 +1,493 @@
+// web_server.cpp: see web_server.hpp.
+#include "isostream/dashboard/web_server.hpp"
+
+#include <utility>  // before Asio: Boost 1.74's awaitable.hpp uses std::exchange without it
+
+#include <boost/asio.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <fstream>
+#include <list>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+#include "isostream/dashboard/prom_text.hpp"
+#include "web_assets.hpp"
+
+namespace isostream::dashboard {
+
+namespace asio = boost::asio;
+namespace beast = boost::beast;
+namespace bhttp = beast::http;
+namespace ws = beast::websocket;
+using tcp = asio::ip::tcp;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+struct HostPort {
+  std::string host;
+  std::string port;
+};
+
+std::optional<HostPort> split_host_port(const std::string& address) {
+  const auto colon = address.rfind(':');
+  if (colon == std::string::npos || colon + 1 >= address.size() || address.size() - colon > 6) return std::nullopt;
+  HostPort hp{address.substr(0, colon), address.substr(colon + 1)};
+  for (char c : hp.port)
+    if (c < '0' || c > '9') return std::nullopt;
+  if (std::stoi(hp.port) > 65535) return std::nullopt;
+  if (hp.host.size() >= 2 && hp.host.front() == '[' && hp.host.back() == ']') hp.host = hp.host.substr(1, hp.host.size() - 2);
+  return hp;
+}
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return {};
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+Payload text(std::string s) { return std::make_shared<const std::string>(std::move(s)); }
+
+}  // namespace
+
+struct WebServer::Impl {
+  struct HttpSession;
+  struct WsSession;
+
+  Impl(WebOptions o) : opt(std::move(o)) {}
+
+  WebOptions opt;
+  // Owned by the Asio thread. Declared before the io_context: destroying it
+  // destroys the pending handlers, with them the sessions, which unlink
+  // from `browsers` and update `stats` as they go.
+  WebStats stats;
+  std::list<WsSession*> browsers;
+  std::size_t http_sessions = 0;
+  std::uint64_t next_id = 1;
+  std::string state_json = R"({"type":"state","epoch":0,"seq":0,"bricks":0,"connected":false})";
+  std::map<subscriber::BrickKey, Payload> cache;  // the current message of every brick
+  Payload last_status, last_daemon;
+  prom::Sample previous_scrape;
+
+  // Control mailbox, shared with the subscriber thread.
+  std::mutex mailbox_mutex;
+  std::optional<ControlAsk> mailbox;
+
+  std::string three_js, orbit_js;
+  int port = 0;
+  asio::io_context ioc{1};
+  tcp::acceptor acceptor{ioc};
+  asio::steady_timer accept_retry{ioc}, scrape_timer{ioc};
+  std::thread thread;
+
+  void accept();
+  void send_full_state(WsSession& s);
+  void broadcast(const Payload& p, bool binary);
+  void scrape();
+};
+
+// One browser. Writes one message at a time from its queue; reads the
+// page's requests. Unlinks itself from the browser list when destroyed.
+struct WebServer::Impl::WsSession : std::enable_shared_from_this<WsSession> {
+  struct Out {
+    Payload data;
+    bool binary = false;
+    bool counted = false;  // a delta, counted against max_queue_bytes
+  };
+
+  WsSession(Impl& owner, tcp::socket socket) : impl(owner), stream(std::move(socket)) {}
+  ~WsSession() {
+    if (linked) {
+      impl.browsers.erase(pos);
+      impl.stats.browsers.store(impl.browsers.size());
+    }
+  }
+
+  Impl& impl;
+  ws::stream<beast::tcp_stream> stream;
+  beast::flat_buffer in;
+  std::deque<Out> queue;
+  std::size_t queued_bytes = 0;
+  bool writing = false, closed = false, linked = false;
+  std::list<WsSession*>::iterator pos;
+  std::uint64_t id = 0;
+
+  void start(bhttp::request<bhttp::string_body> req) {
+    beast::get_lowest_layer(stream).expires_never();
+    auto t = ws::stream_base::timeout::suggested(beast::role_type::server);
+    t.idle_timeout = std::chrono::seconds(30);  // a browser that answers no ping for 30 s is gone
+    stream.set_option(t);
+    stream.read_message_max(64 * 1024);  // the page only sends small requests
+    stream.async_accept(req, [self = shared_from_this()](beast::error_code ec) {
+      if (ec) return;
+      self->id = self->impl.next_id++;
+      self->pos = self->impl.browsers.insert(self->impl.browsers.end(), self.get());
+      self->linked = true;
+      self->impl.stats.browsers.store(self->impl.browsers.size());
+      ++self->impl.stats.browsers_total;
+      self->impl.send_full_state(*self);
+      self->read();
+    });
+  }
+
+  void enqueue(Payload p, bool binary, bool counted) {
+    if (closed) return;
+    if (counted) {
+      if (queued_bytes + p->size() > impl.opt.max_queue_bytes) {
+        // It is not keeping up: what it has not taken is superseded by the
+        // current state, sent in place of the queue.
+        ++impl.stats.overflows;
+        impl.send_full_state(*this);
+        return;
+      }
+      queued_bytes += p->size();
+      if (queued_bytes > impl.stats.max_queued_bytes.load()) impl.stats.max_queued_bytes.store(queued_bytes);
+    }
+    queue.push_back({std::move(p), binary, counted});
+    pump();
+  }
+
+  // Drops everything not yet being written (the message in flight stays:
+  // a WebSocket message cannot be cut off).
+  void clear_queue() {
+    const std::size_t keep = writing ? 1 : 0;
+    while (queue.size() > keep) queue.pop_back();
+    queued_bytes = keep && queue.front().counted ? queue.front().data->size() : 0;
+  }
+
+  void pump() {
+    if (writing || closed || queue.empty()) return;
+    writing = true;
+    const Out& o = queue.front();
+    stream.binary(o.binary);
+    stream.async_write(asio::buffer(*o.data), [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      self->writing = false;
+      if (ec) {
+        self->closed = true;
+        self->queue.clear();
+        return;
+      }
+      ++self->impl.stats.messages;
+      if (!self->queue.empty()) {
+        if (self->queue.front().counted) self->queued_bytes -= std::min(self->queued_bytes, self->queue.front().data->size());
+        self->queue.pop_front();
+      }
+      self->pump();
+    });
+  }
+
+  void read() {
+    stream.async_read(in, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      if (ec) {
+        // Gone (or sent garbage): cancel a write that may wait on it too.
+        self->closed = true;
+        beast::error_code ignored;
+        beast::get_lowest_layer(self->stream).socket().close(ignored);
+        return;
+      }
+      const std::string msg = beast::buffers_to_string(self->in.data());
+      self->in.consume(self->in.size());
+      self->on_message(msg);
+      self->read();
+    });
+  }
+
+  void answer(nlohmann::json j) { enqueue(text(j.dump()), false, true); }
+
+  void on_message(const std::string& msg) {
+    nlohmann::json j = nlohmann::json::parse(msg, nullptr, false);
+    if (j.is_discarded() || !j.is_object() || !j.contains("type") || !j["type"].is_string()) {
+      ++impl.stats.bad_requests;
+      return answer({{"type", "control_result"}, {"ok", false}, {"message", "not a JSON object with a type"}});
+    }
+    if (j["type"] != "control") {
+      ++impl.stats.bad_requests;
+      return answer({{"type", "control_result"}, {"ok", false}, {"message", "unknown request type"}});
+    }
+    if (!impl.opt.control)
+      return answer({{"type", "control_result"}, {"ok", false}, {"message", "this dashboard is read-only (start it with --control)"}});
+    ControlAsk ask;
+    ask.session = id;
+    if (j.contains("isovalue")) {
+      if (!j["isovalue"].is_number() || !std::isfinite(j["isovalue"].get<double>()))
+        return answer({{"type", "control_result"}, {"ok", false}, {"message", "isovalue must be a finite number"}});
+      ask.isovalue = j["isovalue"].get<float>();
+    }
+    if (j.contains("estimator")) {
+      if (!j["estimator"].is_string() || j["estimator"].get<std::string>().size() > 32)
+        return answer({{"type", "control_result"}, {"ok", false}, {"message", "estimator must be a name"}});
+      ask.estimator = j["estimator"].get<std::string>();
+    }
+    std::lock_guard<std::mutex> lock(impl.mailbox_mutex);
+    if (impl.mailbox)
+      return answer({{"type", "control_result"}, {"ok", false}, {"message", "another change is in progress"}});
+    impl.mailbox = std::move(ask);
+  }
+};
+
+// Plain HTTP: the page, its scripts, /healthz, and the upgrade to /ws.
+struct WebServer::Impl::HttpSession : std::enable_shared_from_this<HttpSession> {
+  HttpSession(Impl& owner, tcp::socket socket) : impl(owner), stream(std::move(socket)) { ++impl.http_sessions; }
+  ~HttpSession() { --impl.http_sessions; }
+
+  Impl& impl;
+  beast::tcp_stream stream;
+  beast::flat_buffer buffer{16384};
+  std::optional<bhttp::request_parser<bhttp::string_body>> parser;
+  bhttp::response<bhttp::string_body> res;
+
+  void read() {
+    parser.emplace();
+    parser->header_limit(16384);
+    parser->body_limit(4096);
+    stream.expires_after(std::chrono::seconds(10));
+    bhttp::async_read(stream, buffer, *parser, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      if (ec) return self->close();
+      self->respond(self->parser->release());
+    });
+  }
+
+  void respond(bhttp::request<bhttp::string_body> req) {
+    std::string target(req.target());
+    target = target.substr(0, target.find('?'));
+    if (target == "/ws" && ws::is_upgrade(req)) {
+      if (impl.browsers.size() >= std::size_t(impl.opt.max_browsers)) {
+        ++impl.stats.browsers_refused;
+        return send(req, bhttp::status::service_unavailable, "too many browsers connected\n", "text/plain");
+      }
+      std::make_shared<WsSession>(impl, stream.release_socket())->start(std::move(req));
+      return;
+    }
+    if (req.method() != bhttp::verb::get && req.method() != bhttp::verb::head)
+      return send(req, bhttp::status::method_not_allowed, "only GET and HEAD\n", "text/plain");
+    if (target == "/" || target == "/index.html") {
+      const auto a = web_asset("index.html");
+      return send(req, bhttp::status::ok, std::string(*a), "text/html; charset=utf-8");
+    }
+    if (target == "/dashboard.js") return send(req, bhttp::status::ok, std::string(*web_asset("dashboard.js")), "text/javascript");
+    if (target == "/three/three.min.js") return send(req, bhttp::status::ok, impl.three_js, "text/javascript");
+    if (target == "/three/OrbitControls.js") return send(req, bhttp::status::ok, impl.orbit_js, "text/javascript");
+    if (target == "/healthz") return send(req, bhttp::status::ok, "ok\n", "text/plain");
+    if (target == "/favicon.ico") return send(req, bhttp::status::no_content, "", "image/x-icon");
+    ++impl.stats.bad_requests;
+    send(req, bhttp::status::not_found, "not found\n", "text/plain");
+  }
+
+  void send(const bhttp::request<bhttp::string_body>& req, bhttp::status status, std::string body, const char* type) {
+    res = {};
+    res.version(req.version());
+    res.result(status);
+    res.set(bhttp::field::server, "isostream-dashboard");
+    res.set(bhttp::field::content_type, type);
+    res.set(bhttp::field::cache_control, "no-cache");
+    if (status == bhttp::status::method_not_allowed) res.set(bhttp::field::allow, "GET, HEAD");
+    res.keep_alive(req.keep_alive());
+    if (req.method() == bhttp::verb::head) {
+      res.content_length(body.size());  // the headers a GET would get (as the daemon's HTTP side), no body
+    } else {
+      res.body() = std::move(body);
+      res.prepare_payload();
+    }
+    stream.expires_after(std::chrono::seconds(10));
+    bhttp::async_write(stream, res, [self = shared_from_this()](beast::error_code ec, std::size_t) {
+      if (ec || !self->res.keep_alive()) return self->close();
+      self->read();
+    });
+  }
+
+  void close() {
+    beast::error_code ignored;
+    stream.socket().shutdown(tcp::socket::shutdown_both, ignored);
+    stream.close();
+  }
+};
+
+void WebServer::Impl::send_full_state(WsSession& s) {
+  s.clear_queue();
+  ++stats.full_states;
+  s.queue.push_back({text(state_json), false, false});
+  for (const auto& [k, p] : cache) s.queue.push_back({p, true, false});
+  s.queue.push_back({text(R"({"type":"ready"})"), false, false});
+  if (last_status) s.queue.push_back({last_status, false, false});
+  if (last_daemon) s.queue.push_back({last_daemon, false, false});
+  s.pump();
+}
+
+void WebServer::Impl::broadcast(const Payload& p, bool binary) {
+  // Copy the list: an overflowing session may close and unlink meanwhile.
+  std::vector<std::shared_ptr<WsSession>> alive;
+  for (WsSession* s : browsers) alive.push_back(s->shared_from_this());
+  for (auto& s : alive) s->enqueue(p, binary, true);
+}
+
+void WebServer::Impl::accept() {
+  acceptor.async_accept(ioc, [this](beast::error_code ec, tcp::socket socket) {
+    if (ec == asio::error::operation_aborted) return;
+    if (!ec) {
+      if (http_sessions >= std::size_t(opt.max_http_connections)) {
+        beast::error_code ignored;
+        socket.close(ignored);  // full: the newcomer is refused (browsers retry)
+      } else {
+        std::make_shared<HttpSession>(*this, std::move(socket))->read();
+      }
+      return accept();
+    }
+    accept_retry.expires_after(std::chrono::milliseconds(50));
+    accept_retry.async_wait([this](beast::error_code e) {
+      if (!e) accept();
+    });
+  });
+}
+
+// Reads the daemon's /metrics once a second and passes a summary to every
+// page ({"type":"daemon",...}); an unreachable daemon is reported as such.
+void WebServer::Impl::scrape() {
+  struct Fetch : std::enable_shared_from_this<Fetch> {
+    Impl& impl;
+    tcp::resolver resolver;
+    beast::tcp_stream stream;
+    beast::flat_buffer buffer;
+    bhttp::request<bhttp::empty_body> req;
+    bhttp::response_parser<bhttp::string_body> res;
+    std::string host, port;
+    Fetch(Impl& i) : impl(i), resolver(i.ioc), stream(i.ioc) { res.body_limit(16u << 20); }
+    void fail(const std::string& why) {
+      nlohmann::json j{{"type", "daemon"}, {"reachable", false}, {"error", why}};
+      impl.last_daemon = text(j.dump());
+      impl.broadcast(impl.last_daemon, false);
+    }
+    void run(const std::string& target) {
+      req = {bhttp::verb::get, target, 11};
+      req.set(bhttp::field::host, host);
+      stream.expires_after(std::chrono::milliseconds(900));
+      resolver.async_resolve(host, port, [self = shared_from_this()](beast::error_code ec, tcp::resolver::results_type r) {
+        if (ec) return self->fail("cannot resolve: " + ec.message());
+        self->stream.async_connect(r, [self](beast::error_code ec, const tcp::endpoint&) {
+          if (ec) return self->fail("cannot connect: " + ec.message());
+          bhttp::async_write(self->stream, self->req, [self](beast::error_code ec, std::size_t) {
+            if (ec) return self->fail(ec.message());
+            bhttp::async_read(self->stream, self->buffer, self->res, [self](beast::error_code ec, std::size_t) {
+              if (ec) return self->fail(ec.message());
+              if (self->res.get().result() != bhttp::status::ok) return self->fail("HTTP " + std::to_string(self->res.get().result_int()));
+              const prom::Sample now = prom::parse(self->res.get().body(), Clock::now());
+              nlohmann::json j = prom::summary(now, self->impl.previous_scrape);
+              j["type"] = "daemon";
+              j["reachable"] = true;
+              self->impl.previous_scrape = now;
+              self->impl.last_daemon = text(j.dump());
+              self->impl.broadcast(self->impl.last_daemon, false);
+            });
+          });
+        });
+      });
+    }
+  };
+  const std::string url = opt.daemon_metrics_url;
+  const std::string scheme = "http://";
+  const std::string rest = url.substr(scheme.size());
+  const auto slash = rest.find('/');
+  const auto hp = split_host_port(rest.substr(0, slash));
+  auto f = std::make_shared<Fetch>(*this);
+  f->host = hp->host;
+  f->port = hp->port;
+  f->run(slash == std::string::npos ? "/metrics" : rest.substr(slash));
+  scrape_timer.expires_after(std::chrono::seconds(1));
+  scrape_timer.async_wait([this](beast::error_code e) {
+    if (!e) scrape();
+  });
+}
+
+WebServer::WebServer(WebOptions options) : impl_(std::make_unique<Impl>(std::move(options))) {
+  Impl& im = *impl_;
+  im.three_js = read_file(im.opt.three_dir + "/three.min.js");
+  im.orbit_js = read_file(im.opt.three_dir + "/examples/js/controls/OrbitControls.js");
+  if (im.three_js.empty() || im.orbit_js.empty())
+    throw std::runtime_error("--three-dir '" + im.opt.three_dir +
+                             "': three.min.js and examples/js/controls/OrbitControls.js not found there "
+                             "(install Debian's libjs-three: deploy/install-deps.sh)");
+  if (!im.opt.daemon_metrics_url.empty()) {
+    const std::string& u = im.opt.daemon_metrics_url;
+    const bool ok = u.rfind("http://", 0) == 0 && split_host_port(u.substr(7, u.find('/', 7) - 7)).has_value();
+    if (!ok) throw std::runtime_error("--daemon-metrics '" + u + "': not http://HOST:PORT/PATH");
+  }
+  const std::string where = "--http '" + im.opt.address + "'";
+  const auto hp = split_host_port(im.opt.address);
+  if (!hp) throw std::runtime_error(where + ": not HOST:PORT with a port from 0 to 65535");
+  beast::error_code ec;
+  tcp::resolver resolver(im.ioc);
+  const auto found = resolver.resolve(hp->host, hp->port, tcp::resolver::passive | tcp::resolver::numeric_service, ec);
+  if (ec || found.empty()) throw std::runtime_error(where + ": unknown host (" + ec.message() + ")");
+  const tcp::endpoint ep = found.begin()->endpoint();
+  im.acceptor.open(ep.protocol(), ec);
+  if (!ec) im.acceptor.set_option(asio::socket_base::reuse_address(true), ec);
+  if (!ec) im.acceptor.bind(ep, ec);
+  if (!ec) im.acceptor.listen(asio::socket_base::max_listen_connections, ec);
+  if (ec) throw std::runtime_error(where + ": cannot listen (" + ec.message() + ")");
+  im.port = im.acceptor.local_endpoint().port();
+  im.accept();
+  if (!im.opt.daemon_metrics_url.empty()) im.scrape();
+  im.thread = std::thread([&im] { im.ioc.run(); });
+}
+
+WebServer::~WebServer() {
+  impl_->ioc.stop();
+  if (impl_->thread.joinable()) impl_->thread.join();
+}
+
+int WebServer::port() const { return impl_->port; }
+const WebStats& WebServer::stats() const { return impl_->stats; }
+
+void WebServer::full_state(std::string state_json, std::vector<BrickPayload> bricks) {
+  asio::post(impl_->ioc, [im = impl_.get(), state = std::move(state_json), bricks = std::move(bricks)]() mutable {
+    im->state_json = std::move(state);
+    im->cache.clear();
+    for (auto& b : bricks)
+      if (!b.removed) im->cache[b.key] = std::move(b.payload);
+    std::vector<std::shared_ptr<Impl::WsSession>> alive;
+    for (auto* s : im->browsers) alive.push_back(s->shared_from_this());
+    for (auto& s : alive) im->send_full_state(*s);
+  });
+}
+
+void WebServer::deltas(std::vector<BrickPayload> bricks) {
+  asio::post(impl_->ioc, [im = impl_.get(), bricks = std::move(bricks)]() mutable {
+    for (auto& b : bricks) {
+      if (b.removed) im->cache.erase(b.key);
+      else im->cache[b.key] = b.payload;
+      im->broadcast(b.payload, true);
+    }
+  });
+}
+
+void WebServer::status(std::string json) {
+  asio::post(impl_->ioc, [im = impl_.get(), p = text(std::move(json))] {
+    im->last_status = p;
+    im->broadcast(p, false);
+  });
+}
+
+std::optional<ControlAsk> WebServer::take_control() {
+  std::lock_guard<std::mutex> lock(impl_->mailbox_mutex);
+  std::optional<ControlAsk> out;
+  out.swap(impl_->mailbox);
+  return out;
+}
+
+void WebServer::reply(std::uint64_t session, std::string json) {
+  asio::post(impl_->ioc, [im = impl_.get(), session, p = text(std::move(json))] {
+    for (auto* s : im->browsers)
+      if (s->id == session) return s->enqueue(p, false, true);
+  });
+}
+
+}  // namespace isostream::dashboard
