@@ -13,6 +13,11 @@ add_library(isostream_server
   src/logging.cpp
   src/http.cpp
   src/daemon.cpp
+  src/zmq_transport.cpp
+  src/frame_admission.cpp
+  src/ack_ledger.cpp
+  src/snapshot_service.cpp
+  src/store_health.cpp
   src/state_store.cpp
   src/sample_blocks.cpp
   src/key_ring.cpp

@@ -34,6 +34,7 @@ isostream_test(test_frame_path test_frame_path.cpp)
 target_link_libraries(test_frame_path PRIVATE isostream_proto_schema)  # forges frames our encoder never sends
 isostream_test(test_http test_http.cpp)
 isostream_test(test_state_store test_state_store.cpp)
+isostream_test(test_daemon_units test_daemon_units.cpp)
 
 set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway isostream_subscriber isostream_proto_schema)
 isostream_test(test_mesh_store test_mesh_store.cpp)

@@ -1,0 +1,79 @@
+// zmq_transport.hpp: the single daemon's transport (daemon_transport.hpp)
+// on ZeroMQ. Frames arrive on a PULL; deltas, heartbeats, GridInfo and
+// acknowledgements leave on a PUB; snapshot, Control and StreamQuery
+// requests arrive on a ROUTER and are answered there. With CURVE
+// (SecurityOptions::curve_secret set) all three sockets are CURVE servers,
+// a ZAP handler admits the keys of the allowlist folders, each by role
+// (key_ring.hpp), and socket monitors count the handshakes that never reach
+// ZAP. Without CURVE and with an endpoint other machines can reach, it warns
+// at start and every insecure_warning_s.
+#pragma once
+#include <zmq.hpp>
+
+#include <chrono>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "isostream/server/daemon_transport.hpp"
+#include "isostream/server/key_ring.hpp"
+#include "isostream/server/logging.hpp"
+#include "isostream/server/metrics.hpp"
+#include "isostream/server/zap_handler.hpp"
+
+namespace isostream::server {
+
+struct ZmqEndpoints {
+  std::string frames = "tcp://*:5558";
+  std::string publish = "tcp://*:5557";
+  std::string snapshot = "tcp://*:5556";
+  std::size_t max_frame_bytes = 64u << 20;  // larger parts disconnect the peer (libzmq's MAXMSGSIZE, at 2x + 4 KiB)
+  int pub_hwm = 100000;                      // PUB send queue per subscriber, messages
+  int router_hwm = 512;                      // ROUTER send queue per peer, messages
+  SecurityOptions security;
+  int insecure_warning_s = 60;
+};
+
+class ZeroMqTransport final : public DaemonTransport {
+ public:
+  ZeroMqTransport(zmq::context_t& ctx, ZmqEndpoints endpoints, std::shared_ptr<spdlog::logger> log, Metrics& metrics);
+  ~ZeroMqTransport() override;
+
+  void open() override;  // throws std::runtime_error naming --frames, --publish, --snapshot or --curve-secret
+  WaitResult wait(std::chrono::milliseconds timeout, bool frames, int stop_fd, int reload_fd) override;
+  std::size_t take_frames(std::size_t budget, std::chrono::steady_clock::time_point until,
+                          const OnMessage& on) override;
+  std::size_t take_requests(std::size_t budget, const OnMessage& on) override;
+  void publish(std::string_view topic, const proto::Header& h, std::string_view payload) override;
+  void acknowledge(const proto::Ack& a, const proto::Header& h) override;
+  ReplyResult reply(const std::string& peer, std::string_view topic, std::string_view header,
+                    std::string_view payload) override;
+  void close_frames() override;
+  void close() override;
+  void reload_access() override;
+  std::string failure() const override;
+
+ private:
+  void secure(zmq::socket_t& s, AuthSocket which);  // ZAP domain + handshake monitor
+  std::shared_ptr<const KeyRing> load_keys();        // the allowlists, what was skipped logged
+  void rebind();                                     // closes every connection (unbind + bind each endpoint)
+  void count_handshake_failures();                   // drains the monitors' events
+  bool insecure_exposure() const;                    // CURVE off on a non-loopback endpoint
+  void warn_if_insecure();
+
+  zmq::context_t& ctx_;
+  ZmqEndpoints ep_;
+  std::shared_ptr<spdlog::logger> log_;
+  Metrics& metrics_;
+  RateLimitedLog rate_log_;
+  zmq::socket_t pull_, pub_, router_;
+  std::unique_ptr<ZapHandler> zap_;      // with CURVE: answers the handshakes
+  std::vector<zmq::socket_t> monitors_;  // with CURVE: failed handshakes, per socket (AuthSocket order)
+  bool insecure_ = false;
+  std::chrono::steady_clock::time_point next_insecure_warning_{};
+};
+
+// Reachable only from this machine: ipc, inproc, or tcp on a loopback address.
+bool loopback_endpoint(const std::string& endpoint);
+
+}  // namespace isostream::server
