@@ -16,4 +16,4 @@ add_library(isostream_dashboard
   ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp
 )
 target_include_directories(isostream_dashboard PUBLIC include PRIVATE src)
-target_link_libraries(isostream_dashboard PUBLIC isostream_subscriber Threads::Threads PRIVATE Boost::headers)
+target_link_libraries(isostream_dashboard PUBLIC isostream_subscriber PRIVATE isostream_http)

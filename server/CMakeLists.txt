@@ -24,6 +24,6 @@ add_library(isostream_server
   src/zap_handler.cpp
 )
 target_include_directories(isostream_server PUBLIC include)
-target_link_libraries(isostream_server PUBLIC isostream_proto spdlog::spdlog Threads::Threads PRIVATE Boost::headers PkgConfig::LMDB)
+target_link_libraries(isostream_server PUBLIC isostream_proto isostream_http spdlog::spdlog Threads::Threads PRIVATE PkgConfig::LMDB)
 add_executable(isostreamd src/main.cpp)
 target_link_libraries(isostreamd PRIVATE isostream_server isostream_cli)

@@ -82,7 +82,7 @@ set_tests_properties(soak.everything_hostile_at_once PROPERTIES TIMEOUT 120 RUN_
 # 77 = not installed, reported as skipped).
 set(ISOSTREAM_TEST_LIBS isostream_dashboard)
 isostream_test(test_dashboard test_dashboard.cpp)
-target_link_libraries(test_dashboard PRIVATE Boost::headers)
+target_link_libraries(test_dashboard PRIVATE Boost::headers isostream_http)
 find_program(NODE node)
 if(NODE)
   add_test(NAME browser.dashboard

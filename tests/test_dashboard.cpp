@@ -23,6 +23,7 @@
 
 #include "isostream/dashboard/brick_wire.hpp"
 #include "isostream/dashboard/prom_text.hpp"
+#include "isostream/http/server.hpp"
 #include "isostream/dashboard/web_server.hpp"
 
 namespace isostream::dashboard {
@@ -295,6 +296,29 @@ TEST(DashboardServer, BrowsersBeyondTheLimitAreRefusedWith503) {
   beast::http::read(s, buf, refused);
   EXPECT_EQ(refused.result_int(), 405);
   EXPECT_EQ(refused[beast::http::field::allow], "GET, HEAD");
+}
+
+// Slowloris: connections that hold partial headers cannot keep the page or
+// /healthz from a newcomer (the shared HTTP layer evicts the oldest).
+TEST(DashboardServer, ConnectionsHoldingPartialHeadersDoNotLockOutAProbe) {
+  if (!have_three()) GTEST_SKIP() << "Debian's libjs-three is not installed";
+  WebOptions o;
+  o.address = "127.0.0.1:0";
+  o.max_http_connections = 16;
+  WebServer web(o);
+  asio::io_context ioc;
+  std::vector<std::unique_ptr<tcp::socket>> held;
+  for (int i = 0; i < 100; ++i) {
+    auto s = std::make_unique<tcp::socket>(ioc);
+    s->connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), std::uint16_t(web.port())));
+    asio::write(*s, asio::buffer(std::string("GET / HTTP/1.1\r\nHost: x\r\nX-Slow: ")));
+    held.push_back(std::move(s));
+  }
+  std::this_thread::sleep_for(50ms);  // past the eviction grace
+  int answered = 0;
+  for (int i = 0; i < 10; ++i)
+    answered += http::get_status("http://127.0.0.1:" + std::to_string(web.port()) + "/healthz", 2000) == 200;
+  EXPECT_EQ(answered, 10);
 }
 
 TEST(DashboardServer, AMissingThreeJsOrBadAddressIsAClearStartUpError) {

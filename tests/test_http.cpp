@@ -149,7 +149,7 @@ TEST(Http, HealthAnswersWhileThousandsOfIdleConnectionsAreOpen) {
   // Every probe is answered, each through a fresh connection.
   for (int i = 0; i < 20; ++i) EXPECT_EQ(http_get_status(url(s.http, "/healthz"), 2000), 200) << "probe " << i;
   EXPECT_LE(s.http.open_connections(), 64u);
-  EXPECT_GE(s.metrics.http_connections_evicted, 3000u - 64u);
+  EXPECT_GE(s.metrics.http.evicted, 3000u - 64u);
   for (int fd : idle) close(fd);
 }
 

@@ -19,6 +19,7 @@
 #include <thread>
 
 #include "isostream/dashboard/prom_text.hpp"
+#include "isostream/http/server.hpp"
 #include "web_assets.hpp"
 
 namespace isostream::dashboard {
@@ -31,22 +32,6 @@ using tcp = asio::ip::tcp;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-struct HostPort {
-  std::string host;
-  std::string port;
-};
-
-std::optional<HostPort> split_host_port(const std::string& address) {
-  const auto colon = address.rfind(':');
-  if (colon == std::string::npos || colon + 1 >= address.size() || address.size() - colon > 6) return std::nullopt;
-  HostPort hp{address.substr(0, colon), address.substr(colon + 1)};
-  for (char c : hp.port)
-    if (c < '0' || c > '9') return std::nullopt;
-  if (std::stoi(hp.port) > 65535) return std::nullopt;
-  if (hp.host.size() >= 2 && hp.host.front() == '[' && hp.host.back() == ']') hp.host = hp.host.substr(1, hp.host.size() - 2);
-  return hp;
-}
 
 std::string read_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
@@ -61,18 +46,16 @@ Payload text(std::string s) { return std::make_shared<const std::string>(std::mo
 }  // namespace
 
 struct WebServer::Impl {
-  struct HttpSession;
   struct WsSession;
 
   Impl(WebOptions o) : opt(std::move(o)) {}
 
   WebOptions opt;
-  // Owned by the Asio thread. Declared before the io_context: destroying it
+  // Owned by the server's loop thread. Declared before `server`: destroying it
   // destroys the pending handlers, with them the sessions, which unlink
   // from `browsers` and update `stats` as they go.
   WebStats stats;
   std::list<WsSession*> browsers;
-  std::size_t http_sessions = 0;
   std::uint64_t next_id = 1;
   std::string state_json = R"({"type":"state","epoch":0,"seq":0,"bricks":0,"connected":false})";
   std::map<subscriber::BrickKey, Payload> cache;  // the current message of every brick
@@ -84,13 +67,15 @@ struct WebServer::Impl {
   std::optional<ControlAsk> mailbox;
 
   std::string three_js, orbit_js;
-  int port = 0;
-  asio::io_context ioc{1};
-  tcp::acceptor acceptor{ioc};
-  asio::steady_timer accept_retry{ioc}, scrape_timer{ioc};
-  std::thread thread;
+  std::string metrics_host, metrics_port, metrics_target;  // of daemon_metrics_url
+  // The HTTP layer and its loop's thread, which owns every session; after
+  // everything the sessions touch, so that they go first. The timer runs on
+  // that loop and goes before it.
+  std::unique_ptr<http::Server> server;
+  std::optional<asio::steady_timer> scrape_timer;
 
-  void accept();
+  void route(const http::Request& req, http::Response& res);
+  bool upgrade(http::Request& req, tcp::socket& socket);
   void send_full_state(WsSession& s);
   void broadcast(const Payload& p, bool binary);
   void scrape();
@@ -235,82 +220,43 @@ struct WebServer::Impl::WsSession : std::enable_shared_from_this<WsSession> {
   }
 };
 
-// Plain HTTP: the page, its scripts, /healthz, and the upgrade to /ws.
-struct WebServer::Impl::HttpSession : std::enable_shared_from_this<HttpSession> {
-  HttpSession(Impl& owner, tcp::socket socket) : impl(owner), stream(std::move(socket)) { ++impl.http_sessions; }
-  ~HttpSession() { --impl.http_sessions; }
+// The WebSocket of a new browser, while there is room for one.
+bool WebServer::Impl::upgrade(http::Request& req, tcp::socket& socket) {
+  std::string_view target(req.target().data(), req.target().size());
+  target = target.substr(0, target.find('?'));
+  if (target != "/ws" || !ws::is_upgrade(req) || browsers.size() >= std::size_t(opt.max_browsers)) return false;
+  std::make_shared<WsSession>(*this, std::move(socket))->start(std::move(req));
+  return true;
+}
 
-  Impl& impl;
-  beast::tcp_stream stream;
-  beast::flat_buffer buffer{16384};
-  std::optional<bhttp::request_parser<bhttp::string_body>> parser;
-  bhttp::response<bhttp::string_body> res;
-
-  void read() {
-    parser.emplace();
-    parser->header_limit(16384);
-    parser->body_limit(4096);
-    stream.expires_after(std::chrono::seconds(10));
-    bhttp::async_read(stream, buffer, *parser, [self = shared_from_this()](beast::error_code ec, std::size_t) {
-      if (ec) return self->close();
-      self->respond(self->parser->release());
-    });
-  }
-
-  void respond(bhttp::request<bhttp::string_body> req) {
-    std::string target(req.target());
-    target = target.substr(0, target.find('?'));
-    if (target == "/ws" && ws::is_upgrade(req)) {
-      if (impl.browsers.size() >= std::size_t(impl.opt.max_browsers)) {
-        ++impl.stats.browsers_refused;
-        return send(req, bhttp::status::service_unavailable, "too many browsers connected\n", "text/plain");
-      }
-      std::make_shared<WsSession>(impl, stream.release_socket())->start(std::move(req));
-      return;
-    }
-    if (req.method() != bhttp::verb::get && req.method() != bhttp::verb::head)
-      return send(req, bhttp::status::method_not_allowed, "only GET and HEAD\n", "text/plain");
-    if (target == "/" || target == "/index.html") {
-      const auto a = web_asset("index.html");
-      return send(req, bhttp::status::ok, std::string(*a), "text/html; charset=utf-8");
-    }
-    if (target == "/dashboard.js") return send(req, bhttp::status::ok, std::string(*web_asset("dashboard.js")), "text/javascript");
-    if (target == "/three/three.min.js") return send(req, bhttp::status::ok, impl.three_js, "text/javascript");
-    if (target == "/three/OrbitControls.js") return send(req, bhttp::status::ok, impl.orbit_js, "text/javascript");
-    if (target == "/healthz") return send(req, bhttp::status::ok, "ok\n", "text/plain");
-    if (target == "/favicon.ico") return send(req, bhttp::status::no_content, "", "image/x-icon");
-    ++impl.stats.bad_requests;
-    send(req, bhttp::status::not_found, "not found\n", "text/plain");
-  }
-
-  void send(const bhttp::request<bhttp::string_body>& req, bhttp::status status, std::string body, const char* type) {
-    res = {};
-    res.version(req.version());
+// Plain HTTP: the page, its scripts, /healthz, and a refused upgrade to /ws.
+void WebServer::Impl::route(const http::Request& req, http::Response& res) {
+  std::string_view target(req.target().data(), req.target().size());
+  target = target.substr(0, target.find('?'));
+  auto send = [&](bhttp::status status, std::string body, const char* type) {
     res.result(status);
     res.set(bhttp::field::server, "isostream-dashboard");
     res.set(bhttp::field::content_type, type);
     res.set(bhttp::field::cache_control, "no-cache");
     if (status == bhttp::status::method_not_allowed) res.set(bhttp::field::allow, "GET, HEAD");
-    res.keep_alive(req.keep_alive());
-    if (req.method() == bhttp::verb::head) {
-      res.content_length(body.size());  // the headers a GET would get (as the daemon's HTTP side), no body
-    } else {
-      res.body() = std::move(body);
-      res.prepare_payload();
-    }
-    stream.expires_after(std::chrono::seconds(10));
-    bhttp::async_write(stream, res, [self = shared_from_this()](beast::error_code ec, std::size_t) {
-      if (ec || !self->res.keep_alive()) return self->close();
-      self->read();
-    });
+    res.body() = std::move(body);
+  };
+  if (target == "/ws" && ws::is_upgrade(req)) {
+    ++stats.browsers_refused;  // upgrade() had no room for it
+    return send(bhttp::status::service_unavailable, "too many browsers connected\n", "text/plain");
   }
-
-  void close() {
-    beast::error_code ignored;
-    stream.socket().shutdown(tcp::socket::shutdown_both, ignored);
-    stream.close();
-  }
-};
+  if (req.method() != bhttp::verb::get && req.method() != bhttp::verb::head)
+    return send(bhttp::status::method_not_allowed, "only GET and HEAD\n", "text/plain");
+  if (target == "/" || target == "/index.html")
+    return send(bhttp::status::ok, std::string(*web_asset("index.html")), "text/html; charset=utf-8");
+  if (target == "/dashboard.js") return send(bhttp::status::ok, std::string(*web_asset("dashboard.js")), "text/javascript");
+  if (target == "/three/three.min.js") return send(bhttp::status::ok, three_js, "text/javascript");
+  if (target == "/three/OrbitControls.js") return send(bhttp::status::ok, orbit_js, "text/javascript");
+  if (target == "/healthz") return send(bhttp::status::ok, "ok\n", "text/plain");
+  if (target == "/favicon.ico") return send(bhttp::status::no_content, "", "image/x-icon");
+  ++stats.bad_requests;
+  send(bhttp::status::not_found, "not found\n", "text/plain");
+}
 
 void WebServer::Impl::send_full_state(WsSession& s) {
   s.clear_queue();
@@ -330,25 +276,6 @@ void WebServer::Impl::broadcast(const Payload& p, bool binary) {
   for (auto& s : alive) s->enqueue(p, binary, true);
 }
 
-void WebServer::Impl::accept() {
-  acceptor.async_accept(ioc, [this](beast::error_code ec, tcp::socket socket) {
-    if (ec == asio::error::operation_aborted) return;
-    if (!ec) {
-      if (http_sessions >= std::size_t(opt.max_http_connections)) {
-        beast::error_code ignored;
-        socket.close(ignored);  // full: the newcomer is refused (browsers retry)
-      } else {
-        std::make_shared<HttpSession>(*this, std::move(socket))->read();
-      }
-      return accept();
-    }
-    accept_retry.expires_after(std::chrono::milliseconds(50));
-    accept_retry.async_wait([this](beast::error_code e) {
-      if (!e) accept();
-    });
-  });
-}
-
 // Reads the daemon's /metrics once a second and passes a summary to every
 // page ({"type":"daemon",...}); an unreachable daemon is reported as such.
 void WebServer::Impl::scrape() {
@@ -360,7 +287,7 @@ void WebServer::Impl::scrape() {
     bhttp::request<bhttp::empty_body> req;
     bhttp::response_parser<bhttp::string_body> res;
     std::string host, port;
-    Fetch(Impl& i) : impl(i), resolver(i.ioc), stream(i.ioc) { res.body_limit(16u << 20); }
+    Fetch(Impl& i) : impl(i), resolver(i.server->context()), stream(i.server->context()) { res.body_limit(16u << 20); }
     void fail(const std::string& why) {
       nlohmann::json j{{"type", "daemon"}, {"reachable", false}, {"error", why}};
       impl.last_daemon = text(j.dump());
@@ -392,17 +319,12 @@ void WebServer::Impl::scrape() {
       });
     }
   };
-  const std::string url = opt.daemon_metrics_url;
-  const std::string scheme = "http://";
-  const std::string rest = url.substr(scheme.size());
-  const auto slash = rest.find('/');
-  const auto hp = split_host_port(rest.substr(0, slash));
   auto f = std::make_shared<Fetch>(*this);
-  f->host = hp->host;
-  f->port = hp->port;
-  f->run(slash == std::string::npos ? "/metrics" : rest.substr(slash));
-  scrape_timer.expires_after(std::chrono::seconds(1));
-  scrape_timer.async_wait([this](beast::error_code e) {
+  f->host = metrics_host;
+  f->port = metrics_port;
+  f->run(metrics_target);
+  scrape_timer->expires_after(std::chrono::seconds(1));
+  scrape_timer->async_wait([this](beast::error_code e) {
     if (!e) scrape();
   });
 }
@@ -417,38 +339,43 @@ WebServer::WebServer(WebOptions options) : impl_(std::make_unique<Impl>(std::mov
                              "(install Debian's libjs-three: deploy/install-deps.sh)");
   if (!im.opt.daemon_metrics_url.empty()) {
     const std::string& u = im.opt.daemon_metrics_url;
-    const bool ok = u.rfind("http://", 0) == 0 && split_host_port(u.substr(7, u.find('/', 7) - 7)).has_value();
-    if (!ok) throw std::runtime_error("--daemon-metrics '" + u + "': not http://HOST:PORT/PATH");
+    const std::string rest = u.rfind("http://", 0) == 0 ? u.substr(7) : "";
+    const auto slash = rest.find('/');
+    const auto hp = http::split_host_port(rest.substr(0, slash));
+    if (!hp || hp->port == 0) throw std::runtime_error("--daemon-metrics '" + u + "': not http://HOST:PORT/PATH");
+    im.metrics_host = hp->host;
+    im.metrics_port = std::to_string(hp->port);
+    im.metrics_target = slash == std::string::npos ? "/metrics" : rest.substr(slash);
   }
-  const std::string where = "--http '" + im.opt.address + "'";
-  const auto hp = split_host_port(im.opt.address);
-  if (!hp) throw std::runtime_error(where + ": not HOST:PORT with a port from 0 to 65535");
-  beast::error_code ec;
-  tcp::resolver resolver(im.ioc);
-  const auto found = resolver.resolve(hp->host, hp->port, tcp::resolver::passive | tcp::resolver::numeric_service, ec);
-  if (ec || found.empty()) throw std::runtime_error(where + ": unknown host (" + ec.message() + ")");
-  const tcp::endpoint ep = found.begin()->endpoint();
-  im.acceptor.open(ep.protocol(), ec);
-  if (!ec) im.acceptor.set_option(asio::socket_base::reuse_address(true), ec);
-  if (!ec) im.acceptor.bind(ep, ec);
-  if (!ec) im.acceptor.listen(asio::socket_base::max_listen_connections, ec);
-  if (ec) throw std::runtime_error(where + ": cannot listen (" + ec.message() + ")");
-  im.port = im.acceptor.local_endpoint().port();
-  im.accept();
-  if (!im.opt.daemon_metrics_url.empty()) im.scrape();
-  im.thread = std::thread([&im] { im.ioc.run(); });
+  // A page and its scripts are a few requests; a browser keeps its
+  // connections, and slow or idle ones are evicted for newcomers.
+  http::Limits limits;
+  limits.max_connections = im.opt.max_http_connections;
+  limits.request_ms = 10000;
+  limits.write_ms = 10000;
+  limits.max_requests = 1000;
+  limits.header_bytes = 16384;
+  limits.body_bytes = 4096;
+  im.server = std::make_unique<http::Server>(
+      "--http", im.opt.address, limits, [&im](const http::Request& req, http::Response& res) { im.route(req, res); },
+      [&im](http::Request& req, tcp::socket& socket) { return im.upgrade(req, socket); });
+  if (!im.opt.daemon_metrics_url.empty()) {
+    im.scrape_timer.emplace(im.server->context());
+    asio::post(im.server->context(), [&im] { im.scrape(); });
+  }
 }
 
 WebServer::~WebServer() {
-  impl_->ioc.stop();
-  if (impl_->thread.joinable()) impl_->thread.join();
+  // The loop first: nothing runs on it while the timer and the sessions go.
+  impl_->server->stop();
+  impl_->scrape_timer.reset();
 }
 
-int WebServer::port() const { return impl_->port; }
+int WebServer::port() const { return impl_->server->port(); }
 const WebStats& WebServer::stats() const { return impl_->stats; }
 
 void WebServer::full_state(std::string state_json, std::vector<BrickPayload> bricks) {
-  asio::post(impl_->ioc, [im = impl_.get(), state = std::move(state_json), bricks = std::move(bricks)]() mutable {
+  asio::post(impl_->server->context(), [im = impl_.get(), state = std::move(state_json), bricks = std::move(bricks)]() mutable {
     im->state_json = std::move(state);
     im->cache.clear();
     for (auto& b : bricks)
@@ -460,7 +387,7 @@ void WebServer::full_state(std::string state_json, std::vector<BrickPayload> bri
 }
 
 void WebServer::deltas(std::vector<BrickPayload> bricks) {
-  asio::post(impl_->ioc, [im = impl_.get(), bricks = std::move(bricks)]() mutable {
+  asio::post(impl_->server->context(), [im = impl_.get(), bricks = std::move(bricks)]() mutable {
     for (auto& b : bricks) {
       if (b.removed) im->cache.erase(b.key);
       else im->cache[b.key] = b.payload;
@@ -470,7 +397,7 @@ void WebServer::deltas(std::vector<BrickPayload> bricks) {
 }
 
 void WebServer::status(std::string json) {
-  asio::post(impl_->ioc, [im = impl_.get(), p = text(std::move(json))] {
+  asio::post(impl_->server->context(), [im = impl_.get(), p = text(std::move(json))] {
     im->last_status = p;
     im->broadcast(p, false);
   });
@@ -484,7 +411,7 @@ std::optional<ControlAsk> WebServer::take_control() {
 }
 
 void WebServer::reply(std::uint64_t session, std::string json) {
-  asio::post(impl_->ioc, [im = impl_.get(), session, p = text(std::move(json))] {
+  asio::post(impl_->server->context(), [im = impl_.get(), session, p = text(std::move(json))] {
     for (auto* s : im->browsers)
       if (s->id == session) return s->enqueue(p, false, true);
   });

@@ -83,9 +83,9 @@ std::string Metrics::render() const {
   o << "# HELP isostream_store_ok 0 while the state store fails: nothing is acknowledged or published.\n"
        "# TYPE isostream_store_ok gauge\nisostream_store_ok " << (store_ok.load() ? 1 : 0) << "\n";
   o << store_commit_seconds.render("isostream_store_commit_seconds", "Time of one state store commit.");
-  gauge("http_connections", "Open connections to this HTTP endpoint.", http_connections);
+  gauge("http_connections", "Open connections to this HTTP endpoint.", http.connections);
   counter("http_connections_evicted_total",
-          "HTTP connections closed to admit a new one (--http-max-connections reached).", http_connections_evicted);
+          "HTTP connections closed to admit a new one (--http-max-connections reached).", http.evicted);
   o << remesh_seconds.render("isostream_remesh_seconds", "Time to re-extract the dirty bricks of one publish.");
   o << frame_to_publish_seconds.render("isostream_frame_to_publish_seconds",
                                         "From a frame's send time to the publish that includes it.");

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <string>
 
+#include "isostream/http/counters.hpp"
 #include "isostream/server/key_ring.hpp"
 #include "isostream/server/reject.hpp"
 
@@ -61,8 +62,7 @@ struct Metrics {
   // handler's thread and the event loop.
   std::array<std::array<std::atomic<std::uint64_t>, kAuthFailures>, kAuthSockets> auth_failures{};
   std::atomic<std::uint64_t> key_reloads{0};
-  std::atomic<std::uint64_t> http_connections{0};          // written by the HTTP thread
-  std::atomic<std::uint64_t> http_connections_evicted{0};
+  http::Counters http;  // written by the HTTP thread
   Histogram remesh_seconds;
   Histogram frame_to_publish_seconds;  // sender's send time to our publish
   std::atomic<std::int64_t> loop_heartbeat_ns{0};  // steady clock of the last loop pass
