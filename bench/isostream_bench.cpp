@@ -327,7 +327,7 @@ void register_orient(const Options& o) {
         NormalOptions opt;
         opt.method = *parse_estimator(est);
         for (auto _ : st) {
-          estimate_mesh_normals(p->first.grid, p->first.classes, 0, p->second, opt, 1);  // single thread (§9.6)
+          estimate_mesh_normals(p->first.grid, p->first.classes, 0, p->second, opt, 1);  // single thread, as the paper times it
           benchmark::DoNotOptimize(p->second.normals.data());
         }
         st.counters["vertices"] = double(p->second.vertex_count());

@@ -166,7 +166,7 @@ TEST(Extract, VerticesUseStandardLinearInterpolation) {
     EXPECT_FLOAT_EQ(m.positions[v].x, 10 + 0.25f * 0.5f);
   }
   // Isovalue equal to a sample puts the vertex exactly on it; the degenerate
-  // triangles this makes are kept (spec §2.3).
+  // triangles this makes are kept (ALGORITHMS.md §2.3).
   const Mesh d = extract(g, classify(g, 1.0f), 1.0f);
   EXPECT_GT(d.triangle_count(), 0u);
   for (auto p : d.positions) EXPECT_FLOAT_EQ(p.x, 10.5f);

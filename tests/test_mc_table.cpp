@@ -1,4 +1,4 @@
-// Spec algorithms.md §2.2 step 4 (a)-(g) and the §2.4 class table.
+// ALGORITHMS.md §2.2 step 4 (a)-(g) and the §2.4 class table.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -184,8 +184,8 @@ TEST(McTable, ClosedSurfacesHaveTheRightEulerCharacteristic) {  // (g)
   EXPECT_EQ(top.euler(), -4);
 }
 
-TEST(McTable, RotationClassesMatchSpecTable) {
-  // spec §2.4: (label, #cases, #triangles, #ambiguous faces)
+TEST(McTable, RotationClassesMatchTheirTable) {
+  // ALGORITHMS.md §2.4: (label, #cases, #triangles, #ambiguous faces)
   struct Row { const char* label; int cases, tri, amb; };
   const Row rows[] = {{"0", 1, 0, 0},   {"1", 8, 1, 0},   {"2", 12, 2, 0},  {"3", 12, 2, 1},
                       {"4", 4, 2, 0},   {"5", 24, 3, 0},  {"6", 24, 3, 1},  {"7", 8, 3, 3},
@@ -218,7 +218,7 @@ TEST(McTable, TetLutCoversEveryIntersectedEdge) {
       decided += ch == TetChoice::P || ch == TetChoice::Q;
       ties += ch == TetChoice::Tie;
     }
-  EXPECT_EQ(decided + ties, 1536);  // spec §6.4: 1536 (case, intersected edge) pairs
+  EXPECT_EQ(decided + ties, 1536);  // ALGORITHMS.md §6.4: 1536 (case, intersected edge) pairs
   EXPECT_GT(ties, 0);
 }
 

@@ -48,7 +48,7 @@ TEST(Central, ReproducesTheGradientOfAQuadraticOnAFullGrid) {
   EXPECT_GT(checked, int(m.vertex_count() / 2));
 }
 
-// Central differences written the plain way (spec §4): at both ends of the
+// Central differences written the plain way (ALGORITHMS.md §4): at both ends of the
 // vertex's edge, (f(x + h e_d) - f(x - h e_d)) / 2h per axis, undefined when
 // a needed sample is missing or off the grid; blended (1 - t, t).
 Vec3 plain_central(const Grid& g, std::uint64_t key, float iso) {
@@ -612,7 +612,7 @@ TEST(Lsn, ZeroNormalWhenTheVertexSitsOnAGridPointAtTheIsovalue) {
   EXPECT_LT(s.x, 0);  // f decreases from P (= iso) to Q (below)
 }
 
-// §5.2.4: with all four cells present the raw perp sum is the cross product
+// ALGORITHMS.md §5.2 step 4: with all four cells present the raw perp sum is the cross product
 // of the virtual quad's diagonals, (W3 - W1) x (W4 - W2), independent of V.
 TEST(Lsn, RawSumIsTheCrossProductOfTheVirtualQuadDiagonals) {
   Grid g = make_grid({10, 10, 10}, {1, 1, 1}, {0, 0, 0});

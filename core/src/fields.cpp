@@ -1,5 +1,5 @@
-// fields.cpp: formulas of spec §8 (Marschner-Lobb and Genus_3 are published;
-// Peaks, Six Peaks and Flower are the spec's labelled substitutes).
+// fields.cpp: formulas of ALGORITHMS.md §9 (Marschner-Lobb and Genus_3 are published;
+// Peaks, Six Peaks and Flower are our substitutes, ALGORITHMS.md §9).
 #include "isostream/fields.hpp"
 
 #include <algorithm>

@@ -1,6 +1,6 @@
 // marching_cubes.cpp: Marching Cubes (Lorensen & Cline, SIGGRAPH 1987) over a
 // grid whose samples may be missing, with the 256-case table derived in
-// mc_table.cpp (spec algorithms.md §2).
+// mc_table.cpp (ALGORITHMS.md §2).
 //
 // The algorithm. A cell's 8 corner classes (below the isovalue or not) form
 // its case; the table gives its triangles as triples of cut cell edges. Every

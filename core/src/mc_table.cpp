@@ -1,6 +1,6 @@
 // mc_table.cpp: derivation of the Marching Cubes table, rotation classes and
 // the tetrahedron-selection LUT. See mc_table.hpp for the rule; the unit
-// tests in tests/test_mc_table.cpp check spec §2.2 step 4 (a)-(g).
+// tests in tests/test_mc_table.cpp check ALGORITHMS.md §2.2 step 4 (a)-(g).
 #include "isostream/mc_table.hpp"
 
 #include <algorithm>
@@ -238,7 +238,7 @@ struct ClassName {
   int rep;
   const char* label;
 };
-// Spec §2.4: Lorensen-Cline class k (<= 4 below) and its complement kc.
+// ALGORITHMS.md §2.4: Lorensen-Cline class k (<= 4 below) and its complement kc.
 constexpr std::array<ClassName, 23> kClassNames = {{
     {0, "0"},    {1, "1"},    {3, "2"},    {5, "3"},    {20, "4"},   {7, "5"},
     {21, "6"},   {26, "7"},   {15, "8"},   {27, "9"},   {60, "10"},  {29, "11"},

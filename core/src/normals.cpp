@@ -7,18 +7,19 @@
 // its validity and class bits), so a missing sample can never leak in.
 //
 //  central  Central differences at P and Q, (f(x+h) - f(x-h)) / 2h per axis,
-//           blended (1-t, t) along the edge (spec algorithms.md §4). Undefined
+//           blended (1-t, t) along the edge (ALGORITHMS.md §4). Undefined
 //           when any of the needed neighbours is missing.
-//  lsn      Nielson's Locally Supported Normals (spec §5; G. M. Nielson,
+//  lsn      Nielson's Locally Supported Normals (ALGORITHMS.md §5; G. M. Nielson,
 //           "Dual Marching Cubes" line of work): the virtual triangles between
 //           the vertex and the crossings on the four faces around the edge,
 //           their unit normals averaged.
 //  spline   B. Wood and T. S. Newman, tetrahedral-spline orientation for
-//           sparse grids (../shared/paper): in each cell around the edge the
+//           sparse grids ("Isosurface Orientation Estimation in Sparse
+//           Grids Using Tetrahedral Splines"): in each cell around the edge the
 //           MC table names the corner tetrahedron (at P or Q) the vertex's
 //           triangles lie in; the gradient of the linear Bézier interpolant on
 //           that tetrahedron is exact along the edge and one-sided across it
-//           (spec §6.2-6.4); cells are averaged (§6.5); a missing transverse
+//           (ALGORITHMS.md §6.2-6.4); cells are averaged (§6.5); a missing transverse
 //           sample is taken from the other apex (§6.6).
 //  edge-trilinear  the gradients at both apexes blended by t (§6.5 variant).
 //  auto     central where both neighbours have a value, else one-sided,
@@ -38,8 +39,8 @@
 #include "isostream/mc_table.hpp"
 #include "isostream/mesh.hpp"
 #include "isostream/parallel.hpp"
-#include "lsn_rules.hpp"
-#include "spline_term.hpp"
+#include "lsn.hpp"
+#include "spline.hpp"
 
 namespace isostream {
 

@@ -3,8 +3,7 @@
 //
 // The spline-type estimators (spline, edge-trilinear; every NormalOptions
 // variant) are evaluated inside the extraction sweep: their per-cell term at
-// a vertex reads only the eight corners of that cell (spec algorithms.md
-// §6.2-6.6), so each cell with a surface adds its term to every vertex on
+// a vertex reads only the eight corners of that cell (ALGORITHMS.md §6.2-6.6), so each cell with a surface adds its term to every vertex on
 // its cut edges while its samples are in cache, with the cell case the sweep
 // has just computed. On a grid whose samples all have values, a cell only
 // records which tetrahedron it chose for each of its vertices (two bits),
@@ -18,7 +17,7 @@
 // the result does not depend on `threads`.
 //
 // LSN is evaluated the same way: a cell's virtual triangle at a vertex is
-// made of vertices on the cell's own cut edges (spec §5.2), so each cell
+// made of vertices on the cell's own cut edges (ALGORITHMS.md §5.2), so each cell
 // with a surface adds its perp to every vertex on its cut edges, in the
 // order the per-vertex path sums them, so the same bits. A vertex next to a
 // cell that was not swept although it lies in the grid (a corner without a

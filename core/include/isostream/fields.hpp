@@ -1,4 +1,4 @@
-// fields.hpp: the built-in analytic fields of spec §8, each a template on
+// fields.hpp: the built-in analytic fields of ALGORITHMS.md §9, each a template on
 // the scalar type so that exact gradients come from forward-mode dual numbers.
 // All are isosurfaced at their zero level set.
 #pragma once
@@ -36,7 +36,7 @@ Grid sample_field(Field f, int n);
 // fills the values itself, e.g. from a stored state).
 Grid field_geometry(Field f, int n);
 
-// Quantises a grid to 0..255 like an 8-bit sensor (spec §8.6). Returns the
+// Quantises a grid to 0..255 like an 8-bit sensor (ALGORITHMS.md §9.1). Returns the
 // isovalue that `iso` maps to, rounded to an integer.
 float quantize_u8(Grid& g, float iso);
 

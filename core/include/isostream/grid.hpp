@@ -1,5 +1,5 @@
 // grid.hpp: the rectilinear sample grid with a validity mask, and its
-// classification against an isovalue (spec algorithms.md §1.1, §3).
+// classification against an isovalue (ALGORITHMS.md §1.1, §3).
 //
 // A sample is *known* when its class (below / not below the isovalue) is
 // known: every valid finite sample, plus removed samples whose class the

@@ -1,5 +1,5 @@
 // marching_cubes.hpp: Marching Cubes over a box of cells or the whole grid
-// (spec algorithms.md §1.2, §2). One vertex per intersected grid edge, keyed
+// (ALGORITHMS.md §1.2, §2). One vertex per intersected grid edge, keyed
 // by (grid point, axis) and placed by linear interpolation; degenerate
 // triangles are kept. A cell with an unknown corner is skipped (a hole).
 #pragma once

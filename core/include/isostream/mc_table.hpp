@@ -1,5 +1,5 @@
 // mc_table.hpp: the 256-case Marching Cubes table, derived in code from one
-// rule (spec algorithms.md §2.2): on an ambiguous face, isolate the *below*
+// rule (ALGORITHMS.md §2.2): on an ambiguous face, isolate the *below*
 // corners. Bit c of a case index is set iff corner c is below the isovalue
 // (Paul Bourke's corner/edge numbering). Also derived here, because they
 // depend on the triangulation: the rotation-class label of each case (§2.4)
@@ -56,7 +56,7 @@ struct McTable {
 // The table, built once on first use and immutable afterwards.
 const McTable& mc_table();
 
-// Label of rotation class r (e.g. "5", "3c"; spec §2.4), and its smallest case.
+// Label of rotation class r (e.g. "5", "3c"; ALGORITHMS.md §2.4), and its smallest case.
 std::string rotation_class_label(int r);
 int rotation_class_rep(int r);
 inline constexpr int kRotationClasses = 23;

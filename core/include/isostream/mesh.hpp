@@ -28,7 +28,7 @@ inline constexpr std::uint8_t kVertexInferred = 1;  // an endpoint of the vertex
 // Appends `part` to `into`, sharing vertices whose keys are already present.
 void append_merged(Mesh& into, const Mesh& part);
 
-// Triangles with area <= eps * h^2 (spec §2.3), counted, never removed.
+// Triangles with area <= eps * h^2 (ALGORITHMS.md §2.3), counted, never removed.
 std::size_t count_degenerate(const Mesh& mesh, double h);
 
 }  // namespace isostream

@@ -1,4 +1,4 @@
-// random.hpp: counter-based randomness (spec §9.7). Every draw is a pure
+// random.hpp: counter-based randomness (ALGORITHMS.md §10.5). Every draw is a pure
 // function of (seed, stream, index), so results do not depend on the
 // standard library, the platform, or the order samples are visited in.
 #pragma once

@@ -1,5 +1,5 @@
-// sparse.hpp: sparse conversion (spec §3) and the dropout / noise models of
-// §9.7. All randomness is counter-based (random.hpp).
+// sparse.hpp: sparse conversion (ALGORITHMS.md §3) and the dropout / noise models of
+// ALGORITHMS.md §10.5. All randomness is counter-based (random.hpp).
 #pragma once
 #include <cstdint>
 #include <limits>
