@@ -30,7 +30,7 @@ target_link_libraries(isostream-stage-times PRIVATE isostream_core)
 add_executable(isostream-normals-dump normals_dump.cpp)
 target_link_libraries(isostream-normals-dump PRIVATE isostream_core)
 # Whether the machine gives two independent cores, window by window
-# (docs/PERFORMANCE.md, "Session 14: what moves the 2-thread figures").
+# (a 2-thread figure says something about our code only in windows where they are).
 add_executable(isostream-machine-phases machine_phases.cpp)
 target_link_libraries(isostream-machine-phases PRIVATE isostream_core Threads::Threads)
 # One extraction with normals in a loop, for pinned A/B runs of two builds.

@@ -3,9 +3,9 @@
 // buffers across calls; fresh builds them anew for every call after handing
 // freed pages back (malloc_trim), so first-touch page faults count, as in
 // the bench's fresh mode. For A/B runs of two builds of core/ (bench/ab.sh
-// alternates them call pair by call pair; docs/PERFORMANCE.md, "Session 16"
-// and "Session 17"), where a whole `isostream-bench --sections paired` run is
-// too coarse. Run from the repository root (mri-head reads ../shared/data).
+// alternates them call pair by call pair; docs/PERFORMANCE.md, "How to
+// measure"), where a whole `isostream-bench --sections paired` run is
+// too coarse. Run from the repository root (mri-head reads ../shared/data, the test volumes beside the checkout).
 //   isostream-extract-loop marschner-lobb|sphere|mri-head ESTIMATOR THREADS [warm|fresh] [CALLS]
 #include <algorithm>
 #include <chrono>

@@ -8,7 +8,7 @@
 // angle to complete-data central differences at them, area ratio, and the
 // residual of the lost samples.
 //   isostream-fill-rules VOLUME P ISO [ISO ...]
-// e.g. isostream-fill-rules ../shared/data/lobster_kvs_120x120x34_uint8.nhdr 0.05 40 60 128
+// e.g. isostream-fill-rules lobster_kvs_120x120x34_uint8.nhdr 0.05 40 60 128
 //
 // The pair rules read the 13 opposite pairs (d, -d) of the 3x3x3 block
 // whose two samples both have data (each pair's mean is exact on a linear

@@ -861,7 +861,7 @@ void run_stages(const Options& o) {
   {
     // The cut-edge count a one-shot extraction reserves from: word XORs of
     // the class bits (a grid whose points all have classes) against the
-    // general count, which realigns every row first (docs/PERFORMANCE.md, "Session 17").
+    // general count, which realigns every row first.
     double best_xor = 1e9, best_rows = 1e9;
     std::size_t n_xor = 0, n_rows = 0;
     for (int r = 0; r < 5; ++r) {

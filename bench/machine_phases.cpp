@@ -14,8 +14,7 @@
 //                 compute loop not).
 // The summary counts the windows of each kind and gives the 2-thread
 // speed-up's median in the independent ones: the only ones in which a
-// 2-thread figure says something about our code (docs/PERFORMANCE.md,
-// "Session 14: what moves the 2-thread figures").
+// 2-thread figure says something about our code.
 #include <sched.h>
 
 #include <algorithm>

@@ -1,4 +1,4 @@
-# eval/: the experiments that reproduce the paper's tables (spec §9), the
+# eval/: the experiments that reproduce the paper's tables (ALGORITHMS.md §10), the
 # Markdown report, plots and pictures. Used by `isostream eval` and tests.
 add_library(isostream_eval
   src/accuracy.cpp

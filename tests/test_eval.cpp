@@ -1,5 +1,5 @@
 // The evaluation's predictions, from computed numbers on small inputs
-// (N = 32 fields, one small volume): what spec §11 says must hold.
+// (N = 32 fields, one small volume): what ALGORITHMS.md §12 says must hold.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -64,8 +64,8 @@ TEST(Eval, ErrorRisesWithNoise) {
 TEST(Eval, D1DropoutsLeaveLsnUnchangedKeepSplineDefinedAndBreakCentral) {
   // LSN reads only vertex positions and classes, so dropping non-support
   // samples cannot change it. The spline reads its apex's neighbours, which
-  // may be non-support samples: it falls back (spec §6.6), so it changes but
-  // stays defined. (Spec §9.7 says both are unaffected; that is wrong for
+  // may be non-support samples: it falls back (ALGORITHMS.md §6.6), so it changes but
+  // stays defined. (ALGORITHMS.md §10.5 says both are unaffected; that is wrong for
   // the spline, see docs/ALGORITHMS.md.)
   Results r;
   dropout_study(Field::SixPeaks, 32, false, 0.0, 1, r);
@@ -97,7 +97,7 @@ TEST(Eval, RealVolumeSparseEstimatorsAreComparableAndCdBreaksOnTheSparseGrid) {
 }
 
 TEST(Eval, AtRiskSetNeedsAFaceRuleConflict) {
-  // Spec §9.5: with the LSN face rule matched to the table no case diverges
+  // ALGORITHMS.md §10.4: with the LSN face rule matched to the table no case diverges
   // by 90 degrees; with the default (opposite) rule some do.
   const auto matched = at_risk_cases(LsnFaceRule::IsolateBelow, M_PI / 2);
   const auto opposite = at_risk_cases(LsnFaceRule::IsolateAbove, M_PI / 2);

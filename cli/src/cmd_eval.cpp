@@ -18,10 +18,10 @@ void add_eval(CLI::App& app) {
   CLI::App* cmd = app.add_subcommand("eval", "reproduce the paper's Tables 1-5, dropout/noise studies, ablations, pictures");
   cmd->footer(
       "Writes OUT/results.tsv, OUT/RESULTS.md and OUT/img/*. Examples:\n"
-      "  isostream eval --data ../shared/data --out docs       (regenerates docs/RESULTS.md)\n"
+      "  isostream eval --data DATA --out docs                (DATA: the test volumes; regenerates docs/RESULTS.md)\n"
       "  isostream eval --quick --out /tmp/eval                (small version, seconds)\n"
       "  isostream eval --volume scan.nrrd --iso 40 --out /tmp/scan   (the streaming tables for your own volume)");
-  cmd->add_option("--data", cfg->data_dir, "folder with the shared volumes")->capture_default_str();
+  cmd->add_option("--data", cfg->data_dir, "folder of the test volumes (the CT and MRI scans docs/RESULTS.md names)")->capture_default_str();
   cmd->add_option("--out", cfg->out_dir, "output folder")->capture_default_str();
   cmd->add_flag("--quick", cfg->quick, "small version: N = 32 fields, one small volume, 5 isovalues");
   cmd->add_option("--jobs", cfg->jobs, "parallel tasks")->capture_default_str()->check(CLI::Range(1, 256));

@@ -86,14 +86,14 @@ void add_extract(CLI::App& app) {
   CLI::App* cmd = app.add_subcommand("extract", "extract one isosurface with normals to PLY or GLB");
   cmd->footer(
       "Examples:\n"
-      "  isostream extract ../shared/data/lobster_kvs_120x120x34_uint8.nhdr --iso 60 --sparse -o lobster.ply\n"
+      "  isostream extract lobster_kvs_120x120x34_uint8.nhdr --iso 60 --sparse -o lobster.ply\n"
       "  isostream extract --field marschner-lobb --n 128 --iso 0 --normals lsn -o ml.ply");
   add_source_options(*cmd, args->source, true);
   cmd->add_option("--iso", args->iso, "isovalue")->capture_default_str();
   cmd->add_option("--origin", args->origin, "grid origin x y z (overrides the file's; as isostreamd --origin)")->expected(3);
   add_estimator_options(*cmd, args->opt, args->normals);
   add_missing_options(*cmd, args->missing, false);
-  cmd->add_flag("--sparse", args->sparse, "keep only the endpoints of intersected edges (spec §3; implies --missing hole)");
+  cmd->add_flag("--sparse", args->sparse, "keep only the endpoints of intersected edges (ALGORITHMS.md §3; implies --missing hole)");
   cmd->add_option("--dropout", args->dropout, "drop each sample with this probability (sensor failures)")
       ->check(CLI::Range(0.0, 1.0));
   cmd->add_option("--seed", args->seed, "seed of the dropout model")->capture_default_str();

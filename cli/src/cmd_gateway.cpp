@@ -176,7 +176,7 @@ void add_gateway(CLI::App& app) {
   cmd->footer(
       "Examples:\n"
       "  isostream gateway --field marschner-lobb --n 64 --evolve drift --dropout 0.1 --rate 200 --duration 30\n"
-      "  isostream gateway --volume ../shared/data/lobster_kvs_120x120x34_uint8.nhdr --sensor-failure 0.05 --count 500\n"
+      "  isostream gateway --volume lobster_kvs_120x120x34_uint8.nhdr --sensor-failure 0.05 --count 500\n"
       "  isostream gateway --replay frames.rec --rate 50");
   cmd->add_option("--field", a->source.field, "built-in field (default marschner-lobb): " + field_names());
   cmd->add_option("--n", a->source.n, "samples along the longest axis of the field")->capture_default_str();

@@ -28,7 +28,7 @@ namespace isostream::detail {
 // can always be shifted in from the following word.
 // (bits_at's realignment, without its end-of-mask test per word: this runs
 // for every row of every layer the sweep reads, and the test made the sweep
-// 1-4 % slower on the sphere, docs/PERFORMANCE.md "Session 17".)
+// 1-4 % slower on the sphere.)
 inline void load_row_bits(const std::vector<std::uint64_t>& mask, std::size_t p0, int n, std::uint64_t* out) {
   const int nw = (n + 63) / 64;
   const std::size_t w0 = p0 >> 6;
@@ -216,7 +216,7 @@ inline const std::array<SweepCase, 256>& sweep_cases() {
 // rows the next cell row starts to use. On a 256^3 grid each of these rows
 // lies in another 256 KB layer, and with a few cells per row the hardware
 // prefetchers see no stream: without this every first touch of a row
-// waited on memory (docs/PERFORMANCE.md, "Session 15").
+// waited on memory.
 // Always inlined: a separate function doing nothing but prefetches is
 // "pure" to GCC, which then drops the call.
 template <bool kGradients>

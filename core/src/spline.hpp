@@ -197,7 +197,8 @@ struct SplineCellTerms {
 // as the local edge at its origin), computes the normal from the choices
 // and the samples around P and Q while they are in cache. No sums per
 // vertex and no pass over the mesh afterwards, which with the sums' scatter
-// were most of SplineCellTerms' cost (docs/PERFORMANCE.md, "Session 16"). The terms are SplineCellTerms' expressions added in its order
+// were most of SplineCellTerms' cost. The terms are SplineCellTerms'
+// expressions added in its order
 // (the cells below the vertex's plane, then those above; in each, the order
 // the sweep visits them), so the same bits. A vertex some of whose cells lie
 // outside the sweep box (on a slab's bottom or top plane, or on the grid's

@@ -89,7 +89,7 @@ inline const std::array<EdgeCorners, 12>& edge_corners() {
 // (clamped to the grid) has a value: its valid and known bits are set, and a
 // sample that is valid and known is finite (grid.hpp). The visitors then
 // skip their per-sample validity lookups, which on a 256^3 grid are cache
-// misses in a 2 MB mask (docs/PERFORMANCE.md, "Session 15"). Word tests over
+// misses in a 2 MB mask (docs/PERFORMANCE.md, "Why one sweep"). Word tests over
 // whole rows, a layer at a time when the box spans the grid's rows: for a
 // 256^3 grid one pass over its two masks' 2 x 256 Ki words, per sweep.
 inline bool box_has_values(const Grid& g, const Classes& cls, const CellBox& box, int ring) {

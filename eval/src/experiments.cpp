@@ -1,4 +1,4 @@
-// experiments.cpp: the protocol of spec §9 (see experiments.hpp).
+// experiments.cpp: the protocol of ALGORITHMS.md §10 (see experiments.hpp).
 #include "isostream/eval/experiments.hpp"
 
 #include <algorithm>

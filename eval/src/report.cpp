@@ -183,10 +183,10 @@ std::vector<std::string> render_undefined_picture(const Grid& g8, float iso, con
 std::string markdown_report(const Results& r, const EvalConfig& cfg, double seconds) {
   std::ostringstream o;
   o << "# Results: the paper's experiments on our data\n\n"
-    << "Regenerate with `build/client/isostream eval --data ../shared/data" << (cfg.quick ? " --quick" : "")
+    << "Regenerate with `build/client/isostream eval --data DATA" << (cfg.quick ? " --quick" : "")
     << " --out " << cfg.out_dir << "` (after `deploy/test.sh` or `deploy/demo.sh` has built it); this run took "
     << num(seconds, 3) << " s with " << cfg.jobs << " job(s) on a 2-core machine; raw numbers in `results.tsv`. "
-    << "Protocol: `shared/spec/algorithms.md` §9. Angles are in radians; RMS is over the vertices where "
+    << "Protocol: docs/ALGORITHMS.md §10. Angles are in radians; RMS is over the vertices where "
     << "both the estimate and the reference are defined; undefined estimates are counted, not averaged. "
     << "The paper's numbers (Wood & Newman, Tables 1–5) are quoted beside ours; only Lobster is a common "
     << "dataset (ours is downsampled to 120×120×34), three of the analytic fields are substitutes, so "
@@ -253,7 +253,7 @@ std::string markdown_report(const Results& r, const EvalConfig& cfg, double seco
        "Flower and Peaks are substitutes).\n\n";
 
   // ---- Table 4
-  o << "## Table 4 analogue: at-risk cases (spec §9.5, operationalisation B)\n\n";
+  o << "## Table 4 analogue: at-risk cases (ALGORITHMS.md §10.4, operationalisation B)\n\n";
   const auto risk = at_risk_cases(LsnFaceRule::IsolateAbove, M_PI / 2);
   const auto risk_matched = at_risk_cases(LsnFaceRule::IsolateBelow, M_PI / 2);
   o << "At-risk cases: " << std::count(risk.begin(), risk.end(), true) << " of 256 with the default LSN face rule ("
@@ -281,7 +281,7 @@ std::string markdown_report(const Results& r, const EvalConfig& cfg, double seco
        "at the isovalue.\n\n";
 
   // ---- per class
-  o << "## Per-base-topology breakdown (spec §9.4), all real volumes and isovalues\n\n"
+  o << "## Per-base-topology breakdown (ALGORITHMS.md §10.3), all real volumes and isovalues\n\n"
     << "A vertex counts once for each of its cells' rotation classes.\n\n| class | incidences | spline (ours) | LSN |\n|---|---|---|---|\n";
   std::map<std::string, std::map<std::string, std::pair<double, double>>> cls;  // label -> method -> (sum_sq, count)
   for (const Row& row : r.rows()) {
@@ -297,10 +297,10 @@ std::string markdown_report(const Results& r, const EvalConfig& cfg, double seco
     o << "| " << label << " | " << num(cls[label]["spline"].second, 9) << " | " << num(rms("spline")) << " | " << num(rms("lsn")) << " |\n";
   }
   o << "\nPaper: the spline is much better on its cases 7, 10, 12, 13, 15, 19 and LSN better on case 8; "
-       "its case numbering is unknown (spec §2.4), so only the pattern can be compared.\n\n";
+       "its case numbering is unknown (ALGORITHMS.md §2.4), so only the pattern can be compared.\n\n";
 
   // ---- beyond
-  o << "## Beyond the paper: dropouts and noise (spec §9.7)\n\n";
+  o << "## Beyond the paper: dropouts and noise (ALGORITHMS.md §10.5)\n\n";
   for (const char* e : {"dropout-d1", "dropout-d2", "noise"}) {
     o << "### " << e << "\n\n| field | parameter | triangles | hole cells | CD | LSN | spline | edge-trilinear | undefined CD / LSN / spline |\n|---|---|---|---|---|---|---|---|---|\n";
     for (const std::string& d : datasets(r, e))
@@ -315,8 +315,8 @@ std::string markdown_report(const Results& r, const EvalConfig& cfg, double seco
     o << "\n";
   }
   o << "D1 drops only non-support samples: the mesh does not change, LSN (which reads only vertex positions and "
-       "classes) is unaffected, the spline falls back to the other apex where its tetrahedron lost a corner (spec "
-       "§6.6) and stays defined, and CD becomes undefined at more and more vertices. D2 drops any sample, which "
+       "classes) is unaffected, the spline falls back to the other apex where its tetrahedron lost a corner "
+       "(ALGORITHMS.md §6.6) and stays defined, and CD becomes undefined at more and more vertices. D2 drops any sample, which "
        "removes cells (holes) and leaves every estimator only the cells that remain.\n\n";
 
   // ---- ablations

@@ -1,5 +1,5 @@
-// accuracy.hpp: the measurement at the heart of every experiment (spec
-// §9.1): per vertex, the angle between an estimator's vector and a
+// accuracy.hpp: the measurement at the heart of every experiment (ALGORITHMS.md
+// §10): per vertex, the angle between an estimator's vector and a
 // reference; RMS over the vertices where both are defined, with undefined
 // estimates and excluded references counted, never averaged.
 #pragma once
@@ -48,7 +48,7 @@ ErrorStats summarize(const std::vector<double>& theta);
 // per-case analysis (-1 = no cell or a cell with an unknown corner).
 std::vector<std::array<int, 4>> incident_cases(const Grid& grid, const Classes& cls, const Mesh& mesh);
 
-// Spec §9.5 operationalisation B: a case is at risk when, for some vertex of
+// ALGORITHMS.md §10.4 operationalisation B: a case is at risk when, for some vertex of
 // a single +-1 cell, the LSN virtual triangle (with `rule`) diverges from the
 // MC mesh normal at that vertex by >= threshold.
 std::array<bool, 256> at_risk_cases(LsnFaceRule rule, double threshold_rad);

@@ -1,4 +1,4 @@
-// experiments.hpp: the experiments of spec §9 (the paper's Tables 1-5 and
+// experiments.hpp: the experiments of ALGORITHMS.md §10 (the paper's Tables 1-5 and
 // the dropout / noise studies it leaves as future work). Each experiment
 // appends rows (experiment, dataset, parameter, method, metric, value) to a
 // Results table; report.hpp turns the table into the Markdown report.
@@ -49,14 +49,14 @@ void field_accuracy(Field f, int n, Results& out, const std::string& experiment 
 // Table 5: undefined LSN (and spline) normals at one isovalue.
 void undefined_counts(const std::string& name, const Grid& g, float iso, Results& out);
 
-// Dropout models D1 / D2 (§9.7) and additive noise on an analytic field.
+// Dropout models D1 / D2 (ALGORITHMS.md §10.5) and additive noise on an analytic field.
 void dropout_study(Field f, int n, bool d2, double p, std::uint64_t seed, Results& out);
 void noise_study(Field f, int n, double fraction, std::uint64_t seed, Results& out);
 
 // Ablations: every method variant on a field.
 void ablation_study(Field f, int n, Results& out);
 
-// Isovalues for a real volume (§9.2): `count` integers (or floats) evenly
+// Isovalues for a real volume (ALGORITHMS.md §10.1): `count` integers (or floats) evenly
 // spaced between the 5th and 95th percentile of the non-background values.
 std::vector<float> isovalues_for(const Grid& g, int count, bool integer_data);
 
