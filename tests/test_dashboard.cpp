@@ -101,6 +101,8 @@ TEST(PromText, SummarisesTheDaemonsSeriesAndRates) {
 
 bool have_three() { return std::filesystem::exists("/usr/share/javascript/three/three.min.js"); }
 
+tcp::endpoint loopback(int port) { return {asio::ip::make_address("127.0.0.1"), std::uint16_t(port)}; }
+
 struct Browser {
   asio::io_context ioc;
   ws::stream<tcp::socket> s{ioc};
@@ -108,7 +110,7 @@ struct Browser {
     tcp::socket& sock = s.next_layer();
     sock.open(tcp::v4());
     if (rcvbuf) sock.set_option(asio::socket_base::receive_buffer_size(rcvbuf));
-    sock.connect({asio::ip::make_address("127.0.0.1"), std::uint16_t(port)});
+    sock.connect(loopback(port));
     s.read_message_max(64u << 20);
     s.handshake("127.0.0.1", "/ws");
   }
@@ -266,7 +268,7 @@ TEST(DashboardServer, BrowsersBeyondTheLimitAreRefusedWith503) {
   // The page itself and its scripts are still served.
   asio::io_context ioc;
   beast::tcp_stream s(ioc);
-  s.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), std::uint16_t(web.port())));
+  s.connect(loopback(web.port()));
   for (const char* target : {"/", "/dashboard.js", "/three/three.min.js", "/three/OrbitControls.js", "/nope"}) {
     beast::http::request<beast::http::empty_body> req{beast::http::verb::get, target, 11};
     req.set(beast::http::field::host, "x");
@@ -310,7 +312,7 @@ TEST(DashboardServer, ConnectionsHoldingPartialHeadersDoNotLockOutAProbe) {
   std::vector<std::unique_ptr<tcp::socket>> held;
   for (int i = 0; i < 100; ++i) {
     auto s = std::make_unique<tcp::socket>(ioc);
-    s->connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), std::uint16_t(web.port())));
+    s->connect(loopback(web.port()));
     asio::write(*s, asio::buffer(std::string("GET / HTTP/1.1\r\nHost: x\r\nX-Slow: ")));
     held.push_back(std::move(s));
   }

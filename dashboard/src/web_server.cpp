@@ -16,7 +16,6 @@
 #include <list>
 #include <sstream>
 #include <stdexcept>
-#include <thread>
 
 #include "isostream/dashboard/prom_text.hpp"
 #include "isostream/http/server.hpp"

@@ -21,20 +21,6 @@ std::int64_t steady_ns() {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()).count();
 }
 
-std::unique_ptr<DaemonTransport> zmq_transport(zmq::context_t& ctx, const DaemonConfig& cfg,
-                                               std::shared_ptr<spdlog::logger> log, Metrics& metrics) {
-  ZmqEndpoints ep;
-  ep.frames = cfg.frames_endpoint;
-  ep.publish = cfg.publish_endpoint;
-  ep.snapshot = cfg.snapshot_endpoint;
-  ep.max_frame_bytes = cfg.max_frame_bytes;
-  ep.pub_hwm = cfg.pub_hwm;
-  ep.router_hwm = cfg.router_hwm;
-  ep.security = cfg.security;
-  ep.insecure_warning_s = cfg.insecure_warning_s;
-  return std::make_unique<ZeroMqTransport>(ctx, std::move(ep), std::move(log), metrics);
-}
-
 SnapshotLimits snapshot_limits(const DaemonConfig& cfg) {
   return {cfg.max_snapshots, cfg.snapshot_chunk, cfg.snapshot_stall_ms, cfg.snapshot_penalty_ms, cfg.max_stalled_peers};
 }
@@ -44,7 +30,7 @@ std::uint64_t next_epoch(std::uint64_t previous) { return std::max(proto::now_un
 
 Daemon::Daemon(zmq::context_t& ctx, DaemonConfig cfg, LiveSurface surface, std::shared_ptr<spdlog::logger> log,
                Metrics& metrics, Durability durability)
-    : Daemon(zmq_transport(ctx, cfg, log, metrics), cfg, std::move(surface), log, metrics, std::move(durability)) {}
+    : Daemon(std::make_unique<ZeroMqTransport>(ctx, cfg, log, metrics), cfg, std::move(surface), log, metrics, std::move(durability)) {}
 
 Daemon::Daemon(std::unique_ptr<DaemonTransport> transport, DaemonConfig cfg, LiveSurface surface,
                std::shared_ptr<spdlog::logger> log, Metrics& metrics, Durability durability)

@@ -39,22 +39,22 @@ void bind_endpoint(zmq::socket_t& s, const char* flag, const std::string& ep) {
   }
 }
 
-InboundMessage view(const proto::Received& m, unsigned roles, bool authenticated) {
+// The message's parts from `first` on (a ROUTER's identity is part 0).
+InboundMessage view(const proto::Received& m, std::size_t first, bool authenticated) {
   InboundMessage in;
-  in.parts.reserve(m.parts.size());
-  for (std::size_t i = 0; i < m.parts.size(); ++i) in.parts.push_back(m.part(i));
-  in.parts_seen = m.parts_seen;
+  in.parts.reserve(m.parts.size() - first);
+  for (std::size_t i = first; i < m.parts.size(); ++i) in.parts.push_back(m.part(i));
+  in.parts_seen = m.parts_seen - first;
   in.authenticated = authenticated;
   if (authenticated) in.user = proto::user_id(m);
-  in.roles = roles;
   return in;
 }
 
 }  // namespace
 
-ZeroMqTransport::ZeroMqTransport(zmq::context_t& ctx, ZmqEndpoints endpoints, std::shared_ptr<spdlog::logger> log,
+ZeroMqTransport::ZeroMqTransport(zmq::context_t& ctx, const DaemonConfig& cfg, std::shared_ptr<spdlog::logger> log,
                                  Metrics& metrics)
-    : ctx_(ctx), ep_(std::move(endpoints)), log_(std::move(log)), metrics_(metrics),
+    : ctx_(ctx), cfg_(cfg), log_(std::move(log)), metrics_(metrics),
       pull_(ctx_, zmq::socket_type::pull), pub_(ctx_, zmq::socket_type::pub), router_(ctx_, zmq::socket_type::router) {}
 
 ZeroMqTransport::~ZeroMqTransport() { close(); }
@@ -68,15 +68,15 @@ void ZeroMqTransport::open() {
   }
   // libzmq enforces MAXMSGSIZE per part by disconnecting the peer; the
   // frame decoder's own limit below it rejects and counts instead.
-  pull_.set(zmq::sockopt::maxmsgsize, std::int64_t(ep_.max_frame_bytes) * 2 + 4096);
+  pull_.set(zmq::sockopt::maxmsgsize, std::int64_t(cfg_.max_frame_bytes) * 2 + 4096);
   pull_.set(zmq::sockopt::rcvhwm, 10000);
-  pub_.set(zmq::sockopt::sndhwm, ep_.pub_hwm);
+  pub_.set(zmq::sockopt::sndhwm, cfg_.pub_hwm);
   // Snapshots stream through the ROUTER with their own generous queue: a tiny
   // PUB queue (which only makes a slow subscriber resync) must not starve them.
-  router_.set(zmq::sockopt::sndhwm, ep_.router_hwm);
+  router_.set(zmq::sockopt::sndhwm, cfg_.router_hwm);
   router_.set(zmq::sockopt::router_mandatory, 1);
   router_.set(zmq::sockopt::maxmsgsize, std::int64_t(1) << 20);
-  const SecurityOptions& sec = ep_.security;
+  const SecurityOptions& sec = cfg_.security;
   if (sec.enabled()) {
     // Fail closed: keys, allowlists and the ZAP handler must all be in place
     // before the first socket is bound, or the daemon does not start.
@@ -101,10 +101,10 @@ void ZeroMqTransport::open() {
     log_->info("CURVE on: {} keys ({} gateways, {} subscribers, {} operators)", ring->by_key.size(), count(kGateway),
                count(kSubscriber), count(kOperator));
   }
-  bind_endpoint(pull_, "--frames", ep_.frames);
-  bind_endpoint(pub_, "--publish", ep_.publish);
-  bind_endpoint(router_, "--snapshot", ep_.snapshot);
-  log_->info("bound frames={} publish={} snapshot={}", ep_.frames, ep_.publish, ep_.snapshot);
+  bind_endpoint(pull_, "--frames", cfg_.frames_endpoint);
+  bind_endpoint(pub_, "--publish", cfg_.publish_endpoint);
+  bind_endpoint(router_, "--snapshot", cfg_.snapshot_endpoint);
+  log_->info("bound frames={} publish={} snapshot={}", cfg_.frames_endpoint, cfg_.publish_endpoint, cfg_.snapshot_endpoint);
   insecure_ = insecure_exposure();  // the endpoints and CURVE are fixed for the run
   next_insecure_warning_ = Clock::now();
   warn_if_insecure();
@@ -138,8 +138,8 @@ void ZeroMqTransport::count_handshake_failures() {
 }
 
 bool ZeroMqTransport::insecure_exposure() const {
-  if (ep_.security.enabled()) return false;
-  for (const auto& ep : {ep_.frames, ep_.publish, ep_.snapshot})
+  if (cfg_.security.enabled()) return false;
+  for (const auto& ep : {cfg_.frames_endpoint, cfg_.publish_endpoint, cfg_.snapshot_endpoint})
     if (!loopback_endpoint(ep)) return true;
   return false;
 }
@@ -148,11 +148,11 @@ void ZeroMqTransport::warn_if_insecure() {
   if (!insecure_ || Clock::now() < next_insecure_warning_) return;
   log_->warn("CURVE is off and an endpoint is reachable from other machines: anyone who reaches it can write "
              "frames, change settings and read every mesh (see --curve-secret)");
-  next_insecure_warning_ = Clock::now() + std::chrono::seconds(ep_.insecure_warning_s);
+  next_insecure_warning_ = Clock::now() + std::chrono::seconds(cfg_.insecure_warning_s);
 }
 
 std::shared_ptr<const KeyRing> ZeroMqTransport::load_keys() {
-  auto ring = std::make_shared<const KeyRing>(load_key_ring(ep_.security));
+  auto ring = std::make_shared<const KeyRing>(load_key_ring(cfg_.security));
   for (const auto& why : ring->skipped) log_->warn("allowlist: skipped {}", why);
   if (ring->skipped_count > ring->skipped.size())
     log_->warn("allowlist: {} more files skipped", ring->skipped_count - ring->skipped.size());
@@ -218,28 +218,27 @@ WaitResult ZeroMqTransport::wait(std::chrono::milliseconds timeout, bool frames,
 
 std::size_t ZeroMqTransport::take_frames(std::size_t budget, Clock::time_point until, const OnMessage& on) {
   std::size_t n = 0;
-  const unsigned everyone = kGateway | kSubscriber | kOperator;
   for (; n < budget && Clock::now() < until && pull_.handle(); ++n) {
     auto msg = proto::receive(pull_, true);
     if (!msg) break;
-    on(view(*msg, zap_ ? zap_->ring()->roles_of(proto::user_id(*msg)) : everyone, zap_ != nullptr));
+    InboundMessage in = view(*msg, 0, zap_ != nullptr);
+    in.roles = roles_admitted(AuthSocket::Frames);  // ZAP admits nothing else on this socket
+    on(in);
   }
   return n;
 }
 
 std::size_t ZeroMqTransport::take_requests(std::size_t budget, const OnMessage& on) {
   std::size_t n = 0;
-  const unsigned everyone = kGateway | kSubscriber | kOperator;
   for (; n < budget; ++n) {
     auto msg = proto::receive(router_, true);
     if (!msg) break;
     if (msg->parts.empty()) continue;
     // ROUTER: [identity][topic][header][payload]; the identity is the peer,
     // the rest is the message.
-    InboundMessage in = view(*msg, zap_ ? zap_->ring()->roles_of(proto::user_id(*msg)) : everyone, zap_ != nullptr);
-    in.peer = std::string(in.parts.front());
-    in.parts.erase(in.parts.begin());
-    in.parts_seen -= 1;
+    InboundMessage in = view(*msg, 1, zap_ != nullptr);
+    in.peer = std::string(msg->part(0));
+    in.roles = zap_ ? zap_->ring()->roles_of(in.user) : unsigned(kGateway | kSubscriber | kOperator);
     on(in);
   }
   return n;

@@ -1,5 +1,5 @@
 // zmq_transport.hpp: the single daemon's transport (daemon_transport.hpp)
-// on ZeroMQ. Frames arrive on a PULL; deltas, heartbeats, GridInfo and
+// on ZeroMQ, on DaemonConfig's endpoints, queue sizes and security. Frames arrive on a PULL; deltas, heartbeats, GridInfo and
 // acknowledgements leave on a PUB; snapshot, Control and StreamQuery
 // requests arrive on a ROUTER and are answered there. With CURVE
 // (SecurityOptions::curve_secret set) all three sockets are CURVE servers,
@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "isostream/server/daemon_config.hpp"
 #include "isostream/server/daemon_transport.hpp"
 #include "isostream/server/key_ring.hpp"
 #include "isostream/server/logging.hpp"
@@ -23,20 +24,9 @@
 
 namespace isostream::server {
 
-struct ZmqEndpoints {
-  std::string frames = "tcp://*:5558";
-  std::string publish = "tcp://*:5557";
-  std::string snapshot = "tcp://*:5556";
-  std::size_t max_frame_bytes = 64u << 20;  // larger parts disconnect the peer (libzmq's MAXMSGSIZE, at 2x + 4 KiB)
-  int pub_hwm = 100000;                      // PUB send queue per subscriber, messages
-  int router_hwm = 512;                      // ROUTER send queue per peer, messages
-  SecurityOptions security;
-  int insecure_warning_s = 60;
-};
-
 class ZeroMqTransport final : public DaemonTransport {
  public:
-  ZeroMqTransport(zmq::context_t& ctx, ZmqEndpoints endpoints, std::shared_ptr<spdlog::logger> log, Metrics& metrics);
+  ZeroMqTransport(zmq::context_t& ctx, const DaemonConfig& cfg, std::shared_ptr<spdlog::logger> log, Metrics& metrics);
   ~ZeroMqTransport() override;
 
   void open() override;  // throws std::runtime_error naming --frames, --publish, --snapshot or --curve-secret
@@ -62,7 +52,7 @@ class ZeroMqTransport final : public DaemonTransport {
   void warn_if_insecure();
 
   zmq::context_t& ctx_;
-  ZmqEndpoints ep_;
+  DaemonConfig cfg_;
   std::shared_ptr<spdlog::logger> log_;
   Metrics& metrics_;
   RateLimitedLog rate_log_;
