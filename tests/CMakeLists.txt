@@ -36,6 +36,9 @@ isostream_test(test_http test_http.cpp)
 isostream_test(test_state_store test_state_store.cpp)
 isostream_test(test_daemon_units test_daemon_units.cpp)
 
+set(ISOSTREAM_TEST_LIBS isostream_cluster)
+isostream_test(test_cluster_map test_cluster_map.cpp)
+
 set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway isostream_subscriber isostream_proto_schema)
 isostream_test(test_mesh_store test_mesh_store.cpp)
 isostream_test(test_daemon test_daemon.cpp)

@@ -122,8 +122,9 @@ struct LsnCellTerms {
     const int at[3] = {X, Y, Z};
     double lo[3], hi[3];
     for (int d = 0; d < 3; ++d) {
-      lo[d] = g.origin[std::size_t(d)] + at[d] * g.spacing[std::size_t(d)];
-      hi[d] = g.origin[std::size_t(d)] + (at[d] + 1) * g.spacing[std::size_t(d)];
+      const int i = at[d] + g.first[std::size_t(d)];
+      lo[d] = g.origin[std::size_t(d)] + i * g.spacing[std::size_t(d)];
+      hi[d] = g.origin[std::size_t(d)] + (i + 1) * g.spacing[std::size_t(d)];
     }
     // The vertex on every cut edge whose ends have values (left
     // uninitialised elsewhere: clearing 12 of them per cell cost more than

@@ -89,6 +89,20 @@ void LiveSurface::mark_brick(int b) {
   }
 }
 
+void LiveSurface::extract_only(const Index3& lo, const Index3& hi) {
+  // A brick left out stays marked dirty and is never listed, so mark_brick()
+  // skips it and bricks_dirty() counts it as done.
+  std::vector<int> kept;
+  for (std::size_t b = 0; b < bricks_.size(); ++b) {
+    const Index3 c = brick_coords(int(b));
+    bool in = true;
+    for (int a = 0; a < 3; ++a) in = in && c[a] >= lo[a] && c[a] < hi[a];
+    if (!in) dirty_[b] = 1;
+    else if (dirty_[b]) kept.push_back(int(b));
+  }
+  dirty_list_.swap(kept);
+}
+
 void LiveSurface::mark_points(int x0, int x1, int y, int z) {
   const int p0[3] = {x0, y, z}, p1[3] = {x1, y, z};
   int lo[3], hi[3];

@@ -30,6 +30,11 @@ struct Grid {
   Index3 dims{0, 0, 0};               // samples along x, y, z
   std::array<double, 3> spacing{1, 1, 1};
   std::array<double, 3> origin{0, 0, 0};
+  // Index of sample (0, 0, 0) in a larger grid this one is a window of (a
+  // cluster shard's region plus ghost layer); zero for a whole grid. World
+  // positions are computed from the larger grid's index, so a window places
+  // every vertex at the same bits as the whole grid does.
+  Index3 first{0, 0, 0};
   std::vector<float> values;          // x fastest, then y, then z
   BitMask valid;                      // 1 = sample present
 
@@ -45,7 +50,8 @@ struct Grid {
     return axis == 0 ? 1 : (axis == 1 ? std::size_t(dims[0]) : std::size_t(dims[0]) * dims[1]);
   }
   Vec3 position(int i, int j, int k) const {
-    return {origin[0] + i * spacing[0], origin[1] + j * spacing[1], origin[2] + k * spacing[2]};
+    return {origin[0] + (i + first[0]) * spacing[0], origin[1] + (j + first[1]) * spacing[1],
+            origin[2] + (k + first[2]) * spacing[2]};
   }
   double min_spacing() const;
 };

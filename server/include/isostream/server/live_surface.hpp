@@ -101,6 +101,11 @@ class LiveSurface {
 
   std::size_t dirty_count() const { return dirty_list_.size(); }
 
+  // Only the bricks with coordinates in [lo, hi) are ever extracted; the
+  // others carry data and estimates only (a cluster shard's ghost layer,
+  // whose meshes another shard publishes). Call before the first remesh().
+  void extract_only(const Index3& lo, const Index3& hi);
+
   // Re-extracts the dirty bricks on `threads` threads. Returns the bricks
   // whose mesh changed, in brick order, with versions already advanced.
   std::vector<BrickChange> remesh(int threads);
