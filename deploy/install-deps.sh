@@ -19,13 +19,13 @@ for a in "$@"; do
   esac
 done
 
-runtime_pkgs=(libzmq5 libprotobuf32 libspdlog1.10 libfmt9 zlib1g libpng16-16 libtinygltf2d liblmdb0 libjs-three)
+runtime_pkgs=(libzmq5 libprotobuf32 libspdlog1.10 libfmt9 zlib1g libpng16-16 libtinygltf2d liblmdb0 libjs-three libnats3.4)
 build_pkgs=(
   build-essential cmake ninja-build pkg-config git
   libzmq3-dev cppzmq-dev
   libprotobuf-dev protobuf-compiler
   libspdlog-dev libfmt-dev
-  libcli11-dev libboost-dev liblmdb-dev
+  libcli11-dev libboost-dev liblmdb-dev libnats-dev
   zlib1g-dev libpng-dev
   libtinygltf-dev nlohmann-json3-dev libstb-dev
 )
@@ -34,7 +34,8 @@ build_pkgs=(
 # monitoring test (promtool and a real scraper).
 # clang-14 + its runtime (libFuzzer, sanitizers) for tests/fuzz/run.sh.
 # pyzmq + python protobuf (Debian's /usr/bin/python3) for the independent CURVE client test.
-test_pkgs=(libgtest-dev libgmock-dev libbenchmark-dev docker-compose shellcheck chromium prometheus clang-14 libclang-rt-14-dev python3-zmq python3-protobuf)
+# nats-server for the cluster tests (each test starts its own on loopback ports).
+test_pkgs=(libgtest-dev libgmock-dev libbenchmark-dev docker-compose shellcheck chromium prometheus clang-14 libclang-rt-14-dev python3-zmq python3-protobuf nats-server)
 # Node.js: Debian's, unless one is already installed (a NodeSource nodejs
 # bundles npm and conflicts with Debian's npm package).
 command -v node >/dev/null || test_pkgs+=(nodejs)

@@ -39,6 +39,11 @@ isostream_test(test_daemon_units test_daemon_units.cpp)
 set(ISOSTREAM_TEST_LIBS isostream_cluster)
 isostream_test(test_cluster_map test_cluster_map.cpp)
 
+# Real nats-server processes (tests/support/nats_server.hpp); skipped when
+# Debian's nats-server is not installed.
+set(ISOSTREAM_TEST_LIBS isostream_bus isostream_http)
+isostream_test(test_bus test_bus.cpp)
+
 set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway isostream_subscriber isostream_proto_schema)
 isostream_test(test_mesh_store test_mesh_store.cpp)
 isostream_test(test_daemon test_daemon.cpp)

@@ -1,0 +1,155 @@
+// bus.hpp: the cluster's message bus, NATS JetStream through its C client
+// (libnats). Small and explicit, one call per thing the cluster does:
+// connect, make sure a stream exists, publish frames asynchronously with
+// de-duplication ids, pull them with explicit acks, and read and write
+// key-value buckets (config, leases, checkpoints, brick meshes).
+//
+// Every call that talks to the servers returns or throws BusError naming
+// the operation and NATS's status text; no call blocks longer than the
+// connection's timeout. Handles are move-only RAII wrappers of the C
+// objects; a Connection outlives every handle made from it.
+#pragma once
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+// libnats types, forward-declared so callers need not include nats.h.
+struct __natsConnection;
+struct __natsSubscription;
+struct __jsCtx;
+struct __kvStore;
+struct __natsMsg;
+
+namespace isostream::bus {
+
+struct BusError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// --bus URLS: comma-separated nats:// (or tls://) URLs. Throws
+// std::invalid_argument naming the bad entry when one is empty or has
+// another scheme, or when there is none.
+std::vector<std::string> parse_bus_urls(std::string_view urls);
+
+struct BusOptions {
+  std::vector<std::string> urls;
+  std::string name = "isostream";  // shown in the servers' connection list
+  std::string user, password;      // NATS users and permissions (deploy/cluster/nats.conf)
+  std::string tls_ca;              // CA file for tls:// servers; empty = system CAs
+  std::chrono::milliseconds timeout{5000};  // connect and every JetStream API request
+  // Reconnect for ever with backoff after a connection is lost (the
+  // client buffers what is published meanwhile, up to 8 MiB).
+  bool reconnect_forever = true;
+};
+
+class Connection {
+ public:
+  // Connects to the first reachable server of `options.urls`. Throws
+  // BusError ("no NATS server reachable at URLS: <status>").
+  static Connection open(const BusOptions& options);
+  Connection(Connection&&) noexcept;
+  Connection& operator=(Connection&&) noexcept;
+  ~Connection();
+
+  // True while the client has a live connection (not reconnecting).
+  bool connected() const;
+  // The URL of the server it is connected to, or "" between servers.
+  std::string server() const;
+  std::chrono::milliseconds timeout() const { return timeout_; }
+
+  // Creates the stream, or updates its subjects and limits when it exists
+  // (same name). Throws BusError.
+  struct StreamConfig {
+    std::string name;
+    std::vector<std::string> subjects;
+    int replicas = 1;
+    std::int64_t max_bytes = -1;                      // -1 = no limit
+    std::chrono::seconds duplicate_window{120};       // de-duplication by message id
+    bool memory = false;                              // file storage unless set
+  };
+  void ensure_stream(const StreamConfig& config);
+  // Messages and bytes in a stream and its last sequence. Throws BusError.
+  struct StreamState {
+    std::uint64_t messages = 0, bytes = 0, first_seq = 0, last_seq = 0;
+  };
+  StreamState stream_state(const std::string& stream);
+
+  // Core NATS publish (no persistence, no ack): mesh deltas, heartbeats.
+  // Throws BusError when the client's buffer is full or closed.
+  void publish(const std::string& subject, std::string_view data);
+  // Flushes published data to the server, waiting up to timeout().
+  void flush();
+
+  __natsConnection* native() { return nc_; }
+  __jsCtx* jetstream() { return js_; }
+
+ private:
+  Connection() = default;
+  __natsConnection* nc_ = nullptr;
+  __jsCtx* js_ = nullptr;
+  std::chrono::milliseconds timeout_{5000};
+};
+
+// A message taken from the bus. Owns the C message; ack() acknowledges it
+// to its JetStream consumer (a no-op for core messages).
+class Message {
+ public:
+  explicit Message(__natsMsg* m);
+  Message(Message&&) noexcept;
+  Message& operator=(Message&&) noexcept;
+  ~Message();
+  std::string_view subject() const;
+  std::string_view data() const;
+  // JetStream metadata: the stream sequence and how often it was delivered
+  // (1 = first time). Zero for core messages.
+  std::uint64_t stream_seq() const { return stream_seq_; }
+  std::uint64_t deliveries() const { return deliveries_; }
+  // Throws BusError.
+  void ack();
+
+ private:
+  __natsMsg* m_ = nullptr;
+  std::uint64_t stream_seq_ = 0, deliveries_ = 0;
+};
+
+// A durable pull consumer with explicit acks on one stream.
+class PullConsumer {
+ public:
+  // Binds to (creating if needed) durable `durable` on `stream`, filtered
+  // to `subject`. `ack_wait` is how long JetStream waits for an ack before
+  // redelivering. Throws BusError.
+  PullConsumer(Connection& c, const std::string& stream, const std::string& subject, const std::string& durable,
+               std::chrono::milliseconds ack_wait = std::chrono::milliseconds(30000), int max_ack_pending = 4096);
+  PullConsumer(PullConsumer&&) noexcept;
+  ~PullConsumer();
+  // Up to `batch` messages, waiting up to `wait` for the first. Returns an
+  // empty vector on timeout. Throws BusError on anything else.
+  std::vector<Message> fetch(int batch, std::chrono::milliseconds wait);
+
+ private:
+  __natsSubscription* sub_ = nullptr;
+};
+
+// A core NATS subscription read synchronously (mesh deltas, heartbeats).
+class Subscription {
+ public:
+  // Throws BusError. `pending_bytes` bounds what the client queues for it
+  // (a slow reader loses messages, counted in dropped(), never memory).
+  Subscription(Connection& c, const std::string& subject, std::int64_t pending_bytes = 64 << 20);
+  Subscription(Subscription&&) noexcept;
+  ~Subscription();
+  // The next message, or nullopt after `wait`.
+  std::optional<Message> next(std::chrono::milliseconds wait);
+  // Messages the client dropped because this subscription's queue was full.
+  std::int64_t dropped() const;
+
+ private:
+  __natsSubscription* sub_ = nullptr;
+};
+
+}  // namespace isostream::bus

@@ -1,0 +1,224 @@
+// bus.cpp: libnats connection, streams, consumers and subscriptions (bus.hpp).
+#include "isostream/bus/bus.hpp"
+
+#include <nats/nats.h>
+
+#include <cstring>
+#include <utility>
+
+namespace isostream::bus {
+
+namespace {
+// "what: status text (last error)"; the last error often says more.
+[[noreturn]] void fail(const std::string& what, natsStatus s) {
+  std::string text = natsStatus_GetText(s);
+  const char* last = nats_GetLastError(nullptr);
+  if (last && *last && text.find(last) == std::string::npos) text += std::string(" (") + last + ")";
+  throw BusError(what + ": " + text);
+}
+
+void check(natsStatus s, const std::string& what) {
+  if (s != NATS_OK) fail(what, s);
+}
+
+std::string join(const std::vector<std::string>& v) {
+  std::string out;
+  for (const auto& s : v) out += (out.empty() ? "" : ",") + s;
+  return out;
+}
+}  // namespace
+
+std::vector<std::string> parse_bus_urls(std::string_view urls) {
+  std::vector<std::string> out;
+  std::size_t at = 0;
+  while (at <= urls.size()) {
+    const std::size_t comma = std::min(urls.find(',', at), urls.size());
+    std::string u(urls.substr(at, comma - at));
+    while (!u.empty() && u.front() == ' ') u.erase(u.begin());
+    while (!u.empty() && u.back() == ' ') u.pop_back();
+    if (u.empty()) throw std::invalid_argument("--bus: an empty entry in '" + std::string(urls) + "'");
+    if (u.rfind("nats://", 0) != 0 && u.rfind("tls://", 0) != 0)
+      throw std::invalid_argument("--bus: '" + u + "' is not a nats:// or tls:// URL");
+    out.push_back(u);
+    at = comma + 1;
+  }
+  if (out.empty()) throw std::invalid_argument("--bus needs at least one nats:// URL");
+  return out;
+}
+
+Connection Connection::open(const BusOptions& o) {
+  if (o.urls.empty()) throw std::invalid_argument("no bus URLs");
+  natsOptions* opts = nullptr;
+  check(natsOptions_Create(&opts), "nats options");
+  std::unique_ptr<natsOptions, void (*)(natsOptions*)> guard(opts, natsOptions_Destroy);
+  std::vector<const char*> servers;
+  for (const auto& u : o.urls) servers.push_back(u.c_str());
+  check(natsOptions_SetServers(opts, servers.data(), int(servers.size())), "bus URLs");
+  check(natsOptions_SetName(opts, o.name.c_str()), "client name");
+  check(natsOptions_SetTimeout(opts, o.timeout.count()), "timeout");
+  if (!o.user.empty()) check(natsOptions_SetUserInfo(opts, o.user.c_str(), o.password.c_str()), "user");
+  if (!o.tls_ca.empty()) check(natsOptions_LoadCATrustedCertificates(opts, o.tls_ca.c_str()), "TLS CA " + o.tls_ca);
+  if (o.reconnect_forever) {
+    check(natsOptions_SetMaxReconnect(opts, -1), "reconnect");
+    check(natsOptions_SetReconnectWait(opts, 250), "reconnect wait");
+    check(natsOptions_SetReconnectBufSize(opts, 8 << 20), "reconnect buffer");
+  }
+  Connection c;
+  c.timeout_ = o.timeout;
+  if (const natsStatus s = natsConnection_Connect(&c.nc_, opts); s != NATS_OK)
+    fail("no NATS server reachable at " + join(o.urls), s);
+  jsOptions jo;
+  check(jsOptions_Init(&jo), "jetstream options");
+  jo.Wait = o.timeout.count();
+  jo.PublishAsync.MaxPending = 4096;
+  check(natsConnection_JetStream(&c.js_, c.nc_, &jo), "jetstream context");
+  return c;
+}
+
+Connection::Connection(Connection&& o) noexcept
+    : nc_(std::exchange(o.nc_, nullptr)), js_(std::exchange(o.js_, nullptr)), timeout_(o.timeout_) {}
+Connection& Connection::operator=(Connection&& o) noexcept {
+  std::swap(nc_, o.nc_);
+  std::swap(js_, o.js_);
+  timeout_ = o.timeout_;
+  return *this;
+}
+Connection::~Connection() {
+  if (js_) jsCtx_Destroy(js_);
+  if (nc_) {
+    natsConnection_Close(nc_);
+    natsConnection_Destroy(nc_);
+  }
+}
+
+bool Connection::connected() const { return nc_ && natsConnection_Status(nc_) == NATS_CONN_STATUS_CONNECTED; }
+
+std::string Connection::server() const {
+  char buf[256] = {0};
+  if (!nc_ || natsConnection_GetConnectedUrl(nc_, buf, sizeof buf) != NATS_OK) return {};
+  return buf;
+}
+
+void Connection::ensure_stream(const StreamConfig& config) {
+  jsStreamConfig sc;
+  check(jsStreamConfig_Init(&sc), "stream config");
+  std::vector<const char*> subjects;
+  for (const auto& s : config.subjects) subjects.push_back(s.c_str());
+  sc.Name = config.name.c_str();
+  sc.Subjects = subjects.data();
+  sc.SubjectsLen = int(subjects.size());
+  sc.Storage = config.memory ? js_MemoryStorage : js_FileStorage;
+  sc.Replicas = config.replicas;
+  sc.MaxBytes = config.max_bytes;
+  sc.Duplicates = std::chrono::duration_cast<std::chrono::nanoseconds>(config.duplicate_window).count();
+  jsStreamInfo* si = nullptr;
+  jsErrCode err = jsErrCode(0);
+  natsStatus s = js_AddStream(&si, js_, &sc, nullptr, &err);
+  if (s != NATS_OK && err == JSStreamNameExistErr) s = js_UpdateStream(&si, js_, &sc, nullptr, &err);
+  if (si) jsStreamInfo_Destroy(si);
+  if (s != NATS_OK) fail("stream " + config.name, s);
+}
+
+Connection::StreamState Connection::stream_state(const std::string& stream) {
+  jsStreamInfo* si = nullptr;
+  jsErrCode err = jsErrCode(0);
+  check(js_GetStreamInfo(&si, js_, stream.c_str(), nullptr, &err), "stream " + stream);
+  StreamState st{si->State.Msgs, si->State.Bytes, si->State.FirstSeq, si->State.LastSeq};
+  jsStreamInfo_Destroy(si);
+  return st;
+}
+
+void Connection::publish(const std::string& subject, std::string_view data) {
+  check(natsConnection_Publish(nc_, subject.c_str(), data.data(), int(data.size())), "publish on " + subject);
+}
+
+void Connection::flush() { check(natsConnection_FlushTimeout(nc_, timeout_.count()), "flush"); }
+
+Message::Message(natsMsg* m) : m_(m) {
+  jsMsgMetaData* meta = nullptr;
+  if (m_ && natsMsg_GetMetaData(&meta, m_) == NATS_OK && meta) {
+    stream_seq_ = meta->Sequence.Stream;
+    deliveries_ = meta->NumDelivered;
+    jsMsgMetaData_Destroy(meta);
+  }
+}
+Message::Message(Message&& o) noexcept
+    : m_(std::exchange(o.m_, nullptr)), stream_seq_(o.stream_seq_), deliveries_(o.deliveries_) {}
+Message& Message::operator=(Message&& o) noexcept {
+  std::swap(m_, o.m_);
+  stream_seq_ = o.stream_seq_;
+  deliveries_ = o.deliveries_;
+  return *this;
+}
+Message::~Message() {
+  if (m_) natsMsg_Destroy(m_);
+}
+std::string_view Message::subject() const { return natsMsg_GetSubject(m_); }
+std::string_view Message::data() const {
+  return {natsMsg_GetData(m_), std::size_t(natsMsg_GetDataLength(m_))};
+}
+void Message::ack() {
+  if (stream_seq_ == 0) return;
+  check(natsMsg_Ack(m_, nullptr), "ack");
+}
+
+PullConsumer::PullConsumer(Connection& c, const std::string& stream, const std::string& subject,
+                           const std::string& durable, std::chrono::milliseconds ack_wait, int max_ack_pending) {
+  jsSubOptions so;
+  check(jsSubOptions_Init(&so), "subscribe options");
+  so.Stream = stream.c_str();
+  so.Config.AckPolicy = js_AckExplicit;
+  so.Config.AckWait = std::chrono::duration_cast<std::chrono::nanoseconds>(ack_wait).count();
+  so.Config.MaxAckPending = max_ack_pending;
+  jsErrCode err = jsErrCode(0);
+  check(js_PullSubscribe(&sub_, c.jetstream(), subject.c_str(), durable.c_str(), nullptr, &so, &err),
+        "consumer " + durable + " on " + stream);
+}
+PullConsumer::PullConsumer(PullConsumer&& o) noexcept : sub_(std::exchange(o.sub_, nullptr)) {}
+PullConsumer::~PullConsumer() {
+  if (sub_) natsSubscription_Destroy(sub_);  // unsubscribe would delete the durable
+}
+
+std::vector<Message> PullConsumer::fetch(int batch, std::chrono::milliseconds wait) {
+  natsMsgList list{nullptr, 0};
+  jsErrCode err = jsErrCode(0);
+  const natsStatus s = natsSubscription_Fetch(&list, sub_, batch, wait.count(), &err);
+  std::vector<Message> out;
+  if (s == NATS_TIMEOUT) return out;
+  if (s != NATS_OK) fail("fetch", s);
+  out.reserve(std::size_t(list.Count));
+  for (int i = 0; i < list.Count; ++i) {
+    out.emplace_back(list.Msgs[i]);
+    list.Msgs[i] = nullptr;  // owned by the Message now
+  }
+  natsMsgList_Destroy(&list);
+  return out;
+}
+
+Subscription::Subscription(Connection& c, const std::string& subject, std::int64_t pending_bytes) {
+  check(natsConnection_SubscribeSync(&sub_, c.native(), subject.c_str()), "subscribe to " + subject);
+  check(natsSubscription_SetPendingLimits(sub_, 1 << 20, int(std::min<std::int64_t>(pending_bytes, 1 << 30))),
+        "pending limits");
+}
+Subscription::Subscription(Subscription&& o) noexcept : sub_(std::exchange(o.sub_, nullptr)) {}
+Subscription::~Subscription() {
+  if (sub_) {
+    natsSubscription_Unsubscribe(sub_);
+    natsSubscription_Destroy(sub_);
+  }
+}
+std::optional<Message> Subscription::next(std::chrono::milliseconds wait) {
+  natsMsg* m = nullptr;
+  const natsStatus s = natsSubscription_NextMsg(&m, sub_, wait.count());
+  // A slow consumer's dropped messages are counted in dropped(); the next call goes on.
+  if (s == NATS_TIMEOUT || s == NATS_SLOW_CONSUMER) return std::nullopt;
+  if (s != NATS_OK) fail("next message", s);
+  return Message(m);
+}
+std::int64_t Subscription::dropped() const {
+  std::int64_t n = 0;
+  natsSubscription_GetDropped(sub_, &n);
+  return n;
+}
+
+}  // namespace isostream::bus
