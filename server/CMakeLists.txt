@@ -5,6 +5,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(LMDB REQUIRED IMPORTED_TARGET lmdb)
 add_library(isostream_server
   src/live_surface.cpp
+  src/grid_window.cpp
   src/brick_cache.cpp
   src/frame_decoder.cpp
   src/frame_sequencer.cpp
@@ -26,4 +27,4 @@ add_library(isostream_server
 target_include_directories(isostream_server PUBLIC include)
 target_link_libraries(isostream_server PUBLIC isostream_proto isostream_http spdlog::spdlog Threads::Threads PRIVATE PkgConfig::LMDB)
 add_executable(isostreamd src/main.cpp)
-target_link_libraries(isostreamd PRIVATE isostream_server isostream_cli)
+target_link_libraries(isostreamd PRIVATE isostream_server isostream_cluster isostream_cli)

@@ -128,6 +128,37 @@ Connection::StreamState Connection::stream_state(const std::string& stream) {
   return st;
 }
 
+std::optional<Connection::ConsumerState> Connection::consumer_state(const std::string& stream,
+                                                                    const std::string& durable) {
+  jsConsumerInfo* ci = nullptr;
+  jsErrCode err = jsErrCode(0);
+  const natsStatus s = js_GetConsumerInfo(&ci, js_, stream.c_str(), durable.c_str(), nullptr, &err);
+  if (s == NATS_NOT_FOUND || err == JSConsumerNotFoundErr) return std::nullopt;
+  if (s != NATS_OK) fail("consumer " + durable + " of " + stream, s);
+  ConsumerState st{ci->NumPending, std::uint64_t(ci->NumAckPending), std::uint64_t(ci->NumRedelivered),
+                   ci->AckFloor.Stream};
+  jsConsumerInfo_Destroy(ci);
+  return st;
+}
+
+std::optional<std::string> Connection::last_message(const std::string& stream, const std::string& subject) {
+  natsMsg* m = nullptr;
+  jsErrCode err = jsErrCode(0);
+  const natsStatus s = js_GetLastMsg(&m, js_, stream.c_str(), subject.c_str(), nullptr, &err);
+  if (s == NATS_NOT_FOUND || err == JSNoMessageFoundErr) return std::nullopt;
+  if (s != NATS_OK) fail("last message of " + subject + " in " + stream, s);
+  std::string out(natsMsg_GetData(m), std::size_t(natsMsg_GetDataLength(m)));
+  natsMsg_Destroy(m);
+  return out;
+}
+
+void Connection::delete_consumer(const std::string& stream, const std::string& durable) {
+  jsErrCode err = jsErrCode(0);
+  const natsStatus s = js_DeleteConsumer(js_, stream.c_str(), durable.c_str(), nullptr, &err);
+  if (s == NATS_OK || s == NATS_NOT_FOUND || err == JSConsumerNotFoundErr) return;
+  fail("delete consumer " + durable + " of " + stream, s);
+}
+
 void Connection::publish(const std::string& subject, std::string_view data) {
   check(natsConnection_Publish(nc_, subject.c_str(), data.data(), int(data.size())), "publish on " + subject);
 }
@@ -163,13 +194,18 @@ void Message::ack() {
 }
 
 PullConsumer::PullConsumer(Connection& c, const std::string& stream, const std::string& subject,
-                           const std::string& durable, std::chrono::milliseconds ack_wait, int max_ack_pending) {
+                           const std::string& durable, std::chrono::milliseconds ack_wait, int max_ack_pending,
+                           std::uint64_t start_seq) {
   jsSubOptions so;
   check(jsSubOptions_Init(&so), "subscribe options");
   so.Stream = stream.c_str();
   so.Config.AckPolicy = js_AckExplicit;
   so.Config.AckWait = std::chrono::duration_cast<std::chrono::nanoseconds>(ack_wait).count();
   so.Config.MaxAckPending = max_ack_pending;
+  if (start_seq > 0) {
+    so.Config.DeliverPolicy = js_DeliverByStartSequence;
+    so.Config.OptStartSeq = start_seq;
+  }
   jsErrCode err = jsErrCode(0);
   check(js_PullSubscribe(&sub_, c.jetstream(), subject.c_str(), durable.c_str(), nullptr, &so, &err),
         "consumer " + durable + " on " + stream);

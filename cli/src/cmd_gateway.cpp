@@ -12,7 +12,10 @@
 #include <sstream>
 #include <thread>
 
+#include "bus_options.hpp"
 #include "commands.hpp"
+#include "isostream/cluster/bus_gateway.hpp"
+#include "isostream/cluster/cluster_client.hpp"
 #include "isostream/cli/env.hpp"
 #include "isostream/cli/source_options.hpp"
 #include "isostream/gateway/frame_source.hpp"
@@ -42,6 +45,90 @@ struct GatewayArgs {
   std::uint64_t count = 0;
   double duration = 0;
   double connect_timeout = 5;
+  BusArgs bus;  // --bus: send to a cluster instead of one daemon
+};
+
+// The frame loop's link: one daemon over ZeroMQ, or a cluster over the bus.
+struct Link {
+  virtual ~Link() = default;
+  virtual void send(proto::SensorFrame f) = 0;
+  virtual void pump(std::chrono::milliseconds wait) = 0;
+  virtual bool flush(std::chrono::milliseconds timeout) = 0;
+  virtual std::uint64_t acked_seq() const = 0;
+  virtual std::size_t unacked() const = 0;
+  virtual std::string summary() const = 0;
+};
+
+struct DaemonLink final : Link {
+  gateway::GatewayLink link;
+  bool acks;
+  DaemonLink(zmq::context_t& ctx, const gateway::LinkOptions& lo, const std::string& id, std::uint32_t array)
+      : link(ctx, lo, id, array), acks(lo.acks) {}
+  void send(proto::SensorFrame f) override {
+    try {
+      link.send(std::move(f));
+    } catch (const gateway::LinkError& e) {
+      throw CommandError(e.what());
+    }
+  }
+  void pump(std::chrono::milliseconds wait) override { link.pump(wait); }
+  bool flush(std::chrono::milliseconds timeout) override { return link.flush(timeout); }
+  std::uint64_t acked_seq() const override { return link.acked_seq(); }
+  std::size_t unacked() const override { return link.unacked(); }
+  std::string summary() const override {
+    const auto& st = link.stats();
+    return acks ? ", acked to frame_seq " + std::to_string(link.acked_seq()) + ", resent " + std::to_string(st.resent) +
+                      " in " + std::to_string(st.resend_rounds) + " rounds, backpressure waits " +
+                      std::to_string(st.backpressure_waits) + ", daemon applied " + std::to_string(st.daemon_applied) +
+                      " of this stream"
+                : std::string();
+  }
+};
+
+struct ClusterLink final : Link {
+  bus::Connection conn;
+  std::unique_ptr<cluster::BusGateway> link;
+  ClusterLink(const BusArgs& b, const std::string& id, std::uint32_t array, const gateway::LinkOptions& lo)
+      : conn(connect_bus(b, "isostream-gateway-" + id)) {
+    cluster::ClusterConfig config;
+    try {
+      config = cluster::read_config(conn, b.cluster);
+    } catch (const std::runtime_error& e) {
+      throw CommandError(e.what());
+    }
+    cluster::BusGatewayOptions o;
+    o.max_unacked_pieces = lo.max_unacked;
+    o.ack_timeout = lo.ack_timeout;
+    try {
+      link = std::make_unique<cluster::BusGateway>(conn, config, id, array, o);
+    } catch (const std::invalid_argument& e) {
+      throw CommandError(e.what());
+    }
+  }
+  std::uint64_t open() { return link->open(); }
+  void send(proto::SensorFrame f) override {
+    try {
+      link->send(std::move(f));
+    } catch (const cluster::BusLinkError& e) {
+      throw CommandError(e.what());
+    }
+  }
+  void pump(std::chrono::milliseconds wait) override { link->pump(wait); }
+  bool flush(std::chrono::milliseconds timeout) override {
+    try {
+      return link->flush(timeout);
+    } catch (const cluster::BusLinkError&) {
+      return false;
+    }
+  }
+  std::uint64_t acked_seq() const override { return link->acked_seq(); }
+  std::size_t unacked() const override { return link->unacked_frames(); }
+  std::string summary() const override {
+    const auto& st = link->stats();
+    return ", " + std::to_string(st.pieces) + " pieces, acknowledged by the cluster to frame_seq " +
+           std::to_string(link->acked_seq()) + ", resent " + std::to_string(st.resent) + " pieces, duplicates " +
+           std::to_string(st.duplicates) + ", backpressure waits " + std::to_string(st.backpressure_waits);
+  }
 };
 
 void run(GatewayArgs a) {
@@ -98,21 +185,36 @@ void run(GatewayArgs a) {
     std::cerr << "gateway " << a.fb.gateway_id << ": warning: --curve-key is named \"" << key_name
               << "\"; the daemon takes frames only under the name of the key that sends them (give --id " << key_name
               << ")\n";
-  gateway::GatewayLink link(ctx, lo, a.fb.gateway_id, a.fb.array_id);
+  std::unique_ptr<Link> owned;
   std::uint64_t first_seq = 1;
-  try {
-    first_seq = link.open();
-  } catch (const gateway::LinkError& e) {
-    throw CommandError(std::string(e.what()) + " (is isostreamd running at " + lo.snapshot_endpoint + "?)");
+  if (!a.bus.urls.empty()) {
+    auto cl = std::make_unique<ClusterLink>(a.bus, a.fb.gateway_id, a.fb.array_id, lo);
+    try {
+      first_seq = cl->open();
+    } catch (const bus::BusError& e) {
+      throw CommandError(e.what());
+    }
+    std::cerr << "gateway " << a.fb.gateway_id << ": starting at frame_seq " << first_seq << " (cluster \""
+              << a.bus.cluster << "\", acknowledged by JetStream)\n";
+    owned = std::move(cl);
+  } else {
+    auto dl = std::make_unique<DaemonLink>(ctx, lo, a.fb.gateway_id, a.fb.array_id);
+    try {
+      first_seq = dl->link.open();
+    } catch (const gateway::LinkError& e) {
+      throw CommandError(std::string(e.what()) + " (is isostreamd running at " + lo.snapshot_endpoint + "?)");
+    }
+    std::cerr << "gateway " << a.fb.gateway_id << ": starting at frame_seq " << first_seq
+              << (lo.acks ? " (acknowledged)" : " (fire and forget)") << "\n";
+    owned = std::move(dl);
   }
-  std::cerr << "gateway " << a.fb.gateway_id << ": starting at frame_seq " << first_seq
-            << (lo.acks ? " (acknowledged)" : " (fire and forget)") << "\n";
+  Link& link = *owned;
 
   const auto t0 = Clock::now();
   std::uint64_t sent = 0, bytes = 0;
   bool stopped = false;
   const std::uint64_t total = replay.empty() ? a.count : (a.count ? a.count : replay.size());
-  try {
+  {
     for (std::uint64_t i = 0;; ++i) {
       if (total && i >= total) break;
       const double elapsed = std::chrono::duration<double>(Clock::now() - t0).count();
@@ -145,20 +247,12 @@ void run(GatewayArgs a) {
         std::cerr << "gateway " << a.fb.gateway_id << ": " << sent << " frames sent, acked to " << link.acked_seq()
                   << ", " << link.unacked() << " waiting\n";
     }
-  } catch (const gateway::LinkError& e) {
-    throw CommandError(e.what());
   }
   const bool all_acked = link.flush(lo.ack_timeout);
   if (sfd >= 0) close(sfd);
   const double secs = std::chrono::duration<double>(Clock::now() - t0).count();
-  const auto& st = link.stats();
   std::cerr << "gateway " << a.fb.gateway_id << ": sent " << sent << " frames, " << bytes << " sample bytes in " << secs
-            << " s (" << (secs > 0 ? double(sent) / secs : 0) << " frames/s)"
-            << (lo.acks ? ", acked to frame_seq " + std::to_string(link.acked_seq()) + ", resent " +
-                              std::to_string(st.resent) + " in " + std::to_string(st.resend_rounds) +
-                              " rounds, backpressure waits " + std::to_string(st.backpressure_waits) +
-                              ", daemon applied " + std::to_string(st.daemon_applied) + " of this stream"
-                        : std::string())
+            << " s (" << (secs > 0 ? double(sent) / secs : 0) << " frames/s)" << link.summary()
             << (stopped ? " (stopped by signal)" : "") << "\n";
   if (!mirror.values.empty()) {
     save_nrrd(mirror, a.save_grid);
@@ -177,7 +271,8 @@ void add_gateway(CLI::App& app) {
       "Examples:\n"
       "  isostream gateway --field marschner-lobb --n 64 --evolve drift --dropout 0.1 --rate 200 --duration 30\n"
       "  isostream gateway --volume lobster_kvs_120x120x34_uint8.nhdr --sensor-failure 0.05 --count 500\n"
-      "  isostream gateway --replay frames.rec --rate 50");
+      "  isostream gateway --replay frames.rec --rate 50\n"
+      "  isostream gateway --bus nats://h1:4222,nats://h2:4222 --field marschner-lobb --n 128 --dropout 0.1");
   cmd->add_option("--field", a->source.field, "built-in field (default marschner-lobb): " + field_names());
   cmd->add_option("--n", a->source.n, "samples along the longest axis of the field")->capture_default_str();
   cmd->add_option("--evolve", a->evolve, "how the field changes: drift, pulse, none")
@@ -221,6 +316,7 @@ void add_gateway(CLI::App& app) {
   cmd->add_option("--stuck", a->faults.stuck, "fraction of sensors stuck at their first value")->check(CLI::Range(0.0, 1.0));
   cmd->add_option("--noise", a->faults.noise, "additive Gaussian noise sigma (value units)");
   cmd->add_option("--seed", a->faults.seed, "seed of every fault model")->capture_default_str();
+  add_bus_options(cmd, a->bus, false);
   env_from_option_names(*cmd, "ISOSTREAM_GATEWAY_");
   cmd->callback([a] { run(*a); });
 }

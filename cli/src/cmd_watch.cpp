@@ -11,7 +11,9 @@
 #include <iostream>
 #include <memory>
 
+#include "bus_options.hpp"
 #include "commands.hpp"
+#include "isostream/cluster/shard_follower.hpp"
 #include "isostream/cli/env.hpp"
 #include "isostream/subscriber/clone_client.hpp"
 #include "isostream/io/mesh_io.hpp"
@@ -35,11 +37,11 @@ struct WatchArgs {
   double resync_window = 30;
   RenderOptions render;
   bool quiet = false;
+  BusArgs bus;  // --bus: follow every shard of a cluster as one surface
 };
 
-void write_outputs(const WatchArgs& a, const subscriber::MeshStore& store) {
+void write_outputs(const WatchArgs& a, const Mesh& m) {
   std::filesystem::create_directories(a.out_dir);
-  const Mesh m = store.merged();
   const std::string base = (std::filesystem::path(a.out_dir) / a.name).string();
   // Write to a temporary name and rename, so a reader never sees half a file.
   auto atomic = [](const std::string& path, auto&& writer) {
@@ -52,12 +54,78 @@ void write_outputs(const WatchArgs& a, const subscriber::MeshStore& store) {
   if (a.png) atomic(base + ".png", [&](const std::string& p) { write_png(render_mesh(m, a.render), p); });
 }
 
+void print_written(const WatchArgs& a) {
+  const std::string base = (std::filesystem::path(a.out_dir) / a.name).string();
+  std::cerr << "watch: wrote";
+  if (a.ply) std::cerr << " " << base << ".ply";
+  if (a.glb) std::cerr << " " << base << ".glb";
+  if (a.png) std::cerr << " " << base << ".png";
+  std::cerr << "\n";
+}
+
+// --bus: the cluster's shards as one surface (cluster/shard_follower.hpp).
+int run_cluster(const WatchArgs& a, const sigset_t& mask) {
+  auto conn = connect_bus(a.bus, "isostream-watch");
+  cluster::ClusterConfig config;
+  try {
+    config = cluster::read_config(conn, a.bus.cluster);
+  } catch (const std::runtime_error& e) {
+    throw CommandError(e.what());
+  }
+  subscriber::CloneOptions co = a.clone;
+  co.curve = load_curve(a.curve);
+  zmq::context_t ctx(1);
+  cluster::ShardFollower f(ctx, conn, config, co);
+  try {
+    f.sync(std::chrono::milliseconds(std::max<long>(co.snapshot_timeout.count(), 5000)));
+  } catch (const std::runtime_error& e) {
+    throw CommandError(e.what());
+  }
+  const auto t0 = Clock::now();
+  auto last_write = t0, last_status = t0, last_delta = t0;
+  const bool tty = isatty(STDERR_FILENO);
+  while (true) {
+    if (f.poll(std::chrono::milliseconds(100)) > 0) last_delta = Clock::now();
+    const auto now = Clock::now();
+    timespec zero{0, 0};
+    if (sigtimedwait(&mask, nullptr, &zero) > 0) break;
+    if (a.duration > 0 && now - t0 >= std::chrono::duration<double>(a.duration)) break;
+    if (a.idle_exit > 0 && now - last_delta >= std::chrono::duration<double>(a.idle_exit)) break;
+    if (a.interval > 0 && now - last_write >= std::chrono::duration<double>(a.interval)) {
+      write_outputs(a, f.merged());
+      last_write = now;
+    }
+    if (!a.quiet && now - last_status >= std::chrono::seconds(1)) {
+      std::string shards;
+      for (std::size_t k = 0; k < f.shards().size(); ++k) {
+        const auto& s = f.shards()[k];
+        shards += " " + std::to_string(k) + ":" + (s.client ? std::to_string(s.client->seq()) : std::string("down"));
+      }
+      std::fprintf(stderr, "%sshards%s  bricks %zu  triangles %zu%s%s", tty ? "\r" : "", shards.c_str(), f.bricks(),
+                   f.triangles(), f.settled() ? "" : "  (a Control is still switching shards)", tty ? "   " : "\n");
+      last_status = now;
+    }
+  }
+  write_outputs(a, f.merged());
+  const auto s = f.stats();
+  std::uint64_t takeovers = 0;
+  for (const auto& sh : f.shards()) takeovers += sh.takeovers;
+  if (!a.quiet && tty) std::fprintf(stderr, "\n");
+  std::cout << "{\"shards\":" << f.shards().size() << ",\"bricks\":" << f.bricks() << ",\"triangles\":" << f.triangles()
+            << ",\"deltas\":" << s.deltas_applied << ",\"snapshots\":" << s.snapshots << ",\"resyncs\":" << s.resyncs
+            << ",\"gaps\":" << s.gaps << ",\"epoch_changes\":" << s.epoch_changes << ",\"takeovers\":" << takeovers
+            << "}" << std::endl;
+  if (!a.quiet) print_written(a);
+  return 0;
+}
+
 int run(const WatchArgs& a) {
   sigset_t mask;
   sigemptyset(&mask);
   sigaddset(&mask, SIGINT);
   sigaddset(&mask, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &mask, nullptr);
+  if (!a.bus.urls.empty()) return run_cluster(a, mask);
 
   subscriber::CloneOptions co = a.clone;
   co.curve = load_curve(a.curve);
@@ -87,7 +155,7 @@ int run(const WatchArgs& a) {
       break;
     }
     if (a.interval > 0 && now - last_write >= std::chrono::duration<double>(a.interval)) {
-      write_outputs(a, c.store());
+      write_outputs(a, c.store().merged());
       last_write = now;
     }
     if (!a.quiet && now - last_status >= std::chrono::seconds(1)) {
@@ -102,21 +170,14 @@ int run(const WatchArgs& a) {
       last_status = now;
     }
   }
-  write_outputs(a, c.store());
+  write_outputs(a, c.store().merged());
   const auto& s = c.stats();
   if (!a.quiet && tty) std::fprintf(stderr, "\n");
   std::cout << "{\"seq\":" << c.seq() << ",\"epoch\":" << c.epoch() << ",\"bricks\":" << c.store().bricks()
             << ",\"triangles\":" << c.store().triangles() << ",\"deltas\":" << s.deltas_applied
             << ",\"snapshots\":" << s.snapshots << ",\"resyncs\":" << s.resyncs << ",\"gaps\":" << s.gaps
             << ",\"epoch_changes\":" << s.epoch_changes << "}" << std::endl;
-  if (!a.quiet) {
-    const std::string base = (std::filesystem::path(a.out_dir) / a.name).string();
-    std::cerr << "watch: wrote";
-    if (a.ply) std::cerr << " " << base << ".ply";
-    if (a.glb) std::cerr << " " << base << ".glb";
-    if (a.png) std::cerr << " " << base << ".png";
-    std::cerr << "\n";
-  }
+  if (!a.quiet) print_written(a);
   return rc;
 }
 }  // namespace
@@ -127,6 +188,7 @@ void add_watch(CLI::App& app) {
   cmd->footer(
       "Example:\n"
       "  isostream watch --publish tcp://127.0.0.1:5557 --snapshot tcp://127.0.0.1:5556 --out out --interval 5\n"
+      "  isostream watch --bus nats://h1:4222,nats://h2:4222 --out out --duration 60\n"
       "Prints a JSON summary on stdout at exit; exit code 3 when it cannot keep up.");
   cmd->add_option("--publish", a->clone.publish_endpoint, "daemon PUB endpoint")->capture_default_str();
   cmd->add_option("--snapshot", a->clone.snapshot_endpoint, "daemon snapshot endpoint")->capture_default_str();
@@ -149,6 +211,7 @@ void add_watch(CLI::App& app) {
   add_curve_options(cmd, a->curve);
   cmd->add_option("--rcvhwm", a->clone.rcvhwm, "SUB receive queue, messages")->capture_default_str()->check(CLI::Range(1, 100000000));
   cmd->add_flag("--quiet", a->quiet, "no status line");
+  add_bus_options(cmd, a->bus, false);
   env_from_option_names(*cmd, "ISOSTREAM_WATCH_");
   cmd->callback([a] {
     const int rc = run(*a);

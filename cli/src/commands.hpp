@@ -32,5 +32,6 @@ void add_watch(CLI::App& app);
 void add_control(CLI::App& app);
 void add_eval(CLI::App& app);
 void add_dashboard(CLI::App& app);
+void add_cluster(CLI::App& app);
 
 }  // namespace isostream::cli

@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   isostream::cli::add_keygen(app);
   isostream::cli::add_eval(app);
   isostream::cli::add_dashboard(app);
+  isostream::cli::add_cluster(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

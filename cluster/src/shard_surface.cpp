@@ -41,53 +41,38 @@ Grid checked_window(Grid window, const PointBox& box) {
 }
 }  // namespace
 
+server::GridWindow grid_window(const ShardMap& map, int shard, int ghost) {
+  return {map.dims, shard_window(map, shard, ghost).lo, map.brick};
+}
+
+BrickRange owned_in_window(const ShardMap& map, int shard, int ghost) {
+  const BrickRange w = window_bricks(map, shard, ghost);
+  BrickRange r = map.shards.at(std::size_t(shard));
+  for (int a = 0; a < 3; ++a) {
+    r.lo[a] -= w.lo[a];
+    r.hi[a] -= w.lo[a];
+  }
+  return r;
+}
+
 ShardSurface::ShardSurface(ShardMap map, int shard, Grid window, float iso, NormalOptions options,
                            server::MissingOptions missing, int threads)
     : map_(checked(map, shard)),
       shard_(shard),
       window_(shard_window(map_, shard, ghost_bricks(map_, missing))),
-      brick_offset_(window_bricks(map_, shard, ghost_bricks(map_, missing)).lo),
+      grid_window_(cluster::grid_window(map_, shard, ghost_bricks(map_, missing))),
       surface_(checked_window(std::move(window), window_), iso, options, map_.brick, missing, threads) {
-  Index3 lo{}, hi{};
-  for (int a = 0; a < 3; ++a) {
-    lo[a] = owned().lo[a] - brick_offset_[a];
-    hi[a] = owned().hi[a] - brick_offset_[a];
-  }
-  surface_.extract_only(lo, hi);
+  const BrickRange owned = owned_in_window(map_, shard, ghost_bricks(map_, missing));
+  surface_.extract_only(owned.lo, owned.hi);
 }
 
 std::size_t ShardSurface::write(const PointBox& box, std::span<const float> samples, std::int64_t now_ms) {
-  if (samples.size() != box.count()) throw std::invalid_argument("a box's samples do not match its size");
-  PointBox part, local;
-  for (int a = 0; a < 3; ++a) {
-    const int lo = std::max(box.lo[a], window_.lo[a]);
-    const int hi = std::min(box.lo[a] + box.size[a], window_.lo[a] + window_.size[a]);
-    if (hi <= lo) return 0;
-    part.lo[a] = lo;
-    part.size[a] = hi - lo;
-    local.lo[a] = lo - window_.lo[a];
-    local.size[a] = hi - lo;
-  }
-  if (part.count() == box.count()) return surface_.write(local, samples, now_ms);
-  const std::vector<float> cropped = crop_samples(box, samples, part);
-  return surface_.write(local, cropped, now_ms);
+  return server::write_window(surface_, grid_window_, box, samples, now_ms);
 }
 
 std::vector<server::BrickChange> ShardSurface::remesh(int threads) {
   std::vector<server::BrickChange> out = surface_.remesh(threads);
-  const Index3 nb = map_.bricks();
-  const Grid& g = surface_.grid();
-  for (server::BrickChange& c : out) {
-    for (int a = 0; a < 3; ++a) c.coords[a] += brick_offset_[a];
-    c.brick = (c.coords[2] * nb[1] + c.coords[1]) * nb[0] + c.coords[0];
-    for (std::uint64_t& key : c.mesh.keys) {
-      const Index3 p = g.coords(key_point(key));
-      const std::size_t whole = (std::size_t(p[2] + window_.lo[2]) * std::size_t(map_.dims[1]) +
-                                 std::size_t(p[1] + window_.lo[1])) * std::size_t(map_.dims[0]) +
-                                std::size_t(p[0] + window_.lo[0]);
-      key = vertex_key(whole, key_axis(key));
-    }
-  }
+  for (server::BrickChange& c : out) server::to_whole(grid_window_, surface_, c);
   return out;
 }
 

@@ -375,6 +375,7 @@ std::string encode_control(const Control& c) {
   v1::Control m;
   if (c.isovalue) m.set_isovalue(*c.isovalue);
   if (c.estimator) m.set_estimator(to_wire(*c.estimator));
+  if (c.epoch) m.set_epoch(*c.epoch);
   return m.SerializeAsString();
 }
 Control decode_control(std::string_view bytes) {
@@ -391,6 +392,7 @@ Control decode_control(std::string_view bytes) {
     c.estimator = from_wire(m.estimator());
     if (!c.estimator) throw DecodeError(Fault::Range, "unknown estimator " + std::to_string(int(m.estimator())));
   }
+  if (m.has_epoch()) c.epoch = m.epoch();
   return c;
 }
 

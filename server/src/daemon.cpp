@@ -43,6 +43,7 @@ Daemon::Daemon(std::unique_ptr<DaemonTransport> transport, DaemonConfig cfg, Liv
     // The same epoch and seq: subscribers that were connected need no resync.
     epoch_ = proto::decode_grid_info(restored->info).epoch;
     seq_ = restored->seq;
+    bus_seq_ = bus_committed_ = restored->bus_seq;
     const auto now = Clock::now();
     for (const auto& [key, rec] : restored->streams) {
       admission_.sequencer().restore(key.first, key.second, {rec.last_seq, rec.applied}, now);
@@ -58,7 +59,7 @@ Daemon::Daemon(std::unique_ptr<DaemonTransport> transport, DaemonConfig cfg, Liv
 std::string Daemon::grid_info() const {
   proto::GridInfo gi;
   const Grid& g = surface_.grid();
-  gi.dims = g.dims;
+  gi.dims = cfg_.window ? cfg_.window->whole_dims : g.dims;
   gi.spacing = g.spacing;
   gi.origin = g.origin;
   gi.isovalue = surface_.iso();
@@ -78,8 +79,8 @@ void Daemon::heartbeat() {
   ++metrics_.heartbeats;
 }
 
-void Daemon::new_epoch() {
-  epoch_ = next_epoch(epoch_);
+void Daemon::new_epoch(std::optional<std::uint64_t> exact) {
+  epoch_ = exact ? *exact : next_epoch(epoch_);
   seq_ = 0;
   metrics_.epoch = epoch_;
   metrics_.publish_seq = 0;
@@ -88,10 +89,14 @@ void Daemon::new_epoch() {
 
 void Daemon::handle_frame(const InboundMessage& msg) {
   ++frames_handled_;
-  auto admitted = admission_.admit(msg, surface_.grid().dims, acks_, Clock::now());
+  if (msg.bus_seq) bus_seq_ = std::max(bus_seq_, msg.bus_seq);
+  const Index3& dims = cfg_.window ? cfg_.window->whole_dims : surface_.grid().dims;
+  auto admitted = admission_.admit(msg, dims, acks_, Clock::now());
   if (!admitted) return;
   const proto::SensorFrame& f = admitted->frame;
-  const std::size_t changed = surface_.write(f.box, f.samples, steady_ns() / 1'000'000);
+  const std::int64_t now_ms = steady_ns() / 1'000'000;
+  const std::size_t changed = cfg_.window ? write_window(surface_, *cfg_.window, f.box, f.samples, now_ms)
+                                          : surface_.write(f.box, f.samples, now_ms);
   ++metrics_.frames_accepted;
   metrics_.frame_bytes += admitted->wire_bytes;
   metrics_.samples_received += f.samples.size();
@@ -120,11 +125,15 @@ void Daemon::apply_control(const std::string& peer, std::string_view payload) {
   proto::ControlReply r;
   NormalOptions opt = surface_.options();
   float isovalue = surface_.iso();
+  std::optional<std::uint64_t> epoch;
   try {
     const proto::Control c = proto::decode_control(payload);
     if (c.isovalue && !std::isfinite(*c.isovalue)) r.error = "isovalue must be finite";
     if (c.isovalue) isovalue = *c.isovalue;
     if (c.estimator) opt.method = *c.estimator;
+    if (c.epoch && *c.epoch <= epoch_)
+      r.error = "epoch " + std::to_string(*c.epoch) + " is not newer than the daemon's " + std::to_string(epoch_);
+    epoch = c.epoch;
   } catch (const proto::DecodeError& e) {
     r.error = e.what();
   }
@@ -132,7 +141,7 @@ void Daemon::apply_control(const std::string& peer, std::string_view payload) {
   r.ok = r.error.empty();
   if (r.ok) {
     surface_.reset_surface(isovalue, opt, cfg_.threads);
-    new_epoch();
+    new_epoch(epoch);
     tick();  // the new settings are committed and published before the reply
     ++metrics_.controls_applied;
     log_->info("control applied iso={} normals={} epoch={}", isovalue, estimator_name(opt.method), epoch_);
@@ -191,7 +200,7 @@ void Daemon::handle_request(const InboundMessage& msg) {
 
 bool Daemon::tick_due() const {
   return surface_.dirty_count() || surface_.has_changed_blocks() || acks_.due() || !unpublished_.empty() ||
-         info_dirty_;
+         info_dirty_ || bus_seq_ != bus_committed_;
 }
 
 // 1. The dirty bricks, re-extracted; a newer mesh replaces one not yet sent.
@@ -217,6 +226,7 @@ bool Daemon::commit() {
     StoreCommit c;
     if (info_dirty_) c.info = grid_info();
     c.seq = seq_ + unpublished_.size();
+    c.bus_seq = bus_seq_;
     c.blocks.reserve(unsaved_blocks_.size());
     for (int b : unsaved_blocks_) c.blocks.emplace_back(std::uint32_t(b), encode_block(surface_, b));
     c.streams = acks_.records(admission_.sequencer());
@@ -236,6 +246,7 @@ void Daemon::publish_changes() {
     announce_info_ = false;
   }
   for (auto& [b, change] : unpublished_) {
+    if (cfg_.window) to_whole(*cfg_.window, surface_, change);
     const BrickCache::Entry e = cache_.apply(std::move(change));
     ++seq_;
     transport_->publish(e.topic, proto::make_header(Kind::Brick, epoch_, seq_), *e.payload);
@@ -265,6 +276,8 @@ void Daemon::observe_latency() {
 void Daemon::tick() {
   remesh_dirty();
   if (!commit()) return;
+  transport_->committed(bus_seq_);
+  bus_committed_ = bus_seq_;
   publish_changes();
   acknowledge_streams();
   surface_gauges();
@@ -292,6 +305,7 @@ void Daemon::restore_published() {
     const auto it = versions.find(std::uint32_t(c.brick));
     if (it != versions.end()) c.version = it->second;
     surface_.set_brick_version(c.brick, c.version);
+    if (cfg_.window) to_whole(*cfg_.window, surface_, c);
     cache_.apply(std::move(c));
   }
   (void)surface_.take_changed_blocks();  // they are what the store holds

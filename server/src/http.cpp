@@ -36,9 +36,13 @@ void answer(const Metrics& metrics, const http::Request& req, http::Response& re
     const bool ok = beat != 0 && double(steady_ns() - beat) * 1e-9 < 5.0;
     text(ok ? bhttp::status::ok : bhttp::status::service_unavailable, ok ? "ok\n" : "event loop stalled\n");
   } else if (target == "/readyz") {
-    const bool ok = metrics.ready.load() && metrics.store_ok.load();
+    const bool bus_down = metrics.bus.shard.load() >= 0 && !metrics.bus.connected.load();
+    const bool ok = metrics.ready.load() && metrics.store_ok.load() && !bus_down;
     text(ok ? bhttp::status::ok : bhttp::status::service_unavailable,
-         ok ? "ready\n" : !metrics.ready.load() ? "starting\n" : "state store failing\n");
+         ok                       ? "ready\n"
+         : !metrics.ready.load()  ? "starting\n"
+         : bus_down               ? "bus unreachable\n"
+                                  : "state store failing\n");
   } else {
     text(bhttp::status::not_found, "not found: try /metrics, /healthz or /readyz\n");
   }

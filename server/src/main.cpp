@@ -15,6 +15,7 @@
 #include "isostream/cli/estimator_options.hpp"
 #include "isostream/cli/missing_options.hpp"
 #include "isostream/cli/source_options.hpp"
+#include "isostream/cluster/shard_daemon.hpp"
 #include "isostream/server/daemon.hpp"
 #include "isostream/server/http.hpp"
 #include "isostream/server/logging.hpp"
@@ -40,6 +41,11 @@ struct ServeArgs {
   isostream::server::StoreOptions store;
   std::string sync = "full";
   int sync_interval_ms = 1000;
+  // Cluster mode (cluster/shard_daemon.hpp): the grid and its settings come
+  // from the cluster; these say which shard and how to reach the bus.
+  std::string bus, bus_user, bus_password, bus_ca, array = "iso", advertise = "127.0.0.1";
+  int shard = -1;
+  bool standby = false;
 };
 
 // The grid the flags describe. geometry_only: a stored state will supply
@@ -63,6 +69,35 @@ isostream::Grid initial_grid(const ServeArgs& a, bool geometry_only) {
   return g;
 }
 
+// A cluster shard: the bus, not the flags, says what the grid is.
+int serve_shard(const ServeArgs& a, int sfd, int hup_fd) {
+  if (a.shard < 0 && !a.standby) throw std::runtime_error("--bus needs --shard K or --standby");
+  if (a.shard >= 0 && a.standby) throw std::runtime_error("give --shard K or --standby, not both");
+  auto log = isostream::server::make_json_logger("isostreamd", a.log_level);
+  isostream::cluster::ShardDaemonOptions o;
+  o.bus.urls = isostream::bus::parse_bus_urls(a.bus);
+  o.bus.name = a.standby ? "isostreamd-standby" : "isostreamd-shard-" + std::to_string(a.shard);
+  o.bus.user = a.bus_user;
+  o.bus.password = a.bus_password;
+  o.bus.tls_ca = a.bus_ca;
+  o.array = a.array;
+  o.shard = a.standby ? -1 : a.shard;
+  o.advertise_host = a.advertise;
+  o.daemon = a.cfg;
+  o.daemon.sequencer.idle_expiry = std::chrono::seconds(a.gateway_idle_s);
+  o.store = a.store;
+  o.store.sync = a.sync == "periodic" ? isostream::server::SyncMode::Periodic : isostream::server::SyncMode::Full;
+  o.sync_interval_ms = a.sync_interval_ms;
+  isostream::server::Metrics metrics;
+  metrics.bus.shard = std::max(a.shard, 0);
+  std::unique_ptr<isostream::server::HttpEndpoint> http;
+  if (!a.metrics.empty()) {
+    http = std::make_unique<isostream::server::HttpEndpoint>(metrics, a.metrics, a.http);
+    log->info("metrics on http://{}/metrics", a.metrics);
+  }
+  return isostream::cluster::serve_shard(o, sfd, hup_fd, log, metrics);
+}
+
 int serve(const ServeArgs& a) {
   // Block the signals before any thread exists (libzmq's I/O threads and the
   // HTTP thread inherit the mask); the event loop reads them from a signalfd.
@@ -79,6 +114,12 @@ int serve(const ServeArgs& a) {
   const int sfd = signalfd(-1, &mask, SFD_CLOEXEC);
   const int hup_fd = signalfd(-1, &hup, SFD_CLOEXEC | SFD_NONBLOCK);
   if (sfd < 0 || hup_fd < 0) throw std::runtime_error("signalfd failed");
+  if (!a.bus.empty()) {
+    const int rc = serve_shard(a, sfd, hup_fd);
+    close(sfd);
+    close(hup_fd);
+    return rc;
+  }
 
   auto log = isostream::server::make_json_logger("isostreamd", a.log_level);
   isostream::NormalOptions opt = a.opt;
@@ -144,6 +185,7 @@ int main(int argc, char** argv) {
       "  isostreamd --field marschner-lobb --n 128 --iso 0 --frames tcp://*:5558 --publish tcp://*:5557 \\\n"
       "             --snapshot tcp://*:5556 --metrics 0.0.0.0:9100\n"
       "  isostreamd probe http://127.0.0.1:9100/healthz\n"
+      "  isostreamd --bus nats://h1:4222,nats://h2:4222,nats://h3:4222 --shard 0 --state-dir /var/lib/isostream\n"
       "Every option can also be set as ISOSTREAM_<NAME> (upper case, '-' as '_'), e.g. ISOSTREAM_ISO=0.5.");
   ServeArgs a;
   app.add_option("--field", a.source.field, "start from a built-in field: " + isostream::cli::field_names());
@@ -190,6 +232,14 @@ int main(int argc, char** argv) {
   app.add_flag("--state-reset", a.store.reset, "discard what --state-dir holds and start fresh");
   app.add_option("--state-max-bytes", a.store.max_bytes, "the largest the store may grow (its map size); beyond it commits fail like a full disk")
       ->capture_default_str()->check(CLI::Range(std::uint64_t(1) << 20, std::uint64_t(1) << 44));
+  app.add_option("--bus", a.bus, "cluster mode: NATS URLs, comma-separated (nats://h1:4222,nats://h2:4222); the grid and its settings come from `isostream cluster init`");
+  app.add_option("--shard", a.shard, "cluster mode: serve shard K (0..N-1)")->check(CLI::Range(0, 65535));
+  app.add_flag("--standby", a.standby, "cluster mode: wait, and serve the first shard whose owner is lost");
+  app.add_option("--cluster", a.array, "cluster mode: the cluster's name (prefix of its streams and buckets)")->capture_default_str();
+  app.add_option("--advertise", a.advertise, "cluster mode: the host subscribers reach this daemon's --publish and --snapshot at")->capture_default_str();
+  app.add_option("--bus-user", a.bus_user, "cluster mode: NATS user");
+  app.add_option("--bus-password", a.bus_password, "cluster mode: NATS password");
+  app.add_option("--bus-ca", a.bus_ca, "cluster mode: CA certificate for tls:// bus URLs");
   app.add_option("--log-level", a.log_level, "trace, debug, info, warn, error")->capture_default_str()
           ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "critical", "off"}));
 

@@ -91,6 +91,26 @@ std::string Metrics::render() const {
                                         "From a frame's send time to the publish that includes it.");
   o << "# HELP isostream_ready 1 once the sockets are bound and the first mesh is built.\n"
        "# TYPE isostream_ready gauge\nisostream_ready " << (ready.load() ? 1 : 0) << "\n";
+  if (bus.shard.load() >= 0) {
+    // Lag and checkpoint age are what the alerts in deploy/alerts.yml watch.
+    o << "# HELP isostream_shard The cluster shard this daemon serves.\n# TYPE isostream_shard gauge\nisostream_shard "
+      << bus.shard.load() << "\n";
+    o << "# HELP isostream_bus_connected 1 while the bus connection is up.\n# TYPE isostream_bus_connected gauge\n"
+      << "isostream_bus_connected " << (bus.connected.load() ? 1 : 0) << "\n";
+    gauge("bus_applied_seq", "Last stream sequence committed to the state.", bus.applied_seq);
+    const std::uint64_t last = bus.stream_last_seq.load(), applied = bus.applied_seq.load();
+    o << "# HELP isostream_bus_consumer_lag Messages in the shard's stream not yet committed.\n"
+      << "# TYPE isostream_bus_consumer_lag gauge\nisostream_bus_consumer_lag " << (last > applied ? last - applied : 0)
+      << "\n";
+    counter("bus_redeliveries_total", "Stream messages delivered again and skipped (applied once).", bus.redeliveries);
+    counter("lease_renewals_total", "Shard lease renewals.", bus.lease_renewals);
+    counter("lease_takeovers_total", "Shard leases this process took.", bus.lease_takeovers);
+    gauge("bus_queue_bytes", "Fetched stream messages waiting for the loop, bytes.", bus.queue_bytes);
+    counter("bus_fetch_errors_total", "Failed fetches from the stream (bus down or no leader).", bus.fetch_errors);
+    const std::int64_t ck = bus.checkpoint_unix_ms.load();
+    o << "# HELP isostream_checkpoint_unix_ms Time of the shard's newest checkpoint in the cluster (0 = none).\n"
+      << "# TYPE isostream_checkpoint_unix_ms gauge\nisostream_checkpoint_unix_ms " << ck << "\n";
+  }
   return o.str();
 }
 

@@ -59,7 +59,7 @@ void decode_block(const std::string& bytes, int block, int edge, Grid& g, std::v
 }
 
 void restore_grid(const StoredState& state, const std::string& file, int brick, Grid& grid, float& iso,
-                  Estimator& estimator, std::vector<std::size_t>& held) {
+                  Estimator& estimator, std::vector<std::size_t>& held, const Index3* stored_dims) {
   auto fail = [&](const std::string& why) {
     throw StoreError("state store " + file + ": " + why + " (--state-reset starts fresh)");
   };
@@ -72,9 +72,10 @@ void restore_grid(const StoredState& state, const std::string& file, int brick, 
   auto dims = [](const Index3& d) {
     return std::to_string(d[0]) + "x" + std::to_string(d[1]) + "x" + std::to_string(d[2]);
   };
-  if (info.dims != grid.dims || info.brick_size != brick)
+  const Index3& expected = stored_dims ? *stored_dims : grid.dims;
+  if (info.dims != expected || info.brick_size != brick)
     fail("holds a " + dims(info.dims) + " grid in bricks of " + std::to_string(info.brick_size) +
-         "; this daemon was started for " + dims(grid.dims) + " in bricks of " + std::to_string(brick));
+         "; this daemon was started for " + dims(expected) + " in bricks of " + std::to_string(brick));
   if (info.spacing != grid.spacing || info.origin != grid.origin)
     fail("holds another grid spacing or origin than the flags give");
   const int blocks = [&] {

@@ -165,6 +165,13 @@ std::optional<StoredState> StateStore::load() {
   check(mdb_get(txn.t, env_->meta, &k, &v), "read seq");
   if (v.mv_size != 8) throw StoreError("state store " + file + ": damaged seq record");
   s.seq = u64_of(static_cast<const char*>(v.mv_data));
+  k = val("bus_seq", 7);
+  rc = mdb_get(txn.t, env_->meta, &k, &v);
+  if (rc != MDB_NOTFOUND) {
+    check(rc, "read bus_seq");
+    if (v.mv_size != 8) throw StoreError("state store " + file + ": damaged bus_seq record");
+    s.bus_seq = u64_of(static_cast<const char*>(v.mv_data));
+  }
   auto walk = [&](MDB_dbi dbi, const char* what, auto&& each) {
     MDB_cursor* c = nullptr;
     check(mdb_cursor_open(txn.t, dbi, &c), what);
@@ -215,6 +222,7 @@ void StateStore::commit(const StoreCommit& c) {
   };
   if (c.info) put(env_->meta, "info", *c.info, "write info");
   put(env_->meta, "seq", u64_bytes(c.seq), "write seq");
+  if (c.bus_seq) put(env_->meta, "bus_seq", u64_bytes(c.bus_seq), "write bus_seq");
   for (const auto& [index, bytes] : c.blocks) put(env_->blocks, u32_key(index), bytes, "write block");
   for (const auto& [key, rec] : c.streams)
     put(env_->streams, stream_key(key), u64_bytes(rec.last_seq) + u64_bytes(rec.applied), "write stream");

@@ -202,6 +202,7 @@ WaitResult ZeroMqTransport::wait(std::chrono::milliseconds timeout, bool frames,
   };
   for (auto& m : monitors_) items.push_back({m.handle(), 0, ZMQ_POLLIN, 0});
   if (frames && pull_.handle()) items.push_back({pull_.handle(), 0, ZMQ_POLLIN, 0});
+  if (frames && frames_fd_ >= 0) items.push_back({nullptr, frames_fd_, ZMQ_POLLIN, 0});
   zmq::poll(items.data(), items.size(), timeout);
   WaitResult r;
   r.stop = items[1].revents & ZMQ_POLLIN;
@@ -261,6 +262,9 @@ ReplyResult ZeroMqTransport::reply(const std::string& peer, std::string_view top
   }
   return ReplyResult::Gone;
 }
+
+std::string ZeroMqTransport::bound_publish() const { return pub_.get(zmq::sockopt::last_endpoint); }
+std::string ZeroMqTransport::bound_snapshot() const { return router_.get(zmq::sockopt::last_endpoint); }
 
 void ZeroMqTransport::close_frames() {
   if (pull_.handle()) pull_.close();

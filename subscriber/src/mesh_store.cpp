@@ -32,6 +32,15 @@ const StoredBrick* MeshStore::find(const BrickKey& key) const {
   return it == bricks_.end() ? nullptr : &it->second;
 }
 
+Mesh MeshStore::merged(const std::vector<const MeshStore*>& stores) {
+  std::map<BrickKey, const Mesh*> order;
+  for (const MeshStore* s : stores)
+    for (const auto& [k, e] : s->bricks_) order.emplace(k, &e.mesh);
+  Mesh out;
+  for (const auto& [k, m] : order) append_merged(out, *m);
+  return out;
+}
+
 Mesh MeshStore::merged() const {
   Mesh out;
   for (const auto& [k, e] : bricks_) append_merged(out, e.mesh);

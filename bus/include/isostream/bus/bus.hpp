@@ -79,6 +79,21 @@ class Connection {
   };
   StreamState stream_state(const std::string& stream);
 
+  // A durable consumer's standing; nullopt when there is none. Throws BusError.
+  struct ConsumerState {
+    std::uint64_t pending = 0;       // messages not yet delivered
+    std::uint64_t ack_pending = 0;   // delivered, not yet acknowledged
+    std::uint64_t redelivered = 0;
+    std::uint64_t ack_floor = 0;     // stream sequence below which all is acknowledged
+  };
+  std::optional<ConsumerState> consumer_state(const std::string& stream, const std::string& durable);
+  // The data of the last message on `subject` in `stream`; nullopt when
+  // there is none. Throws BusError.
+  std::optional<std::string> last_message(const std::string& stream, const std::string& subject);
+
+  // Deletes a durable consumer; no error when there is none. Throws BusError.
+  void delete_consumer(const std::string& stream, const std::string& durable);
+
   // Core NATS publish (no persistence, no ack): mesh deltas, heartbeats.
   // Throws BusError when the client's buffer is full or closed.
   void publish(const std::string& subject, std::string_view data);
@@ -122,9 +137,12 @@ class PullConsumer {
  public:
   // Binds to (creating if needed) durable `durable` on `stream`, filtered
   // to `subject`. `ack_wait` is how long JetStream waits for an ack before
-  // redelivering. Throws BusError.
+  // redelivering. A consumer created here starts at stream sequence
+  // `start_seq` (0 = the stream's first message); an existing one goes on
+  // where it was. Throws BusError.
   PullConsumer(Connection& c, const std::string& stream, const std::string& subject, const std::string& durable,
-               std::chrono::milliseconds ack_wait = std::chrono::milliseconds(30000), int max_ack_pending = 4096);
+               std::chrono::milliseconds ack_wait = std::chrono::milliseconds(30000), int max_ack_pending = 4096,
+               std::uint64_t start_seq = 0);
   PullConsumer(PullConsumer&&) noexcept;
   ~PullConsumer();
   // Up to `batch` messages, waiting up to `wait` for the first. Returns an

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "isostream/cluster/shard_map.hpp"
+#include "isostream/server/grid_window.hpp"
 #include "isostream/server/live_surface.hpp"
 
 namespace isostream::cluster {
@@ -17,6 +18,11 @@ namespace isostream::cluster {
 // The window `box` of `whole` (a copy of its samples and validity, with
 // first = box.lo and the same spacing and origin).
 Grid crop_grid(const Grid& whole, const PointBox& box);
+
+// The GridWindow of shard k's window, and the owned bricks in the window's
+// brick coordinates (for LiveSurface::extract_only).
+server::GridWindow grid_window(const ShardMap& map, int shard, int ghost);
+BrickRange owned_in_window(const ShardMap& map, int shard, int ghost);
 
 class ShardSurface {
  public:
@@ -31,6 +37,7 @@ class ShardSurface {
   int shard() const { return shard_; }
   const BrickRange& owned() const { return map_.shards[std::size_t(shard_)]; }
   const PointBox& window() const { return window_; }
+  const server::GridWindow& grid_window() const { return grid_window_; }
   server::LiveSurface& surface() { return surface_; }
   const server::LiveSurface& surface() const { return surface_; }
 
@@ -45,7 +52,7 @@ class ShardSurface {
   ShardMap map_;
   int shard_;
   PointBox window_;
-  Index3 brick_offset_;  // whole-grid coordinates of the window's brick (0, 0, 0)
+  server::GridWindow grid_window_;
   server::LiveSurface surface_;
 };
 

@@ -94,6 +94,7 @@ struct SnapshotEnd {
 struct Control {
   std::optional<float> isovalue;
   std::optional<Estimator> estimator;  // empty = keep
+  std::optional<std::uint64_t> epoch;  // cluster mode: switch to exactly this epoch
 };
 
 struct ControlReply {

@@ -20,6 +20,7 @@
 #include <chrono>
 #include <cstdint>
 #include <map>
+#include <optional>
 #include <set>
 #include <memory>
 #include <string>
@@ -75,7 +76,7 @@ class Daemon {
   void surface_gauges();     // the surface's gauges in Metrics
   void heartbeat();
   std::string grid_info() const;
-  void new_epoch();
+  void new_epoch(std::optional<std::uint64_t> exact = std::nullopt);  // exact: a cluster-wide Control's epoch
 
   std::unique_ptr<DaemonTransport> transport_;
   DaemonConfig cfg_;
@@ -90,6 +91,8 @@ class Daemon {
   StoreHealth store_;
   std::uint64_t epoch_ = 0, seq_ = 0;
   std::uint64_t frames_handled_ = 0;
+  std::uint64_t bus_seq_ = 0;        // cluster shard: the last stream sequence applied
+  std::uint64_t bus_committed_ = 0;  // and the last one committed
   std::vector<std::uint64_t> pending_sent_ns_;  // send times of frames awaiting publish (one per applied frame)
   std::set<int> unsaved_blocks_;                // sample blocks changed since the last commit
   std::map<int, BrickChange> unpublished_;      // remeshed, waiting for a commit that failed

@@ -5,7 +5,10 @@
 #include <cstddef>
 #include <string>
 
+#include <optional>
+
 #include "isostream/server/frame_sequencer.hpp"
+#include "isostream/server/grid_window.hpp"
 #include "isostream/server/key_ring.hpp"
 
 namespace isostream::server {
@@ -14,6 +17,9 @@ struct DaemonConfig {
   std::string frames_endpoint = "tcp://*:5558";
   std::string publish_endpoint = "tcp://*:5557";
   std::string snapshot_endpoint = "tcp://*:5556";
+  // A cluster shard: the surface is this window of a larger grid; frames
+  // and published bricks are in the larger grid's terms. Unset: the whole grid.
+  std::optional<GridWindow> window;
   int tick_ms = 10;             // publish pacing (PublishPacer): at most 1.25 per tick on average, bursts of 2
   int threads = 2;              // remesh workers
   int heartbeat_ms = 1000;

@@ -34,6 +34,9 @@ struct InboundMessage {
   unsigned roles = 0;
   // Who to answer (a request's peer); empty for frames.
   std::string peer;
+  // A frame from a replicated stream (cluster shard): its sequence in that
+  // stream, which the daemon commits with the samples; 0 otherwise.
+  std::uint64_t bus_seq = 0;
 };
 
 // What the loop's wait saw on its own descriptors.
@@ -71,6 +74,12 @@ class DaemonTransport {
   // To the peer of a request; never blocks.
   virtual ReplyResult reply(const std::string& peer, std::string_view topic, std::string_view header,
                             std::string_view payload) = 0;
+
+  // The last commit made every frame taken so far durable, up to stream
+  // sequence `bus_seq` (0 when no frame had one): a transport on a
+  // replicated stream acknowledges them now. The single daemon's transport
+  // does nothing (its acks travel as proto::Ack through acknowledge()).
+  virtual void committed(std::uint64_t bus_seq) { (void)bus_seq; }
 
   // No more frames: what is queued is left to the gateways to resend.
   virtual void close_frames() = 0;

@@ -71,6 +71,20 @@ struct Metrics {
   // first frames_settled frames is on the wire. Not rendered; tests wait on it.
   std::atomic<std::uint64_t> frames_settled{0};
   std::atomic<bool> ready{false};
+  // A cluster shard's (cluster/shard_transport.hpp), rendered only when
+  // shard >= 0; written by the fetcher thread and the loop.
+  struct Bus {
+    std::atomic<int> shard{-1};
+    std::atomic<bool> connected{false};
+    std::atomic<std::uint64_t> applied_seq{0};     // last stream sequence committed
+    std::atomic<std::uint64_t> stream_last_seq{0}; // the stream's last sequence, as last seen
+    std::atomic<std::uint64_t> redeliveries{0};    // messages delivered again and skipped
+    std::atomic<std::uint64_t> lease_renewals{0};
+    std::atomic<std::uint64_t> lease_takeovers{0}; // leases this process took (1 per start; a standby's takeover)
+    std::atomic<std::uint64_t> queue_bytes{0};
+    std::atomic<std::uint64_t> fetch_errors{0};
+    std::atomic<std::int64_t> checkpoint_unix_ms{0};  // the newest checkpoint's time (0 = none)
+  } bus;
 
   std::string render() const;
 };

@@ -26,8 +26,9 @@ void decode_block(const std::string& bytes, int block, int edge, Grid& grid, std
 // spacing and origin must match the store's, and `brick` its brick size; a
 // mismatch or a damaged record throws StoreError naming the file). Sets the
 // stored isovalue and estimator, which Control may have changed since the
-// flags were written, and lists the held samples.
+// flags were written, and lists the held samples. A cluster shard's grid is
+// a window: the store's GridInfo names the whole grid's dims, `stored_dims`.
 void restore_grid(const StoredState& state, const std::string& file, int brick, Grid& grid, float& iso,
-                  Estimator& estimator, std::vector<std::size_t>& held);
+                  Estimator& estimator, std::vector<std::size_t>& held, const Index3* stored_dims = nullptr);
 
 }  // namespace isostream::server

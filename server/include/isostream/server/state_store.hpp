@@ -6,6 +6,7 @@
 // says what a block of samples looks like. Named databases:
 //   meta     "format" u32, "info" the GridInfo (settings + epoch, protobuf),
 //            "seq" u64: the last seq published, as of the last commit
+//            "bus_seq" u64: a cluster shard's last applied stream sequence
 //   blocks   u32 block index -> encoded samples and their states
 //   streams  gateway_id '\0' u32 array -> u64 last applied frame_seq, u64 frames applied
 //   versions u32 brick index -> u64 version of its last published mesh
@@ -47,6 +48,7 @@ using StreamKey = std::pair<std::string, std::uint32_t>;  // (gateway_id, array_
 struct StoredState {
   std::string info;  // encoded GridInfo
   std::uint64_t seq = 0;
+  std::uint64_t bus_seq = 0;  // cluster shard: last stream sequence applied (0 = none)
   std::map<std::uint32_t, std::string> blocks;
   std::map<StreamKey, StreamRecord> streams;
   std::map<std::uint32_t, std::uint64_t> versions;
@@ -55,6 +57,7 @@ struct StoredState {
 struct StoreCommit {
   std::optional<std::string> info;  // when the settings or the epoch changed
   std::uint64_t seq = 0;
+  std::uint64_t bus_seq = 0;
   std::vector<std::pair<std::uint32_t, std::string>> blocks;
   std::vector<std::pair<StreamKey, StreamRecord>> streams;
   std::vector<StreamKey> forget_streams;  // expired from the daemon's table

@@ -42,6 +42,13 @@ class ZeroMqTransport final : public DaemonTransport {
   void close() override;
   void reload_access() override;
   std::string failure() const override;
+  // wait() also returns when `fd` becomes readable while frames are wanted
+  // (a cluster shard's frames arrive from the bus; -1 = none).
+  void also_wait_for(int fd) { frames_fd_ = fd; }
+  // The endpoints the PUB and ROUTER sockets are bound to (after open(); a
+  // "tcp://*:*" endpoint shows its port here).
+  std::string bound_publish() const;
+  std::string bound_snapshot() const;
 
  private:
   void secure(zmq::socket_t& s, AuthSocket which);  // ZAP domain + handshake monitor
@@ -60,6 +67,7 @@ class ZeroMqTransport final : public DaemonTransport {
   std::unique_ptr<ZapHandler> zap_;      // with CURVE: answers the handshakes
   std::vector<zmq::socket_t> monitors_;  // with CURVE: failed handshakes, per socket (AuthSocket order)
   bool insecure_ = false;
+  int frames_fd_ = -1;
   std::chrono::steady_clock::time_point next_insecure_warning_{};
 };
 

@@ -3,6 +3,7 @@
 #pragma once
 #include <cstdint>
 #include <map>
+#include <vector>
 
 #include "isostream/mesh.hpp"
 #include "isostream/proto/messages.hpp"
@@ -33,6 +34,9 @@ class MeshStore {
   // One brick (null when it holds no mesh), and all of them in key order.
   const StoredBrick* find(const BrickKey& key) const;
   const std::map<BrickKey, StoredBrick>& all() const { return bricks_; }
+  // The union of several stores holding disjoint bricks (a cluster's
+  // shards), merged in brick order as one store's merged() would be.
+  static Mesh merged(const std::vector<const MeshStore*>& stores);
 
  private:
   std::map<BrickKey, StoredBrick> bricks_;

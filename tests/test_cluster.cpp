@@ -1,0 +1,285 @@
+// Cluster mode end to end, with real nats-server processes and the real
+// programs: `isostream cluster init`, `isostreamd --bus --shard K` and
+// `--standby`, `isostream gateway --bus`, `isostream watch --bus`,
+// `isostream control --bus`. The union of the shards' surfaces equals one
+// daemon's (byte for byte in the watchers' PLY files) and an offline
+// extraction; a SIGKILLed shard is taken over by the standby with every
+// frame acknowledged and stored once; a shard restarted on its state
+// directory applies nothing twice; losing one of three NATS nodes loses
+// nothing; a Control switches every shard to one epoch; a bus that is down
+// is retried with /readyz 503 meanwhile.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <thread>
+
+#include "isostream/http/server.hpp"
+#include "support/daemon_harness.hpp"
+#include "support/nats_server.hpp"
+#include "support/process.hpp"
+#include "support/same_ply.hpp"
+#include "support/scratch_test.hpp"
+
+namespace isostream {
+namespace {
+
+using namespace std::chrono_literals;
+using test::Process;
+
+class Cluster : public test::ScratchTest {
+ protected:
+  Cluster() : ScratchTest("isostream_cluster_") {}
+  void SetUp() override {
+    ScratchTest::SetUp();
+    if (!test::have_nats_server()) GTEST_SKIP() << "nats-server not installed (deploy/install-deps.sh)";
+  }
+  void start_nats(int nodes) { nats_ = std::make_unique<test::NatsCluster>(path("nats"), nodes); }
+  std::string urls() const { return nats_->urls(); }
+
+  int run(const std::vector<std::string>& args, const std::string& tag, std::string* out = nullptr) {
+    std::vector<std::string> argv{test::bin("client/isostream")};
+    argv.insert(argv.end(), args.begin(), args.end());
+    Process p = Process::start(argv, path(tag));
+    const int rc = p.wait(120s);
+    if (out) *out = p.read_out() + p.read_err();
+    if (rc != 0) ADD_FAILURE() << tag << ": " << p.read_out() << p.read_err();
+    return rc;
+  }
+  void init(int shards, const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> a{"cluster", "init", "--bus", urls(), "--shards", std::to_string(shards),
+                               "--field", "six-peaks", "--n", "40", "--iso", "0", "--brick", "8"};
+    a.insert(a.end(), extra.begin(), extra.end());
+    ASSERT_EQ(run(a, "init"), 0);
+  }
+  Process shard(const std::string& which, const std::string& tag, const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> a{test::bin("server/isostreamd"), "--bus", urls(), "--publish", "tcp://127.0.0.1:*",
+                               "--snapshot", "tcp://127.0.0.1:*", "--metrics", "", "--tick-ms", "5"};
+    if (which == "standby") a.push_back("--standby");
+    else a.insert(a.end(), {"--shard", which});
+    a.insert(a.end(), extra.begin(), extra.end());
+    return Process::start(a, path(tag));
+  }
+  Process gateway(const std::string& id, int count, int rate, const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> a{test::bin("client/isostream"), "gateway", "--bus", urls(), "--field", "six-peaks",
+                               "--n", "40", "--evolve", "drift", "--dropout", "0.1", "--box", "8", "--rate",
+                               std::to_string(rate), "--count", std::to_string(count), "--id", id, "--seed", "7",
+                               "--save-grid", path(id + ".nrrd")};
+    a.insert(a.end(), extra.begin(), extra.end());
+    return Process::start(a, path(id));
+  }
+  Process watcher(const std::string& name, double idle_exit) {
+    return Process::start({test::bin("client/isostream"), "watch", "--bus", urls(), "--out", dir.string(), "--name",
+                           name, "--interval", "0", "--idle-exit", std::to_string(idle_exit), "--no-glb", "--no-png",
+                           "--quiet"},
+                          path(name));
+  }
+  // Waits until a process's log holds `text`.
+  static bool wait_for_log(const Process& p, const std::string& text, std::chrono::milliseconds timeout) {
+    const auto until = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < until) {
+      if ((p.read_out() + p.read_err()).find(text) != std::string::npos) return true;
+      std::this_thread::sleep_for(20ms);
+    }
+    return false;
+  }
+  void offline(const std::string& grid, const std::string& out, const std::vector<std::string>& extra = {"--iso", "0"}) {
+    std::vector<std::string> a{"extract", grid, "-o", out};
+    a.insert(a.end(), extra.begin(), extra.end());
+    ASSERT_EQ(run(a, "extract"), 0);
+  }
+  static std::string bytes(const std::string& file) { return Process::slurp(file); }
+  // Every shard's stream messages, from `cluster status --json`.
+  long stored_pieces() {
+    std::string out;
+    run({"cluster", "status", "--bus", urls(), "--json"}, "status", &out);
+    long total = 0;
+    std::regex re("\"stream_last_seq\":([0-9]+)");
+    for (auto it = std::sregex_iterator(out.begin(), out.end(), re); it != std::sregex_iterator(); ++it)
+      total += std::stol((*it)[1]);
+    return total;
+  }
+  static long pieces_sent(const std::string& gateway_log) {
+    std::smatch m;
+    std::regex re(", ([0-9]+) pieces, acknowledged");
+    return std::regex_search(gateway_log, m, re) ? std::stol(m[1]) : -1;
+  }
+
+  std::unique_ptr<test::NatsCluster> nats_;
+};
+
+TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBit) {
+  start_nats(1);
+  init(4);
+  std::vector<Process> shards;
+  for (int k = 0; k < 4; ++k) shards.push_back(shard(std::to_string(k), "shard" + std::to_string(k)));
+  for (auto& s : shards) ASSERT_TRUE(wait_for_log(s, "ready epoch", 20s)) << s.read_out();
+  Process early = watcher("cluster", 3.0);
+  // Frames straddling the four shards' seams, with dropouts, recorded for
+  // the single daemon below.
+  Process gw = gateway("gw", 300, 400, {"--record", path("frames.rec")});
+  ASSERT_EQ(gw.wait(60s), 0) << gw.read_err();
+  ASSERT_EQ(early.wait(60s), 0) << early.read_err();
+  EXPECT_EQ(stored_pieces(), pieces_sent(gw.read_err())) << "every piece stored once";
+
+  // One daemon on the whole grid, sent the same frames.
+  const std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
+  Process single = Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--iso", "0",
+                                   "--brick", "8", "--tick-ms", "5", "--frames", frames, "--publish", pub,
+                                   "--snapshot", snap, "--metrics", "", "--log-level", "warn"},
+                                  path("single"));
+  Process one = Process::start({test::bin("client/isostream"), "watch", "--publish", pub, "--snapshot", snap, "--out",
+                                dir.string(), "--name", "single", "--interval", "0", "--idle-exit", "3", "--no-glb",
+                                "--no-png", "--quiet"},
+                               path("single-watch"));
+  ASSERT_EQ(run({"gateway", "--replay", path("frames.rec"), "--rate", "400", "--connect", frames, "--publish", pub,
+                 "--snapshot", snap, "--id", "gw"},
+                "replay"),
+            0);
+  ASSERT_EQ(one.wait(60s), 0) << one.read_err();
+  const std::string a = bytes(path("cluster.ply")), b = bytes(path("single.ply"));
+  ASSERT_GT(a.size(), 10000u);
+  EXPECT_TRUE(a == b) << "the cluster's surface differs from the single daemon's";
+  offline(path("gw.nrrd"), path("offline.ply"));
+  EXPECT_TRUE(test::same_ply(path("cluster.ply"), path("offline.ply")));
+  EXPECT_EQ(test::json_field(early.read_out(), "shards"), 4);
+  for (auto& s : shards) {
+    s.signal(SIGTERM);
+    EXPECT_EQ(s.wait(10s), 0) << s.read_err();
+  }
+  single.signal(SIGTERM);
+}
+
+TEST_F(Cluster, AStandbyTakesOverAKilledShardAndEveryFrameIsAcknowledgedAndStoredOnce) {
+  start_nats(1);
+  init(2, {"--lease-ms", "1500"});
+  Process s0 = shard("0", "shard0"), s1 = shard("1", "shard1");
+  ASSERT_TRUE(wait_for_log(s0, "ready epoch", 20s));
+  ASSERT_TRUE(wait_for_log(s1, "ready epoch", 20s));
+  Process standby = shard("standby", "standby");
+  ASSERT_TRUE(wait_for_log(standby, "waiting for a lease", 20s)) << standby.read_out();
+  Process w = watcher("watch", 4.0);
+  Process gw = gateway("gw", 800, 250);
+  std::this_thread::sleep_for(1500ms);
+  const auto killed = std::chrono::steady_clock::now();
+  s1.signal(SIGKILL);
+  ASSERT_TRUE(wait_for_log(standby, "caught up with its stream", 30s)) << standby.read_out();
+  const double failover = std::chrono::duration<double>(std::chrono::steady_clock::now() - killed).count();
+  std::printf("failover: SIGKILL to standby serving shard 1 in %.2f s (lease 1.5 s)\n", failover);
+  ASSERT_EQ(gw.wait(90s), 0) << gw.read_err();  // every frame acknowledged
+  ASSERT_EQ(w.wait(60s), 0) << w.read_err();
+  EXPECT_NE(standby.read_out().find("lease shard.1 taken"), std::string::npos);
+  EXPECT_GE(test::json_field(w.read_out(), "takeovers"), 1) << w.read_out();
+  EXPECT_EQ(stored_pieces(), pieces_sent(gw.read_err())) << "every piece stored once";
+  offline(path("gw.nrrd"), path("offline.ply"));
+  EXPECT_TRUE(test::same_ply(path("watch.ply"), path("offline.ply")));
+}
+
+TEST_F(Cluster, AShardRestartedOnItsStateDirectoryAppliesNothingTwice) {
+  start_nats(1);
+  init(2);
+  const std::vector<std::string> state{"--state-dir", path("state")};
+  Process s0 = shard("0", "shard0", state), s1 = shard("1", "shard1");
+  ASSERT_TRUE(wait_for_log(s0, "ready epoch", 20s));
+  ASSERT_TRUE(wait_for_log(s1, "ready epoch", 20s));
+  Process first = gateway("gw", 200, 0);
+  ASSERT_EQ(first.wait(60s), 0) << first.read_err();
+  std::this_thread::sleep_for(500ms);  // committed
+  s0.signal(SIGKILL);
+  s0.wait(5s);
+  Process again = shard("0", "shard0-again", state);
+  ASSERT_TRUE(wait_for_log(again, "caught up with its stream", 30s)) << again.read_out();
+  const std::string log = again.read_out();
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("restored from \\S+ at stream sequence ([0-9]+)"))) << log;
+  const long restored = std::stol(m[1]);
+  EXPECT_GT(restored, 0);
+  EXPECT_NE(log.find("from sequence " + std::to_string(restored + 1)), std::string::npos) << log;
+  Process w = watcher("watch", 3.0);
+  Process second = gateway("gw", 100, 0);
+  ASSERT_EQ(second.wait(60s), 0) << second.read_err();
+  EXPECT_NE(second.read_err().find("starting at frame_seq 201"), std::string::npos) << second.read_err();
+  ASSERT_EQ(w.wait(60s), 0) << w.read_err();
+}
+
+TEST_F(Cluster, AControlSwitchesEveryShardToOneEpoch) {
+  start_nats(1);
+  init(3);
+  std::vector<Process> shards;
+  for (int k = 0; k < 3; ++k) shards.push_back(shard(std::to_string(k), "shard" + std::to_string(k)));
+  for (auto& s : shards) ASSERT_TRUE(wait_for_log(s, "ready epoch", 20s));
+  Process gw = gateway("gw", 150, 0);
+  ASSERT_EQ(gw.wait(60s), 0) << gw.read_err();
+  std::string out;
+  ASSERT_EQ(run({"control", "--bus", urls(), "--iso", "0.1", "--normals", "spline"}, "control", &out), 0);
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(out, m, std::regex("ok, epoch ([0-9]+) \\(all 3 shards switched\\)"))) << out;
+  const std::string epoch = m[1];
+  for (auto& s : shards) EXPECT_TRUE(wait_for_log(s, "control applied iso=0.1 normals=spline epoch=" + epoch, 5s));
+  Process w = watcher("watch", 1.5);
+  ASSERT_EQ(w.wait(30s), 0) << w.read_err();
+  offline(path("gw.nrrd"), path("offline.ply"), {"--iso", "0.1", "--normals", "spline"});
+  EXPECT_TRUE(test::same_ply(path("watch.ply"), path("offline.ply")));
+}
+
+TEST_F(Cluster, ABusThatIsDownIsRetriedWithReadyz503Meanwhile) {
+  const int port = test::free_tcp_port(), metrics = test::free_tcp_port();
+  const std::string url = "nats://127.0.0.1:" + std::to_string(port);
+  Process s = Process::start({test::bin("server/isostreamd"), "--bus", url, "--shard", "0", "--publish",
+                              "tcp://127.0.0.1:*", "--snapshot", "tcp://127.0.0.1:*", "--metrics",
+                              "127.0.0.1:" + std::to_string(metrics)},
+                             path("shard0"));
+  ASSERT_TRUE(wait_for_log(s, "retrying in", 10s)) << s.read_out();
+  const std::string readyz = "http://127.0.0.1:" + std::to_string(metrics) + "/readyz";
+  EXPECT_EQ(http::get_status(readyz, 1000), 503);
+  // The bus comes up on that port and the cluster is made: the shard goes on.
+  std::filesystem::create_directories(path("nats"));
+  std::ofstream(path("nats/n0.conf")) << "listen: 127.0.0.1:" << port << "\njetstream { store_dir: \"" << path("nats/n0")
+                                      << "\" }\n";
+  Process bus = Process::start({test::kNatsServer, "-c", path("nats/n0.conf")}, path("nats/n0-log"));
+  std::this_thread::sleep_for(1s);
+  ASSERT_EQ(run({"cluster", "init", "--bus", url, "--shards", "1", "--field", "six-peaks", "--n", "24", "--iso", "0"},
+                "init"),
+            0);
+  ASSERT_TRUE(wait_for_log(s, "ready epoch", 30s)) << s.read_out();
+  int status = 0;
+  for (int i = 0; i < 50 && status != 200; ++i, std::this_thread::sleep_for(100ms)) status = http::get_status(readyz, 1000);
+  EXPECT_EQ(status, 200);
+  EXPECT_EQ(s.wait(0ms), -1) << "still running";  // never crashed
+}
+
+TEST_F(Cluster, LosingOneOfThreeNatsNodesLosesNothing) {
+  start_nats(3);
+  init(2);
+  Process s0 = shard("0", "shard0"), s1 = shard("1", "shard1");
+  ASSERT_TRUE(wait_for_log(s0, "ready epoch", 30s)) << s0.read_out();
+  ASSERT_TRUE(wait_for_log(s1, "ready epoch", 30s)) << s1.read_out();
+  Process w = watcher("watch", 5.0);
+  Process gw = gateway("gw", 600, 200);
+  std::this_thread::sleep_for(1200ms);
+  nats_->kill(2);
+  ASSERT_EQ(gw.wait(90s), 0) << gw.read_err();
+  ASSERT_EQ(w.wait(60s), 0) << w.read_err();
+  offline(path("gw.nrrd"), path("offline.ply"));
+  EXPECT_TRUE(test::same_ply(path("watch.ply"), path("offline.ply")));
+}
+
+TEST_F(Cluster, InitRefusesAMapTheGridCannotHoldAndASecondInit) {
+  start_nats(1);
+  std::string out;
+  Process p = Process::start({test::bin("client/isostream"), "cluster", "init", "--bus", urls(), "--shards", "100",
+                              "--field", "six-peaks", "--n", "24", "--iso", "0", "--brick", "16"},
+                             path("bad"));
+  EXPECT_NE(p.wait(30s), 0);
+  EXPECT_NE(p.read_err().find("2x2x2 bricks of 16 cannot be split into 100 shards"), std::string::npos) << p.read_err();
+  init(2);
+  Process again = Process::start({test::bin("client/isostream"), "cluster", "init", "--bus", urls(), "--shards", "2",
+                                  "--field", "six-peaks", "--n", "40", "--iso", "0"},
+                                 path("again"));
+  EXPECT_NE(again.wait(30s), 0);
+  EXPECT_NE(again.read_err().find("initialised already"), std::string::npos) << again.read_err();
+}
+
+}  // namespace
+}  // namespace isostream
