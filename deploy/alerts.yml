@@ -40,3 +40,36 @@ groups:
         labels: {severity: warning}
         annotations:
           summary: "p99 remesh time {{ $value | humanizeDuration }} on {{ $labels.instance }}"
+
+  # Cluster mode: every shard daemon (isostreamd --bus) also exposes these.
+  - name: isostream-cluster
+    rules:
+      - alert: IsostreamShardBusDown
+        expr: isostream_bus_connected == 0
+        for: 1m
+        labels: {severity: critical}
+        annotations:
+          summary: "shard {{ $labels.instance }} has no bus connection (/readyz fails; frames wait in JetStream)"
+
+      - alert: IsostreamShardLagging
+        # Pieces in the shard's stream not yet committed: the shard cannot keep up.
+        expr: isostream_bus_consumer_lag > 20000
+        for: 5m
+        labels: {severity: warning}
+        annotations:
+          summary: "shard {{ $labels.instance }} is {{ $value | humanize }} pieces behind its stream"
+
+      - alert: IsostreamShardTakenOver
+        expr: increase(isostream_lease_takeovers_total[10m]) > 0
+        for: 0m
+        labels: {severity: warning}
+        annotations:
+          summary: "{{ $labels.instance }} took over a shard's lease: its previous owner was lost"
+
+      - alert: IsostreamShardRedeliveries
+        # Messages delivered again: acks are being lost or the shard restarts.
+        expr: rate(isostream_bus_redeliveries_total[5m]) > 1
+        for: 10m
+        labels: {severity: warning}
+        annotations:
+          summary: "shard {{ $labels.instance }} sees {{ $value | humanize }} redeliveries/s"

@@ -43,7 +43,7 @@ isostream_test(test_cluster_map test_cluster_map.cpp)
 # Debian's nats-server is not installed.
 set(ISOSTREAM_TEST_LIBS isostream_bus isostream_http)
 isostream_test(test_bus test_bus.cpp)
-set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway isostream_subscriber isostream_io)
+set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway isostream_subscriber isostream_io isostream_bus)
 isostream_test(test_cluster test_cluster.cpp)
 add_dependencies(test_cluster isostreamd isostream)
 

@@ -37,6 +37,25 @@ for _ in $(seq 100); do curl -sf "http://127.0.0.1:$mport/readyz" >/dev/null && 
 curl -sf "http://127.0.0.1:$mport/metrics" >"$tmp/metrics.txt"
 promtool check metrics <"$tmp/metrics.txt" || fail "promtool check metrics found problems in the daemon's /metrics"
 
+# A cluster shard's /metrics too, when nats-server is here: the cluster
+# alerts query series only shards expose.
+if command -v nats-server >/dev/null; then
+  nport=$(free_port)
+  sport=$(free_port)
+  nats-server -js -sd "$tmp/js" -a 127.0.0.1 -p "$nport" >"$tmp/nats.log" 2>&1 &
+  pids+=($!)
+  for _ in $(seq 50); do "$build/client/isostream" cluster init --bus "nats://127.0.0.1:$nport" --shards 1 --field six-peaks \
+    --n 16 --iso 0 >"$tmp/init.log" 2>&1 && break; sleep 0.1; done
+  "$build/server/isostreamd" --bus "nats://127.0.0.1:$nport" --shard 0 --publish "ipc://$tmp/sp" --snapshot "ipc://$tmp/ss" \
+    --metrics "127.0.0.1:$sport" --log-level warn >"$tmp/shard.log" 2>&1 &
+  pids+=($!)
+  for _ in $(seq 100); do curl -sf "http://127.0.0.1:$sport/readyz" >/dev/null && break; sleep 0.1; done
+  curl -sf "http://127.0.0.1:$sport/metrics" >"$tmp/shard-metrics.txt" || fail "shard /metrics: $(cat "$tmp/shard.log")"
+  promtool check metrics <"$tmp/shard-metrics.txt" || fail "promtool check metrics found problems in a shard's /metrics"
+  grep -q '^isostream_shard 0' "$tmp/shard-metrics.txt" || fail "the shard's /metrics does not name its shard"
+  cat "$tmp/shard-metrics.txt" >>"$tmp/metrics.txt"
+fi
+
 # Every isostream_* series the dashboard or the alerts use is exposed.
 missing=0
 while read -r name; do

@@ -10,11 +10,14 @@
 // is retried with /readyz 503 meanwhile.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <regex>
 #include <thread>
 
+#include "isostream/bus/bus.hpp"
+#include "isostream/bus/publisher.hpp"
 #include "isostream/http/server.hpp"
 #include "support/daemon_harness.hpp"
 #include "support/nats_server.hpp"
@@ -35,7 +38,9 @@ class Cluster : public test::ScratchTest {
     ScratchTest::SetUp();
     if (!test::have_nats_server()) GTEST_SKIP() << "nats-server not installed (deploy/install-deps.sh)";
   }
-  void start_nats(int nodes) { nats_ = std::make_unique<test::NatsCluster>(path("nats"), nodes); }
+  void start_nats(int nodes, const std::string& include = {}) {
+    nats_ = std::make_unique<test::NatsCluster>(path("nats"), nodes, include);
+  }
   std::string urls() const { return nats_->urls(); }
 
   int run(const std::vector<std::string>& args, const std::string& tag, std::string* out = nullptr) {
@@ -263,6 +268,71 @@ TEST_F(Cluster, LosingOneOfThreeNatsNodesLosesNothing) {
   ASSERT_EQ(w.wait(60s), 0) << w.read_err();
   offline(path("gw.nrrd"), path("offline.ply"));
   EXPECT_TRUE(test::same_ply(path("watch.ply"), path("offline.ply")));
+}
+
+// The shipped users (deploy/cluster/nats-users.conf): each role does its
+// job, a gateway's credentials cannot send a Control and a subscriber's
+// cannot send frames.
+TEST_F(Cluster, NatsPermissionsKeepEveryRoleToItsJob) {
+  for (const char* role : {"OPERATOR", "SHARD", "GATEWAY", "SUBSCRIBER"})
+    setenv((std::string("ISO_") + role + "_PASSWORD").c_str(), (std::string("pw-") + role).c_str(), 1);
+  start_nats(1, std::string(ISOSTREAM_SOURCE_DIR) + "/deploy/cluster/nats-users.conf");
+  auto as = [](const char* user, const char* role) {
+    return std::vector<std::string>{"--bus-user", user, "--bus-password", std::string("pw-") + role};
+  };
+  init(2, as("operator", "OPERATOR"));
+  Process s0 = shard("0", "shard0", as("shard", "SHARD")), s1 = shard("1", "shard1", as("shard", "SHARD"));
+  ASSERT_TRUE(wait_for_log(s0, "ready epoch", 20s)) << s0.read_out();
+  ASSERT_TRUE(wait_for_log(s1, "ready epoch", 20s)) << s1.read_out();
+  auto gw_args = as("gateway", "GATEWAY");
+  Process gw = gateway("gw", 100, 0, gw_args);
+  ASSERT_EQ(gw.wait(60s), 0) << gw.read_err();  // a gateway may send frames
+
+  // A subscriber may follow the surface.
+  std::vector<std::string> watch{"watch", "--bus", urls(), "--out", dir.string(), "--name", "watch", "--duration", "1",
+                                 "--no-glb", "--no-png", "--quiet"};
+  for (const auto& a : as("subscriber", "SUBSCRIBER")) watch.push_back(a);
+  ASSERT_EQ(run(watch, "watch"), 0);
+  EXPECT_GT(test::json_field(Process::slurp(path("watch.out")), "bricks"), 10);
+
+  // A gateway may not send a Control...
+  std::vector<std::string> control{"control", "--bus", urls(), "--iso", "0.2", "--timeout", "2"};
+  for (const auto& a : gw_args) control.push_back(a);
+  control.insert(control.begin(), test::bin("client/isostream"));
+  Process c = Process::start(control, path("control-as-gateway"));
+  EXPECT_NE(c.wait(60s), 0);
+  EXPECT_NE(c.read_err().find("Permissions Violation"), std::string::npos) << c.read_err();
+  // ...and the config is as it was.
+  std::string status;
+  ASSERT_EQ(run({"cluster", "status", "--bus", urls(), "--bus-user", "operator", "--bus-password", "pw-OPERATOR"},
+                "status", &status),
+            0);
+  EXPECT_NE(status.find("iso 0,"), std::string::npos) << status;
+  // A subscriber may not send frames.
+  Process bad = gateway("sub", 5, 0, {"--bus-user", "subscriber", "--bus-password", "pw-SUBSCRIBER", "--ack-timeout", "3"});
+  EXPECT_NE(bad.wait(60s), 0);
+  EXPECT_NE(bad.read_err().find("Permissions Violation"), std::string::npos) << bad.read_err();
+  // Nor publish a piece on the frames subjects itself.
+  {
+    bus::BusOptions o;
+    o.urls = bus::parse_bus_urls(urls());
+    o.user = "subscriber";
+    o.password = "pw-SUBSCRIBER";
+    o.timeout = 1000ms;
+    auto conn = bus::Connection::open(o);
+    bus::AsyncPublisher pub(conn);
+    pub.publish("iso.frames.0.sub", "piece", "sub.0.1.0");
+    pub.drain(5000ms);
+    const auto r = pub.take_results();
+    EXPECT_TRUE(r.acked.empty());
+    EXPECT_EQ(r.failed.size(), 1u);
+    EXPECT_NE(conn.last_async_error().find("Permissions Violation for Publish to \"iso.frames.0.sub\""), std::string::npos)
+        << conn.last_async_error();
+  }
+  // An operator may.
+  std::vector<std::string> ok{"control", "--bus", urls(), "--iso", "0.2"};
+  for (const auto& a : as("operator", "OPERATOR")) ok.push_back(a);
+  EXPECT_EQ(run(ok, "control-as-operator"), 0);
 }
 
 TEST_F(Cluster, InitRefusesAMapTheGridCannotHoldAndASecondInit) {

@@ -4,6 +4,7 @@
 #include <nats/nats.h>
 
 #include <cstring>
+#include <mutex>
 #include <utility>
 
 namespace isostream::bus {
@@ -44,6 +45,12 @@ std::vector<std::string> parse_bus_urls(std::string_view urls) {
   }
   if (out.empty()) throw std::invalid_argument("--bus needs at least one nats:// URL");
   return out;
+}
+
+std::string Connection::last_async_error() const {
+  const char* text = nullptr;
+  if (!nc_ || natsConnection_GetLastError(nc_, &text) == NATS_OK || !text) return {};
+  return text;
 }
 
 Connection Connection::open(const BusOptions& o) {

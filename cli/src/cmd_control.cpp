@@ -43,7 +43,8 @@ void add_control(CLI::App& app) {
       try {
         cfg = cluster::send_cluster_control(conn, bus->cluster, *iso, e);
       } catch (const std::runtime_error& err) {
-        throw CommandError(err.what());
+        const std::string said = conn.last_async_error();
+        throw CommandError(std::string(err.what()) + (said.empty() ? "" : " (the bus said: " + said + ")"));
       }
       const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(*timeout);
       std::string waiting;

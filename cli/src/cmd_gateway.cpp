@@ -57,6 +57,7 @@ struct Link {
   virtual std::uint64_t acked_seq() const = 0;
   virtual std::size_t unacked() const = 0;
   virtual std::string summary() const = 0;
+  virtual std::string bus_said() const { return {}; }  // what the bus refused, if it did
 };
 
 struct DaemonLink final : Link {
@@ -110,9 +111,11 @@ struct ClusterLink final : Link {
     try {
       link->send(std::move(f));
     } catch (const cluster::BusLinkError& e) {
-      throw CommandError(e.what());
+      const std::string said = bus_said();
+      throw CommandError(std::string(e.what()) + (said.empty() ? "" : " (the bus said: " + said + ")"));
     }
   }
+  std::string bus_said() const override { return conn.last_async_error(); }
   void pump(std::chrono::milliseconds wait) override { link->pump(wait); }
   bool flush(std::chrono::milliseconds timeout) override {
     try {
@@ -192,7 +195,8 @@ void run(GatewayArgs a) {
     try {
       first_seq = cl->open();
     } catch (const bus::BusError& e) {
-      throw CommandError(e.what());
+      const std::string said = cl->bus_said();
+      throw CommandError(std::string(e.what()) + (said.empty() ? "" : " (the bus said: " + said + ")"));
     }
     std::cerr << "gateway " << a.fb.gateway_id << ": starting at frame_seq " << first_seq << " (cluster \""
               << a.bus.cluster << "\", acknowledged by JetStream)\n";
@@ -260,7 +264,8 @@ void run(GatewayArgs a) {
   }
   if (!all_acked)
     throw CommandError(std::to_string(link.unacked()) + " frames not acknowledged within --ack-timeout " +
-                       std::to_string(a.ack_timeout) + " s (last acked frame_seq " + std::to_string(link.acked_seq()) + ")");
+                       std::to_string(a.ack_timeout) + " s (last acked frame_seq " + std::to_string(link.acked_seq()) + ")" +
+                       (link.bus_said().empty() ? std::string() : "; the bus said: " + link.bus_said()));
 }
 }  // namespace
 

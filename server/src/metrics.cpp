@@ -92,7 +92,7 @@ std::string Metrics::render() const {
   o << "# HELP isostream_ready 1 once the sockets are bound and the first mesh is built.\n"
        "# TYPE isostream_ready gauge\nisostream_ready " << (ready.load() ? 1 : 0) << "\n";
   if (bus.shard.load() >= 0) {
-    // Lag and checkpoint age are what the alerts in deploy/alerts.yml watch.
+    // What the cluster alerts in deploy/alerts.yml watch.
     o << "# HELP isostream_shard The cluster shard this daemon serves.\n# TYPE isostream_shard gauge\nisostream_shard "
       << bus.shard.load() << "\n";
     o << "# HELP isostream_bus_connected 1 while the bus connection is up.\n# TYPE isostream_bus_connected gauge\n"
@@ -107,9 +107,6 @@ std::string Metrics::render() const {
     counter("lease_takeovers_total", "Shard leases this process took.", bus.lease_takeovers);
     gauge("bus_queue_bytes", "Fetched stream messages waiting for the loop, bytes.", bus.queue_bytes);
     counter("bus_fetch_errors_total", "Failed fetches from the stream (bus down or no leader).", bus.fetch_errors);
-    const std::int64_t ck = bus.checkpoint_unix_ms.load();
-    o << "# HELP isostream_checkpoint_unix_ms Time of the shard's newest checkpoint in the cluster (0 = none).\n"
-      << "# TYPE isostream_checkpoint_unix_ms gauge\nisostream_checkpoint_unix_ms " << ck << "\n";
   }
   return o.str();
 }

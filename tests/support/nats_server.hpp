@@ -28,12 +28,19 @@ struct NatsNode {
 
 class NatsCluster {
  public:
-  // `nodes` = 1: a single JetStream server; 3: a cluster. `extra` is added
-  // to every node's configuration (users and permissions). Waits for every
-  // node to be ready; fails the test after 20 s.
-  NatsCluster(const std::string& dir, int nodes, const std::string& extra = {}) : dir_(dir), extra_(extra) {
+  // `nodes` = 1: a single JetStream server; 3: a cluster. `include`, if
+  // given, is a configuration file (users and permissions) copied beside the
+  // nodes' and included by each (nats-server resolves includes relative to
+  // the including file). Waits for every node to be ready; fails the test
+  // after 20 s.
+  NatsCluster(const std::string& dir, int nodes, const std::string& include = {}) : dir_(dir) {
     std::filesystem::remove_all(dir);
     std::filesystem::create_directories(dir);
+    if (!include.empty()) {
+      const auto name = std::filesystem::path(include).filename();
+      std::filesystem::copy_file(include, std::filesystem::path(dir) / name);
+      extra_ = "include " + name.string() + "\n";
+    }
     for (int i = 0; i < nodes; ++i) {
       NatsNode n;
       n.name = "n" + std::to_string(i);

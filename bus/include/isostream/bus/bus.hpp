@@ -61,6 +61,10 @@ class Connection {
   // The URL of the server it is connected to, or "" between servers.
   std::string server() const;
   std::chrono::milliseconds timeout() const { return timeout_; }
+  // The last error the server reported on its own (a permissions
+  // violation: the server refuses a publish without failing the call that
+  // made it, which then times out), or "".
+  std::string last_async_error() const;
 
   // Creates the stream, or updates its subjects and limits when it exists
   // (same name). Throws BusError.

@@ -83,7 +83,6 @@ struct Metrics {
     std::atomic<std::uint64_t> lease_takeovers{0}; // leases this process took (1 per start; a standby's takeover)
     std::atomic<std::uint64_t> queue_bytes{0};
     std::atomic<std::uint64_t> fetch_errors{0};
-    std::atomic<std::int64_t> checkpoint_unix_ms{0};  // the newest checkpoint's time (0 = none)
   } bus;
 
   std::string render() const;
