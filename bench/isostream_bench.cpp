@@ -30,6 +30,7 @@
 #include <sstream>
 #include <thread>
 
+#include "cluster_bench.hpp"
 #include "isostream/subscriber/clone_client.hpp"
 #include "isostream/gateway/gateway_link.hpp"
 #include "isostream/server/sample_blocks.hpp"
@@ -960,7 +961,7 @@ int main(int argc, char** argv) {
       for (std::string s; std::getline(ss, s, ',');) o.sections.insert(s);
     } else if (a == "--memory" && i + 1 < argc) o.memory_n = std::stoi(argv[++i]);
     else if (a == "--help" || a == "-h") {
-      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages,paired,durable,curve] [--memory N] [--data DIR]\n"
+      std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages,paired,durable,curve,cluster] [--memory N] [--data DIR]\n"
                   "  [Google Benchmark flags, e.g. --benchmark_filter=REGEX]\n"
                   "Example: isostream-bench --threads 2 --sections extract\n");
       return 0;
@@ -1078,6 +1079,18 @@ int main(int argc, char** argv) {
                 n, off_l.median_ms, off_l.p99_ms, on_l.median_ms, on_l.p99_ms, on_l.median_ms / off_l.median_ms,
                 on_l.p99_ms / off_l.p99_ms);
     std::filesystem::remove_all(keys.dir);
+  }
+  if (o.sections.count("cluster")) {
+    // The single daemon's ZeroMQ path first, in this process, as the baseline.
+    const int n = o.quick ? 128 : 256;
+    const E2E t = run_e2e(o, 1, false, n, 17900);
+    const E2E l = run_e2e(o, 1, true, n, 17910);
+    bench::ClusterBenchOptions co;
+    co.threads = o.threads;
+    co.quick = o.quick;
+    co.single_daemon_fps = t.frames_per_s;
+    co.single_daemon_median_ms = l.median_ms;
+    bench::run_cluster_bench(co);
   }
   if (o.sections.count("durable")) {
     const int n = o.quick ? 128 : 256;

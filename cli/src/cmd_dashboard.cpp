@@ -14,7 +14,9 @@
 #include <memory>
 #include <thread>
 
+#include "bus_options.hpp"
 #include "commands.hpp"
+#include "isostream/cluster/shard_follower.hpp"
 #include "isostream/dashboard/brick_wire.hpp"
 #include "isostream/dashboard/web_server.hpp"
 #include "isostream/cli/env.hpp"
@@ -36,6 +38,7 @@ struct DashboardArgs {
   bool quiet = false;
   std::size_t max_queue_mib = 64;
   double silence_s = 3;
+  BusArgs bus;  // --bus: every shard of a cluster as one surface
 };
 
 // A delta carries the daemon's send time and the subscriber's seq after it
@@ -96,6 +99,102 @@ void answer_control(dashboard::WebServer& web, zmq::context_t& ctx, const Dashbo
   web.reply(ask.session, r.dump());
 }
 
+// --bus: the shards' union. A shard's snapshot (its first, a resync, a new
+// owner) sends every page the whole union again; deltas go as they come.
+// The status names each shard's owner, epoch and seq.
+int run_cluster(DashboardArgs a, const sigset_t& mask) {
+  auto conn = connect_bus(a.bus, "isostream-dashboard");
+  cluster::ClusterConfig config;
+  try {
+    config = cluster::read_config(conn, a.bus.cluster);
+  } catch (const std::runtime_error& e) {
+    throw CommandError(e.what());
+  }
+  dashboard::WebServer web(a.web);
+  std::cerr << "dashboard: open http://" << a.web.address.substr(0, a.web.address.rfind(':')) << ":" << web.port()
+            << "/ in a browser (cluster \"" << config.array << "\", " << config.shards() << " shards"
+            << (a.web.control ? ", Control enabled)" : ", read-only)") << std::endl;
+  zmq::context_t ctx(1);
+  cluster::ShardFollower f(ctx, conn, config, a.clone);
+  const auto t0 = Clock::now();
+  auto last_status = t0;
+  std::vector<const subscriber::CloneClient*> seen(f.shards().size(), nullptr);
+  auto full_state = [&] {
+    const subscriber::CloneClient* any = nullptr;
+    std::vector<dashboard::BrickPayload> all;
+    for (const auto& s : f.shards()) {
+      if (!s.client) continue;
+      any = any ? any : s.client.get();
+      for (const auto& [key, b] : s.client->store().all()) all.push_back(brick_payload(*s.client, key, 0, false));
+    }
+    if (any) web.full_state(state_json(*any, a.web.control, true), std::move(all));
+  };
+  while (true) {
+    timespec zero{0, 0};
+    if (sigtimedwait(&mask, nullptr, &zero) > 0) break;
+    if (a.duration > 0 && Clock::now() - t0 >= std::chrono::duration<double>(a.duration)) break;
+    f.poll(std::chrono::milliseconds(50));
+    bool reset = false;
+    std::vector<dashboard::BrickPayload> out;
+    for (std::size_t k = 0; k < f.shards().size(); ++k) {
+      const auto& s = f.shards()[k];
+      if (!s.client) continue;
+      auto* c = const_cast<subscriber::CloneClient*>(s.client.get());
+      const subscriber::CloneChanges ch = c->take_changes();
+      if (ch.reset || seen[k] != c) reset = true;
+      seen[k] = c;
+      for (const auto& [key, sent] : ch.bricks) out.push_back(brick_payload(*c, key, sent, true));
+    }
+    if (reset) full_state();
+    else if (!out.empty()) web.deltas(std::move(out));
+    if (auto ask = web.take_control()) {
+      nlohmann::json r{{"type", "control_result"}, {"ok", false}};
+      try {
+        std::optional<Estimator> e;
+        if (ask->estimator) e = parse_estimator(*ask->estimator);
+        const auto cfg = cluster::send_cluster_control(conn, config.array, ask->isovalue, e);
+        r["ok"] = true;
+        r["message"] = "new cluster epoch " + std::to_string(cfg.control_epoch);
+      } catch (const std::exception& e) {
+        r["message"] = std::string("refused: ") + e.what();
+      }
+      web.reply(ask->session, r.dump());
+    }
+    if (Clock::now() - last_status >= std::chrono::seconds(1)) {
+      nlohmann::json shards = nlohmann::json::array();
+      std::uint64_t seq = 0, epoch = 0;
+      for (std::size_t k = 0; k < f.shards().size(); ++k) {
+        const auto& s = f.shards()[k];
+        shards.push_back({{"shard", k},
+                          {"connected", s.client != nullptr},
+                          {"owner", s.ad ? s.ad->owner : ""},
+                          {"epoch", std::to_string(s.client ? s.client->epoch() : 0)},
+                          {"seq", s.client ? s.client->seq() : 0},
+                          {"takeovers", s.takeovers}});
+        if (s.client) {
+          seq += s.client->seq();
+          epoch = std::max(epoch, s.client->epoch());
+        }
+      }
+      const auto st = f.stats();
+      nlohmann::json j{{"type", "status"},          {"connected", f.bricks() > 0},
+                       {"epoch", std::to_string(epoch)}, {"seq", seq},
+                       {"bricks", f.bricks()},      {"triangles", f.triangles()},
+                       {"resyncs", st.resyncs},     {"gaps", st.gaps},
+                       {"lag_ms", st.last_delta_age_s * 1e3},
+                       {"shards", shards},          {"settled", f.settled()},
+                       {"browsers", web.stats().browsers.load()}};
+      web.status(j.dump());
+      last_status = Clock::now();
+      if (!a.quiet)
+        std::cerr << "dashboard: cluster, bricks " << f.bricks() << ", triangles " << f.triangles() << ", browsers "
+                  << web.stats().browsers.load() << "\n";
+    }
+  }
+  std::cerr << "dashboard: stopped" << std::endl;
+  return 0;
+}
+
 int run(DashboardArgs a) {
   sigset_t mask;
   sigemptyset(&mask);
@@ -105,6 +204,7 @@ int run(DashboardArgs a) {
 
   a.clone.track_changes = true;
   a.clone.curve = load_curve(a.curve);
+  if (!a.bus.urls.empty()) return run_cluster(a, mask);
   dashboard::WebServer web(a.web);
   std::cerr << "dashboard: open http://" << a.web.address.substr(0, a.web.address.rfind(':')) << ":" << web.port()
             << "/ in a browser" << (a.web.control ? " (Control enabled)" : " (read-only)") << std::endl;
@@ -198,6 +298,7 @@ void add_dashboard(CLI::App& app) {
       "Example:\n"
       "  isostream dashboard --publish tcp://127.0.0.1:5557 --snapshot tcp://127.0.0.1:5556 \\\n"
       "      --http 127.0.0.1:8080 --daemon-metrics http://127.0.0.1:9100/metrics\n"
+      "  isostream dashboard --bus nats://h1:4222,nats://h2:4222 --http 127.0.0.1:8080 --control\n"
       "then open http://127.0.0.1:8080/ in a browser.");
   cmd->add_option("--publish", a->clone.publish_endpoint, "daemon PUB endpoint")->capture_default_str();
   cmd->add_option("--snapshot", a->clone.snapshot_endpoint, "daemon snapshot/control endpoint")->capture_default_str();
@@ -218,6 +319,7 @@ void add_dashboard(CLI::App& app) {
       ->check(CLI::Range(0.5, 3600.0));
   cmd->add_option("--duration", a->duration, "exit after this many seconds (0 = run until SIGINT/SIGTERM)");
   cmd->add_flag("--quiet", a->quiet, "no status line each second");
+  add_bus_options(cmd, a->bus, false);
   env_from_option_names(*cmd, "ISOSTREAM_DASHBOARD_");
   cmd->callback([a] {
     a->web.max_queue_bytes = a->max_queue_mib << 20;

@@ -152,6 +152,12 @@
     $('s-dps').textContent = fmt(s.deltas_per_s, 1);
     $('s-lag').textContent = state.lastLagMs === null ? '–' : fmt(state.lastLagMs, 0) + ' ms';
     $('s-resyncs').textContent = fmt(s.resyncs);
+    if (s.shards) {
+      // Cluster mode: each shard's state, and whether a Control is still switching them.
+      $('r-shards').hidden = false;
+      $('s-shards').textContent = s.shards.map(x => x.shard + ': ' + (x.connected ? 'seq ' + x.seq : 'down') +
+        (x.takeovers ? ' (taken over)' : '')).join(' · ') + (s.settled === false ? ' · switching to a new epoch' : '');
+    }
     const daemonUp = s.connected === undefined ? null : s.connected;
     $('s-daemon').textContent = daemonUp === null ? '–' : daemonUp ? 'following' : 'not answering';
     $('s-daemon').className = daemonUp ? 'state-connected' : 'state-down';
