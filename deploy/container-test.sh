@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Builds deploy/Dockerfile and runs deploy/docker-compose.yml for real, with
+# Builds deploy/Dockerfile and runs deploy/docker-compose.yml, then
+# deploy/cluster/docker-compose.yml (three NATS nodes over TLS with users,
+# three shards and a standby: a SIGKILLed shard is taken over), for real, with
 # Debian's podman standing in for Docker (docker-compose 1.29 talks to
 # podman's API socket), and checks what a user of the stack depends on:
 # every service up, the daemon healthy, frames accepted growing, the
@@ -250,4 +252,77 @@ done
 timeout 120 "${compose[@]}" down -v --timeout 20 > /dev/null 2>&1 || fail "compose down"
 left=$(podman ps -a -q --filter "label=com.docker.compose.project=$project" | wc -l)
 [ "$left" -eq 0 ] || fail "$left containers left after down"
-step "down: no containers left. PASSED in $(( $(date +%s) - t0 )) s"
+step "down: no containers left"
+
+# --- the cluster compose file: three NATS nodes, three shards and a standby ---
+step "building isostream-nats:dev from deploy/cluster/Dockerfile.nats"
+timeout 900 podman build --quiet --pull=never --network host --format docker -f deploy/cluster/Dockerfile.nats \
+  -t isostream-nats:dev deploy/cluster > /dev/null
+cproject=isostream-ci-cluster
+ccompose=(docker-compose -p "$cproject" -f "$root/deploy/cluster/docker-compose.yml")
+cservices=(nats-0 nats-1 nats-2 shard-0 shard-1 shard-2 standby gateway-1 gateway-2 dashboard)
+trap 'kill "$health_pid" 2> /dev/null || true; timeout 120 "${ccompose[@]}" down -v --timeout 20 > /dev/null 2>&1; cleanup' EXIT
+project=$cproject  # for healthchecks() and the filters below
+healthchecks &
+health_pid=$!
+step "docker-compose up (cluster) ${cservices[*]}"
+timeout 300 "${ccompose[@]}" up -d --no-build "${cservices[@]}" > "$work/cup.log" 2>&1 || { cat "$work/cup.log"; fail "cluster compose up"; }
+container_of() { podman ps -q --filter "label=com.docker.compose.project=$cproject" --filter "label=com.docker.compose.service=$1" | head -n 1; }
+cluster_running() {
+  for s in "${cservices[@]}"; do [ -n "$(container_of "$s")" ] || return 1; done
+}
+wait_for 90 "every cluster service running" cluster_running
+step "all ${#cservices[@]} cluster services running (secrets and cluster-init ran once)"
+shards_healthy() {
+  for s in shard-0 shard-1 shard-2; do
+    [ "$(podman inspect "$(container_of "$s")" --format '{{.State.Health.Status}}')" = healthy ] || return 1
+  done
+}
+wait_for 120 "the three shards healthy (ready on the bus)" shards_healthy
+step "shards 0, 1, 2 healthy"
+# cluster status as an operator, from inside the dashboard's container (its image has the CLI and the secrets).
+status() {
+  podman exec "$(container_of dashboard)" sh -c '. /secrets/passwords.env; isostream cluster status --json --bus tls://nats-0:4222,tls://nats-1:4222,tls://nats-2:4222 --bus-ca /secrets/ca.pem --bus-user operator --bus-password "$ISO_OPERATOR_PASSWORD"' 2>&1
+}
+frames_flow() {
+  local a b
+  a=$(status | grep -oE '"stream_last_seq":[0-9]+' | cut -d: -f2 | paste -sd+ | bc); sleep 3
+  b=$(status | grep -oE '"stream_last_seq":[0-9]+' | cut -d: -f2 | paste -sd+ | bc)
+  [ -n "$a" ] && [ -n "$b" ] && [ "$b" -gt "$a" ]
+}
+wait_for 90 "frame pieces growing in the shards' streams" frames_flow
+step "gateways' pieces flowing over TLS, as users gateway/shard/subscriber: $(status)"
+page_served_cluster() { curl -sf --max-time 3 http://127.0.0.1:8080/ | grep -q 'isostream dashboard'; }
+wait_for 60 "the cluster dashboard page on port 8080" page_served_cluster
+cstate=$(curl -s --max-time 3 --http1.1 -H 'Connection: Upgrade' -H 'Upgrade: websocket' -H 'Sec-WebSocket-Version: 13' \
+  -H 'Sec-WebSocket-Key: aXNvc3RyZWFtLXRlc3Q9PQ==' http://127.0.0.1:8080/ws --output - 2>/dev/null | head -c 4000 | tr -c '[:print:]' '.' || true)
+case "$cstate" in *'"type":"state"'*) ;; *) fail "no surface state on the cluster dashboard's WebSocket: $cstate" ;; esac
+step "the dashboard serves every shard's union over its WebSocket"
+# SIGKILL shard 1's daemon: the standby takes the lease and advertises shard 1.
+owner_of_1() { status | grep -oE '\{"shard":1,"lease":"[^"]*"' | sed 's/.*"lease":"//; s/"$//'; }
+before=$(owner_of_1)
+s1=$(container_of shard-1)
+s1_pid=$(pgrep -P "$(podman inspect "$s1" --format '{{.State.Pid}}')" -x isostreamd || true)
+[ -n "$s1_pid" ] || fail "no isostreamd under shard-1's init"
+kill -KILL "$s1_pid"
+killed=$(date +%s)
+taken_over() { case "$(owner_of_1)" in standby:*) return 0 ;; *) return 1 ;; esac; }
+wait_for 60 "the standby taking over shard 1 (owner was $before)" taken_over
+step "shard 1 SIGKILLed; the standby owns it after $(( $(date +%s) - killed )) s: $(owner_of_1)"
+wait_for 60 "pieces still flowing after the takeover" frames_flow
+kill "$health_pid" 2> /dev/null || true
+step "docker-compose stop (cluster)"
+stop_t0=$(date +%s)
+timeout 120 "${ccompose[@]}" stop --timeout 20 > "$work/cstop.log" 2>&1 || { cat "$work/cstop.log"; fail "cluster compose stop"; }
+stop_s=$(( $(date +%s) - stop_t0 ))
+codes=""
+for s in "${cservices[@]}"; do
+  c=$(podman ps -a -q --filter "label=com.docker.compose.project=$cproject" --filter "label=com.docker.compose.service=$s" | head -n 1)
+  codes+="$s=$(podman inspect "$c" --format '{{.State.ExitCode}}') "
+done
+step "cluster stopped in $stop_s s; exit codes: $codes"
+for s in "${cservices[@]}"; do
+  echo "$codes" | grep -qw "$s=0" || fail "$s did not exit 0 ($codes)"
+done
+timeout 120 "${ccompose[@]}" down -v --timeout 20 > /dev/null 2>&1 || fail "cluster compose down"
+step "PASSED in $(( $(date +%s) - t0 )) s"

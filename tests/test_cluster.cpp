@@ -4,7 +4,7 @@
 // `isostream control --bus`. The union of the shards' surfaces equals one
 // daemon's (byte for byte in the watchers' PLY files) and an offline
 // extraction; a SIGKILLed shard is taken over by the standby with every
-// frame acknowledged and stored once; a shard restarted on its state
+// frame acknowledged and applied once; a shard restarted on its state
 // directory applies nothing twice; losing one of three NATS nodes loses
 // nothing; a Control switches every shard to one epoch; a bus that is down
 // is retried with /readyz 503 meanwhile.
@@ -12,6 +12,7 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <map>
 #include <fstream>
 #include <regex>
 #include <thread>
@@ -59,8 +60,11 @@ class Cluster : public test::ScratchTest {
     ASSERT_EQ(run(a, "init"), 0);
   }
   Process shard(const std::string& which, const std::string& tag, const std::vector<std::string>& extra = {}) {
+    const int port = test::free_tcp_port();
+    metrics_[tag] = port;
     std::vector<std::string> a{test::bin("server/isostreamd"), "--bus", urls(), "--publish", "tcp://127.0.0.1:*",
-                               "--snapshot", "tcp://127.0.0.1:*", "--metrics", "", "--tick-ms", "5"};
+                               "--snapshot", "tcp://127.0.0.1:*", "--metrics", "127.0.0.1:" + std::to_string(port),
+                               "--tick-ms", "5"};
     if (which == "standby") a.push_back("--standby");
     else a.insert(a.end(), {"--shard", which});
     a.insert(a.end(), extra.begin(), extra.end());
@@ -97,13 +101,42 @@ class Cluster : public test::ScratchTest {
   static std::string bytes(const std::string& file) { return Process::slurp(file); }
   // Every shard's stream messages, from `cluster status --json`.
   long stored_pieces() {
-    std::string out;
-    run({"cluster", "status", "--bus", urls(), "--json"}, "status", &out);
-    long total = 0;
-    std::regex re("\"stream_last_seq\":([0-9]+)");
-    for (auto it = std::sregex_iterator(out.begin(), out.end(), re); it != std::sregex_iterator(); ++it)
-      total += std::stol((*it)[1]);
-    return total;
+    // Retried: a stream whose leader is being elected reports null for a moment.
+    for (int attempt = 0; attempt < 50; ++attempt) {
+      std::string out;
+      Process p = Process::start({test::bin("client/isostream"), "cluster", "status", "--bus", urls(), "--json"},
+                                 path("status"));
+      if (p.wait(30s) == 0 && (out = p.read_out()).find("\"stream_last_seq\":null") == std::string::npos) {
+        long total = 0;
+        std::regex re("\"stream_last_seq\":([0-9]+)");
+        for (auto it = std::sregex_iterator(out.begin(), out.end(), re); it != std::sregex_iterator(); ++it)
+          total += std::stol((*it)[1]);
+        return total;
+      }
+      std::this_thread::sleep_for(200ms);
+    }
+    ADD_FAILURE() << "cluster status never gave every stream's figures";
+    return -1;
+  }
+  // Until every shard has committed its whole stream (lag 0 in `cluster
+  // status`): then a watcher started now sees the final surface.
+  bool wait_settled(std::chrono::seconds timeout) {
+    const auto until = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < until) {
+      std::string out;
+      Process p = Process::start({test::bin("client/isostream"), "cluster", "status", "--bus", urls(), "--json"},
+                                 path("settle"));
+      if (p.wait(30s) == 0) {
+        out = p.read_out();
+        std::regex lag("\"lag\":([0-9]+)");
+        bool zero = out.find("\"lag\":") != std::string::npos;
+        for (auto it = std::sregex_iterator(out.begin(), out.end(), lag); it != std::sregex_iterator(); ++it)
+          zero = zero && (*it)[1] == "0";
+        if (zero) return true;
+      }
+      std::this_thread::sleep_for(200ms);
+    }
+    return false;
   }
   static long pieces_sent(const std::string& gateway_log) {
     std::smatch m;
@@ -111,12 +144,30 @@ class Cluster : public test::ScratchTest {
     return std::regex_search(gateway_log, m, re) ? std::stol(m[1]) : -1;
   }
 
+  void four_shards_equal_one_daemon(const std::vector<std::string>& settings);
+  // Frames (pieces) the shard daemons started as `tags` applied, summed: with
+  // each piece applied once, the gateway's count of distinct pieces.
+  long applied(const std::vector<std::string>& tags) {
+    long total = 0;
+    for (const auto& t : tags) {
+      std::string body;
+      if (http::get_status("http://127.0.0.1:" + std::to_string(metrics_.at(t)) + "/metrics", 2000, &body) != 200) return -1;
+      const auto at = body.find("\nisostream_frames_accepted_total ");
+      if (at == std::string::npos) return -1;
+      total += std::stol(body.substr(at + 33));
+    }
+    return total;
+  }
+
   std::unique_ptr<test::NatsCluster> nats_;
+  std::map<std::string, int> metrics_;  // shard tag -> its /metrics port
 };
 
-TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBit) {
+// Four shards and one daemon on the whole grid, sent the same frames (a
+// recording), under `settings` (cluster init, daemon and extract flags alike).
+void Cluster::four_shards_equal_one_daemon(const std::vector<std::string>& settings) {
   start_nats(1);
-  init(4);
+  init(4, settings);
   std::vector<Process> shards;
   for (int k = 0; k < 4; ++k) shards.push_back(shard(std::to_string(k), "shard" + std::to_string(k)));
   for (auto& s : shards) ASSERT_TRUE(wait_for_log(s, "ready epoch", 20s)) << s.read_out();
@@ -126,14 +177,16 @@ TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBit) {
   Process gw = gateway("gw", 300, 400, {"--record", path("frames.rec")});
   ASSERT_EQ(gw.wait(60s), 0) << gw.read_err();
   ASSERT_EQ(early.wait(60s), 0) << early.read_err();
-  EXPECT_EQ(stored_pieces(), pieces_sent(gw.read_err())) << "every piece stored once";
+  EXPECT_EQ(applied({"shard0", "shard1", "shard2", "shard3"}), pieces_sent(gw.read_err())) << "every piece applied once";
+  EXPECT_EQ(stored_pieces(), pieces_sent(gw.read_err())) << "no piece lost, so none published again";
 
   // One daemon on the whole grid, sent the same frames.
   const std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
-  Process single = Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--iso", "0",
-                                   "--brick", "8", "--tick-ms", "5", "--frames", frames, "--publish", pub,
-                                   "--snapshot", snap, "--metrics", "", "--log-level", "warn"},
-                                  path("single"));
+  std::vector<std::string> sa{test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--iso", "0",
+                               "--brick", "8", "--tick-ms", "5", "--frames", frames, "--publish", pub,
+                               "--snapshot", snap, "--metrics", "", "--log-level", "warn"};
+  sa.insert(sa.end(), settings.begin(), settings.end());
+  Process single = Process::start(sa, path("single"));
   Process one = Process::start({test::bin("client/isostream"), "watch", "--publish", pub, "--snapshot", snap, "--out",
                                 dir.string(), "--name", "single", "--interval", "0", "--idle-exit", "3", "--no-glb",
                                 "--no-png", "--quiet"},
@@ -146,7 +199,9 @@ TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBit) {
   const std::string a = bytes(path("cluster.ply")), b = bytes(path("single.ply"));
   ASSERT_GT(a.size(), 10000u);
   EXPECT_TRUE(a == b) << "the cluster's surface differs from the single daemon's";
-  offline(path("gw.nrrd"), path("offline.ply"));
+  std::vector<std::string> xa{"--iso", "0"};
+  xa.insert(xa.end(), settings.begin(), settings.end());
+  offline(path("gw.nrrd"), path("offline.ply"), xa);
   EXPECT_TRUE(test::same_ply(path("cluster.ply"), path("offline.ply")));
   EXPECT_EQ(test::json_field(early.read_out(), "shards"), 4);
   for (auto& s : shards) {
@@ -156,7 +211,13 @@ TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBit) {
   single.signal(SIGTERM);
 }
 
-TEST_F(Cluster, AStandbyTakesOverAKilledShardAndEveryFrameIsAcknowledgedAndStoredOnce) {
+TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBit) { four_shards_equal_one_daemon({}); }
+
+TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBitWithLsnAndHoles) {
+  four_shards_equal_one_daemon({"--normals", "lsn", "--missing", "hole"});
+}
+
+TEST_F(Cluster, AStandbyTakesOverAKilledShardAndEveryFrameIsAcknowledgedAndAppliedOnce) {
   start_nats(1);
   init(2, {"--lease-ms", "1500"});
   Process s0 = shard("0", "shard0"), s1 = shard("1", "shard1");
@@ -176,9 +237,17 @@ TEST_F(Cluster, AStandbyTakesOverAKilledShardAndEveryFrameIsAcknowledgedAndStore
   ASSERT_EQ(w.wait(60s), 0) << w.read_err();
   EXPECT_NE(standby.read_out().find("lease shard.1 taken"), std::string::npos);
   EXPECT_GE(test::json_field(w.read_out(), "takeovers"), 1) << w.read_out();
-  EXPECT_EQ(stored_pieces(), pieces_sent(gw.read_err())) << "every piece stored once";
   offline(path("gw.nrrd"), path("offline.ply"));
+  // The watcher that lived through the takeover, and one started once every
+  // shard has committed its stream.
   EXPECT_TRUE(test::same_ply(path("watch.ply"), path("offline.ply")));
+  ASSERT_TRUE(wait_settled(60s));
+  // Shard 0's daemon and the standby (which rebuilt shard 1 from its stream)
+  // applied every piece once.
+  EXPECT_EQ(applied({"shard0", "standby"}), pieces_sent(gw.read_err())) << "every piece applied once";
+  Process late = watcher("late", 1.5);
+  ASSERT_EQ(late.wait(60s), 0) << late.read_err();
+  EXPECT_TRUE(test::same_ply(path("late.ply"), path("offline.ply")));
 }
 
 TEST_F(Cluster, AShardRestartedOnItsStateDirectoryAppliesNothingTwice) {
@@ -260,11 +329,14 @@ TEST_F(Cluster, LosingOneOfThreeNatsNodesLosesNothing) {
   Process s0 = shard("0", "shard0"), s1 = shard("1", "shard1");
   ASSERT_TRUE(wait_for_log(s0, "ready epoch", 30s)) << s0.read_out();
   ASSERT_TRUE(wait_for_log(s1, "ready epoch", 30s)) << s1.read_out();
-  Process w = watcher("watch", 5.0);
   Process gw = gateway("gw", 600, 200);
   std::this_thread::sleep_for(1200ms);
   nats_->kill(2);
-  ASSERT_EQ(gw.wait(90s), 0) << gw.read_err();
+  ASSERT_EQ(gw.wait(90s), 0) << gw.read_err();  // every frame acknowledged, with a node gone
+  ASSERT_TRUE(wait_settled(90s));
+  EXPECT_EQ(applied({"shard0", "shard1"}), pieces_sent(gw.read_err())) << "every piece applied once";
+  EXPECT_GE(stored_pieces(), pieces_sent(gw.read_err()));
+  Process w = watcher("watch", 1.5);
   ASSERT_EQ(w.wait(60s), 0) << w.read_err();
   offline(path("gw.nrrd"), path("offline.ply"));
   EXPECT_TRUE(test::same_ply(path("watch.ply"), path("offline.ply")));

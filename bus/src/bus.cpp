@@ -148,13 +148,15 @@ std::optional<Connection::ConsumerState> Connection::consumer_state(const std::s
   return st;
 }
 
-std::optional<std::string> Connection::last_message(const std::string& stream, const std::string& subject) {
+std::optional<Connection::StoredMessage> Connection::last_message(const std::string& stream, const std::string& subject) {
   natsMsg* m = nullptr;
   jsErrCode err = jsErrCode(0);
   const natsStatus s = js_GetLastMsg(&m, js_, stream.c_str(), subject.c_str(), nullptr, &err);
   if (s == NATS_NOT_FOUND || err == JSNoMessageFoundErr) return std::nullopt;
   if (s != NATS_OK) fail("last message of " + subject + " in " + stream, s);
-  std::string out(natsMsg_GetData(m), std::size_t(natsMsg_GetDataLength(m)));
+  StoredMessage out{std::string(natsMsg_GetData(m), std::size_t(natsMsg_GetDataLength(m))), {}};
+  const char* id = nullptr;
+  if (natsMsgHeader_Get(m, "Nats-Msg-Id", &id) == NATS_OK && id) out.msg_id = id;
   natsMsg_Destroy(m);
   return out;
 }

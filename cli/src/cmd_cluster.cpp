@@ -35,6 +35,7 @@ struct InitArgs {
   long long stream_max_bytes = 1ll << 30;
   int lease_ms = 3000;
   bool replace = false;
+  bool if_absent = false;
 };
 
 // --init VOLUME: the volume's samples as frames of brick-sized boxes, one
@@ -111,6 +112,18 @@ void run_init(const InitArgs& a) {
   c.stream_max_bytes = a.stream_max_bytes;
   c.lease_ms = a.lease_ms;
   auto conn = connect_bus(a.bus, "isostream-cluster-init");
+  if (a.if_absent) {
+    try {
+      const cluster::ClusterConfig old = cluster::read_config(conn, c.array);
+      std::cout << "cluster \"" << c.array << "\" is initialised already (" << old.shards()
+                << " shards): left as it is\n";
+      return;
+    } catch (const bus::BusError& e) {
+      throw CommandError(e.what());
+    } catch (const std::runtime_error&) {
+      // None yet: make it.
+    }
+  }
   try {
     cluster::init_cluster(conn, c, a.replace);
   } catch (const std::runtime_error& e) {
@@ -153,10 +166,14 @@ void run_status(const StatusArgs& a) {
     std::cout << "{\"array\":\"" << c.array << "\",\"shards\":[";
     for (std::size_t i = 0; i < st.size(); ++i) {
       const auto& s = st[i];
-      const std::uint64_t lag = s.consumer ? s.stream_last_seq - std::min(s.stream_last_seq, s.consumer->ack_floor) : s.stream_last_seq;
+      // lag: stream messages not yet acknowledged by the shard; null while unknown.
+      const std::string lag = s.consumer && s.stream_known
+                                  ? std::to_string(s.stream_last_seq - std::min(s.stream_last_seq, s.consumer->ack_floor))
+                                  : std::string("null");
       std::cout << (i ? "," : "") << "{\"shard\":" << s.shard << ",\"lease\":" << (s.lease_owner ? "\"" + *s.lease_owner + "\"" : "null")
                 << ",\"epoch\":" << (s.ad ? s.ad->epoch : 0) << ",\"publish\":\"" << (s.ad ? s.ad->publish : "")
-                << "\",\"stream_last_seq\":" << s.stream_last_seq << ",\"lag\":" << lag << "}";
+                << "\",\"stream_last_seq\":" << (s.stream_known ? std::to_string(s.stream_last_seq) : std::string("null"))
+                << ",\"lag\":" << lag << "}";
     }
     std::cout << "]}\n";
     return;
@@ -169,6 +186,7 @@ void run_status(const StatusArgs& a) {
     const std::uint64_t acked = s.consumer ? s.consumer->ack_floor : 0;
     const std::uint64_t lag = s.stream_last_seq > acked ? s.stream_last_seq - acked : 0;
     const std::string since = s.ad ? std::to_string((now_ms - s.ad->since_unix_ms) / 1000) + " s" : "-";
+    if (!s.unknown_why.empty()) std::printf("      (shard %d's stream figures unknown just now: %s)\n", s.shard, s.unknown_why.c_str());
     std::printf("%-5d %-40s %-22s %-12llu %10llu %10llu %8s\n", s.shard,
                 s.lease_owner ? s.lease_owner->c_str() : "(lapsed: no owner)", s.ad ? s.ad->publish.c_str() : "-",
                 (unsigned long long)(s.ad ? s.ad->epoch % 1000000000000ull : 0), (unsigned long long)s.stream_last_seq,
@@ -205,6 +223,7 @@ void add_cluster(CLI::App& app) {
   init->add_option("--stream-max-bytes", ia->stream_max_bytes, "each shard stream's size limit (oldest frames dropped)")->capture_default_str();
   init->add_option("--lease-ms", ia->lease_ms, "a shard lease lapses this long after its owner's last renewal")->capture_default_str()->check(CLI::Range(300, 600000));
   init->add_flag("--replace", ia->replace, "delete an existing cluster of this name (its frames too) and start anew");
+  init->add_flag("--if-absent", ia->if_absent, "do nothing (and succeed) when the cluster exists already (for a one-shot init service)");
   init->callback([ia] { run_init(*ia); });
 
   auto sa = std::make_shared<StatusArgs>();

@@ -129,7 +129,7 @@ struct ClusterLink final : Link {
   std::string summary() const override {
     const auto& st = link->stats();
     return ", " + std::to_string(st.pieces) + " pieces, acknowledged by the cluster to frame_seq " +
-           std::to_string(link->acked_seq()) + ", resent " + std::to_string(st.resent) + " pieces, duplicates " +
+           std::to_string(link->acked_seq()) + ", replayed " + std::to_string(st.replayed) + " pieces in " + std::to_string(st.replays) + " replays, duplicates " +
            std::to_string(st.duplicates) + ", backpressure waits " + std::to_string(st.backpressure_waits);
   }
 };

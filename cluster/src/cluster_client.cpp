@@ -117,11 +117,18 @@ std::vector<ShardStatus> read_status(bus::Connection& c, const ClusterConfig& co
     if (leases)
       if (auto e = leases->get(names.lease_key(k))) s.lease_owner = e->value;
     s.ad = ads[std::size_t(k)];
-    const auto st = c.stream_state(names.stream(k));
-    s.stream_messages = st.messages;
-    s.stream_bytes = st.bytes;
-    s.stream_last_seq = st.last_seq;
-    s.consumer = c.consumer_state(names.stream(k), names.durable(k));
+    // A stream or consumer whose leader is being elected (a node lost)
+    // does not answer for a moment: its figures are unknown, not an error.
+    try {
+      const auto st = c.stream_state(names.stream(k));
+      s.stream_messages = st.messages;
+      s.stream_bytes = st.bytes;
+      s.stream_last_seq = st.last_seq;
+      s.stream_known = true;
+      s.consumer = c.consumer_state(names.stream(k), names.durable(k));
+    } catch (const bus::BusError& e) {
+      s.unknown_why = e.what();
+    }
     out.push_back(std::move(s));
   }
   return out;

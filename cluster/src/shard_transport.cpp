@@ -19,7 +19,7 @@ ShardTransport::ShardTransport(zmq::context_t& ctx, const server::DaemonConfig& 
                                std::shared_ptr<spdlog::logger> log, server::Metrics& metrics,
                                ShardTransportOptions options, Lease lease)
     : zmq_(ctx, cfg, log, metrics), cfg_(cfg), log_(std::move(log)), metrics_(metrics), opt_(std::move(options)),
-      lease_(std::move(lease)) {
+      lease_(std::move(lease)), owner_(lease_.owner()) {
   event_fd_ = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (event_fd_ < 0) throw std::runtime_error("eventfd failed");
   zmq_.also_wait_for(event_fd_);
@@ -52,6 +52,7 @@ void ShardTransport::open() {
   log_->info("shard {} takes stream {} from sequence {}", opt_.shard, stream, opt_.applied_seq + 1);
   running_ = true;
   fetcher_ = std::thread([this] { fetch_loop(); });
+  renewer_ = std::thread([this] { renew_loop(); });
 }
 
 void ShardTransport::advertise_if_due() {
@@ -78,7 +79,7 @@ void ShardTransport::advertise() {
   };
   ShardAd ad;
   ad.shard = opt_.shard;
-  ad.owner = lease_.owner();
+  ad.owner = owner_;
   ad.publish = reachable(zmq_.bound_publish());
   ad.snapshot = reachable(zmq_.bound_snapshot());
   ad.epoch = advertised_epoch_;
@@ -92,39 +93,58 @@ void ShardTransport::advertise() {
   }
 }
 
+void ShardTransport::renew_loop() {
+  // Its own connection and requests bounded by a third of the lease, so a
+  // stream or consumer leader election (which stalls the fetcher's calls)
+  // cannot make the lease lapse.
+  bus::BusOptions o = opt_.bus;
+  o.timeout = std::chrono::milliseconds(std::max(100, opt_.lease_ms / 3));
+  o.name += "-lease";
+  std::optional<bus::Connection> conn;
+  std::optional<bus::Bucket> leases;
+  const auto period = std::chrono::milliseconds(std::max(50, opt_.lease_ms / 3));
+  while (running_) {
+    const auto next = Clock::now() + period;
+    try {
+      if (!conn) conn.emplace(bus::Connection::open(o));
+      if (!leases) leases.emplace(bus::Bucket::open_or_create(*conn, {opt_.names.lease_bucket(), 1, 1}));
+      if (lease_.renew(*leases)) {
+        ++metrics_.bus.lease_renewals;
+      } else if (auto again = Lease::try_take(*leases, opt_.names.lease_key(opt_.shard), lease_.owner())) {
+        // It lapsed (renewals failed for a lease time) and nobody took it:
+        // ours again, with the state we kept.
+        lease_ = *again;
+        log_->warn("lease {} lapsed and was taken again by its owner", opt_.names.lease_key(opt_.shard));
+      } else {
+        std::lock_guard lock(mutex_);
+        failure_ = "lease " + opt_.names.lease_key(opt_.shard) + " lost to another owner";
+        return;
+      }
+    } catch (const bus::BusError& e) {
+      log_->warn("lease {} not renewed: {}", opt_.names.lease_key(opt_.shard), e.what());
+    }
+    while (running_ && Clock::now() < next) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+}
+
 void ShardTransport::fetch_loop() {
   // The connection and the consumer are made once and kept: libnats
   // reconnects by itself, and the messages in the queue belong to them.
   std::optional<bus::Connection> conn;
   std::optional<bus::PullConsumer> consumer;
-  std::optional<bus::Bucket> leases;
-  auto next_renew = Clock::now();
   auto next_state = Clock::now();
   auto next_config = Clock::now();
   std::optional<bus::Bucket> config_bucket;
   std::uint64_t control_epoch = opt_.control_epoch;
   auto backoff = std::chrono::milliseconds(100);
-  auto set_failure = [&](const std::string& why) {
-    std::lock_guard lock(mutex_);
-    failure_ = why;
-  };
   while (running_) {
     try {
       if (!conn) conn.emplace(bus::Connection::open(opt_.bus));
-      if (!leases) leases.emplace(bus::Bucket::open_or_create(*conn, {opt_.names.lease_bucket(), 1, 1}));
       if (!consumer)
         consumer.emplace(*conn, opt_.names.stream(opt_.shard), opt_.names.frames_filter(opt_.shard),
                          opt_.names.durable(opt_.shard), std::chrono::milliseconds(30000),
                          int(opt_.max_queue_messages), taken_seq_.load() + 1);
       metrics_.bus.connected = conn->connected();
-      if (Clock::now() >= next_renew) {
-        if (!lease_.renew(*leases)) {
-          set_failure("lease " + opt_.names.lease_key(opt_.shard) + " lost to another owner");
-          return;
-        }
-        ++metrics_.bus.lease_renewals;
-        next_renew = Clock::now() + std::chrono::milliseconds(opt_.lease_ms / 3);
-      }
       if (Clock::now() >= next_config) {
         next_config = Clock::now() + std::chrono::milliseconds(250);
         if (!config_bucket) config_bucket = bus::Bucket::open(*conn, opt_.names.config_bucket());
@@ -295,6 +315,7 @@ server::ReplyResult ShardTransport::reply(const std::string& peer, std::string_v
 void ShardTransport::close_frames() {
   running_ = false;
   if (fetcher_.joinable()) fetcher_.join();
+  if (renewer_.joinable()) renewer_.join();
 }
 void ShardTransport::close() {
   close_frames();

@@ -365,7 +365,7 @@ int Daemon::run(int stop_fd, int reload_fd) {
     }
     if (w.reload) transport_->reload_access();
     if (const std::string why = transport_->failure(); !why.empty()) {
-      log_->error("{}: stopping, since without it every peer would be admitted", why);
+      log_->error("{}: stopping", why);
       rc = 1;
       break;
     }

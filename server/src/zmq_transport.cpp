@@ -278,7 +278,7 @@ void ZeroMqTransport::close() {
 }
 
 std::string ZeroMqTransport::failure() const {
-  if (zap_ && zap_->failed()) return "the ZAP handler died";
+  if (zap_ && zap_->failed()) return "the ZAP handler died (without it every peer would be admitted)";
   return {};
 }
 

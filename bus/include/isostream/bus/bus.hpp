@@ -91,9 +91,12 @@ class Connection {
     std::uint64_t ack_floor = 0;     // stream sequence below which all is acknowledged
   };
   std::optional<ConsumerState> consumer_state(const std::string& stream, const std::string& durable);
-  // The data of the last message on `subject` in `stream`; nullopt when
-  // there is none. Throws BusError.
-  std::optional<std::string> last_message(const std::string& stream, const std::string& subject);
+  // The last message on `subject` in `stream` (its data and Nats-Msg-Id);
+  // nullopt when there is none. Throws BusError.
+  struct StoredMessage {
+    std::string data, msg_id;
+  };
+  std::optional<StoredMessage> last_message(const std::string& stream, const std::string& subject);
 
   // Deletes a durable consumer; no error when there is none. Throws BusError.
   void delete_consumer(const std::string& stream, const std::string& durable);

@@ -1,18 +1,28 @@
 // bus_gateway.hpp: a gateway's link to a cluster. Each frame is split into
-// one piece per shard whose window it meets (split_box), each piece is
-// published to that shard's stream with the de-duplication id
-// "<gateway>.<array>.<frame_seq>.<shard>", and the frame counts as
-// delivered when JetStream has acknowledged every piece (stored on a quorum
-// of the stream's replicas). Every piece not yet acknowledged is kept and
-// published again, under the same id, when JetStream reports it failed or
-// lost (no leader, a node gone, a timeout); a duplicate is acknowledged
-// without being stored twice, so each piece is applied once.
+// one piece per shard whose window it meets (split_box) and published to
+// that shard's stream; the frame counts as delivered when JetStream has
+// acknowledged every piece (stored on a quorum of the stream's replicas).
+//
+// Order and once. The pieces a gateway sends one shard are numbered 1, 2, 3
+// ... (SensorFrame::frame_seq of the piece) and flagged in_order, so the
+// shard applies piece n only right after piece n - 1 (FrameSequencer) and
+// never twice. JetStream may lose a piece while later ones are stored (a
+// node dies under it); then the gateway publishes that piece and every
+// later one it sent that shard again, in order, under new ids, and the
+// shard skips the copies it has (stale) and the ones after the hole (gap)
+// until the replay arrives. De-duplication ids are
+// "<gateway>.<array>.<frame_seq>.<shard>" (".r<n>" for the n-th replay), so
+// a publish JetStream did store but did not acknowledge is stored once.
+// The first piece of a gateway run is not in_order: it may jump past what
+// a previous run left (counted as lost frames by the shard).
 #pragma once
 #include <chrono>
 #include <cstdint>
+#include <deque>
 #include <map>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "isostream/bus/bus.hpp"
 #include "isostream/bus/publisher.hpp"
@@ -28,9 +38,10 @@ struct BusGatewayOptions {
 };
 
 struct BusGatewayStats {
-  std::uint64_t frames = 0, pieces = 0;
-  std::uint64_t resent = 0;            // pieces published again after a failure
-  std::uint64_t duplicates = 0;        // acks JetStream gave for a piece it had already
+  std::uint64_t frames = 0, pieces = 0;  // pieces: distinct ones, replays not counted
+  std::uint64_t replayed = 0;            // pieces published again, in order, after a lost one
+  std::uint64_t replays = 0;             // times that happened
+  std::uint64_t duplicates = 0;          // acks JetStream gave for an id it had already
   std::uint64_t frames_acked = 0;
   std::uint64_t backpressure_waits = 0;
 };
@@ -45,13 +56,14 @@ class BusGateway {
   BusGateway(bus::Connection& c, ClusterConfig config, std::string gateway_id, std::uint32_t array_id,
              BusGatewayOptions options = {});
 
-  // The first frame_seq to use: 1 + the highest this gateway's stream has
-  // in any shard's stream (a restarted gateway goes on after it).
+  // Reads where this gateway's pieces stand in every shard's stream and
+  // returns the first frame_seq to use (1 + the highest sent before).
+  // Throws bus::BusError.
   std::uint64_t open();
   // Splits and publishes one frame. Throws BusLinkError after ack_timeout
   // without progress, std::invalid_argument for a box outside the grid.
   void send(proto::SensorFrame frame);
-  // Takes acks and resends what failed, waiting up to `wait`.
+  // Takes acks and replays what was lost, waiting up to `wait`.
   void pump(std::chrono::milliseconds wait);
   // Until every frame is acknowledged; false after `timeout`.
   bool flush(std::chrono::milliseconds timeout);
@@ -62,10 +74,20 @@ class BusGateway {
 
  private:
   struct Piece {
-    std::string subject, data;
-    std::uint64_t frame_seq = 0;
+    std::uint64_t piece_seq = 0, frame_seq = 0;
+    std::string data, id;  // id of its latest publish
+    bool acked = false;
   };
+  struct Shard {
+    std::uint64_t next_piece = 1;
+    bool first = true;           // the next piece is this run's first: not in_order
+    std::deque<Piece> window;    // from the oldest not acknowledged, in piece order
+    std::uint64_t replays = 0;
+  };
+  void publish(int shard, Piece& p);
   void take_results();
+  void replay(int shard, std::uint64_t from_piece);
+  void acknowledged(int shard, Piece& p);
   void check_progress();
 
   bus::Connection& conn_;
@@ -76,9 +98,10 @@ class BusGateway {
   std::uint32_t array_;
   BusGatewayOptions opt_;
   bus::AsyncPublisher pub_;
-  std::map<std::string, Piece> pieces_;          // by id: published, not yet acknowledged
-  std::map<std::uint64_t, int> frames_;          // frame_seq -> pieces not yet acknowledged
-  std::size_t unacked_bytes_ = 0;
+  std::vector<Shard> shards_;
+  std::map<std::string, std::pair<int, std::uint64_t>> in_flight_;  // id -> (shard, piece_seq)
+  std::map<std::uint64_t, int> frames_;  // frame_seq -> pieces not yet acknowledged
+  std::size_t unacked_bytes_ = 0, unacked_pieces_ = 0;
   std::uint64_t acked_seq_ = 0, highest_sent_ = 0;
   std::chrono::steady_clock::time_point progress_{};
   BusGatewayStats stats_;

@@ -50,7 +50,9 @@ struct ShardStatus {
   std::optional<std::string> lease_owner;  // nullopt = lapsed
   std::optional<ShardAd> ad;
   std::uint64_t stream_messages = 0, stream_bytes = 0, stream_last_seq = 0;
+  bool stream_known = false;
   std::optional<bus::Connection::ConsumerState> consumer;
+  std::string unknown_why;  // why the stream's or consumer's figures are missing, if they are
 };
 std::vector<ShardStatus> read_status(bus::Connection& c, const ClusterConfig& config);
 

@@ -5,8 +5,9 @@
 // in the "<array>-shards" bucket for subscribers to find.
 //
 // Threads: a fetcher thread pulls messages into a queue bounded in count
-// and bytes, wakes the loop through an eventfd, and renews the shard's
-// lease every lease_ms / 3. The loop takes frames from the queue, and after
+// and bytes and wakes the loop through an eventfd; a renewer thread, on its
+// own connection, renews the shard's lease every lease_ms / 3 (and takes it
+// again if it lapsed with nobody taking it). The loop takes frames from the queue, and after
 // each commit (committed()) acknowledges every message it took: a message
 // is acknowledged only once its samples are durable in the state store.
 //
@@ -74,6 +75,7 @@ class ShardTransport final : public server::DaemonTransport {
 
  private:
   void fetch_loop();
+  void renew_loop();
   void advertise();
   void advertise_if_due();  // a new epoch, once caught up
 
@@ -84,7 +86,8 @@ class ShardTransport final : public server::DaemonTransport {
   ShardTransportOptions opt_;
   std::optional<bus::Connection> conn_;
   std::optional<bus::Bucket> leases_, ads_;
-  Lease lease_;
+  Lease lease_;             // the renewer thread's (and close()'s once it is joined)
+  const std::string owner_;
   int event_fd_ = -1;
   std::uint64_t advertised_epoch_ = 0, last_epoch_ = 0;
   std::uint64_t catch_up_seq_ = 0;  // the stream's last sequence at open(): advertise after it
@@ -99,7 +102,7 @@ class ShardTransport final : public server::DaemonTransport {
   std::atomic<std::uint64_t> committed_seq_{0};  // last sequence committed
   std::deque<bus::Message> awaiting_commit_;     // loop thread only
   std::atomic<bool> running_{false};
-  std::thread fetcher_;
+  std::thread fetcher_, renewer_;
 };
 
 }  // namespace isostream::cluster
