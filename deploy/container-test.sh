@@ -171,7 +171,14 @@ page_served() {
   curl -sf --max-time 3 http://127.0.0.1:8080/ | grep -q 'isostream dashboard' &&
     curl -sf --max-time 3 -o /dev/null http://127.0.0.1:8080/three/three.min.js
 }
-wait_for 60 "the dashboard page on port 8080" page_served
+until_page=$(( $(date +%s) + 60 ))
+until page_served; do
+  if [ "$(date +%s)" -ge "$until_page" ]; then
+    podman logs "$(podman ps -a -q --filter "label=com.docker.compose.project=$project" --filter "label=com.docker.compose.service=dashboard" | head -n 1)" > "$work/dashboard.log" 2>&1 || true
+    fail "the dashboard page on port 8080 (its last lines: $(tail -n 3 "$work/dashboard.log" | tr -c '[:print:]' ' '))"
+  fi
+  sleep 1
+done
 dashboard_healthy() { [ "$(podman inspect "$(podman ps -q --filter "label=com.docker.compose.project=$project" --filter "label=com.docker.compose.service=dashboard" | head -n 1)" --format '{{.State.Health.Status}}')" = healthy ]; }
 wait_for 60 "dashboard healthy" dashboard_healthy
 state=$(curl -s --max-time 3 --http1.1 -H 'Connection: Upgrade' -H 'Upgrade: websocket' -H 'Sec-WebSocket-Version: 13' \
@@ -278,7 +285,17 @@ shards_healthy() {
     [ "$(podman inspect "$(container_of "$s")" --format '{{.State.Health.Status}}')" = healthy ] || return 1
   done
 }
-wait_for 120 "the three shards healthy (ready on the bus)" shards_healthy
+until_healthy=$(( $(date +%s) + 120 ))
+until shards_healthy; do
+  if [ "$(date +%s)" -ge "$until_healthy" ]; then
+    for s in shard-0 shard-1 shard-2 standby; do
+      podman logs "$(container_of "$s")" > "$work/$s.log" 2>&1 || true
+      echo "container-test: $s: $(tail -n 3 "$work/$s.log" | tr -c '[:print:]' ' ')" >&2
+    done
+    fail "the three shards healthy (ready on the bus)"
+  fi
+  sleep 1
+done
 step "shards 0, 1, 2 healthy"
 # cluster status as an operator, from inside the dashboard's container (its image has the CLI and the secrets).
 status() {
@@ -322,7 +339,10 @@ for s in "${cservices[@]}"; do
 done
 step "cluster stopped in $stop_s s; exit codes: $codes"
 for s in "${cservices[@]}"; do
-  echo "$codes" | grep -qw "$s=0" || fail "$s did not exit 0 ($codes)"
+  if ! echo "$codes" | grep -qw "$s=0"; then
+    podman logs "$(podman ps -a -q --filter "label=com.docker.compose.project=$cproject" --filter "label=com.docker.compose.service=$s" | head -n 1)" > "$work/$s.log" 2>&1 || true
+    fail "$s did not exit 0 ($codes); its last lines: $(tail -n 5 "$work/$s.log" | tr -c '[:print:]' ' ')"
+  fi
 done
 timeout 120 "${ccompose[@]}" down -v --timeout 20 > /dev/null 2>&1 || fail "cluster compose down"
 step "PASSED in $(( $(date +%s) - t0 )) s"

@@ -19,7 +19,9 @@
 
 #include "isostream/bus/bus.hpp"
 #include "isostream/bus/publisher.hpp"
+#include "isostream/fields.hpp"
 #include "isostream/http/server.hpp"
+#include "isostream/io/volume_io.hpp"
 #include "support/daemon_harness.hpp"
 #include "support/nats_server.hpp"
 #include "support/process.hpp"
@@ -405,6 +407,28 @@ TEST_F(Cluster, NatsPermissionsKeepEveryRoleToItsJob) {
   std::vector<std::string> ok{"control", "--bus", urls(), "--iso", "0.2"};
   for (const auto& a : as("operator", "OPERATOR")) ok.push_back(a);
   EXPECT_EQ(run(ok, "control-as-operator"), 0);
+}
+
+// `cluster init --init VOLUME` sends the volume to the shards as frames:
+// the shards' union is the volume's offline surface.
+TEST_F(Cluster, AVolumeGivenToInitReachesEveryShard) {
+  start_nats(1);
+  Grid g = sample_field(Field::SixPeaks, 30);
+  for (std::size_t p = 0; p < g.size(); p += 17) g.valid.set(p, false);  // dropouts in the file
+  save_nrrd(g, path("start.nrrd"));
+  std::string out;
+  ASSERT_EQ(run({"cluster", "init", "--bus", urls(), "--shards", "3", "--init", path("start.nrrd"), "--iso", "0",
+                 "--brick", "8"},
+                "init", &out),
+            0);
+  EXPECT_NE(out.find("frames sent and acknowledged"), std::string::npos) << out;
+  std::vector<Process> shards;
+  for (int k = 0; k < 3; ++k) shards.push_back(shard(std::to_string(k), "shard" + std::to_string(k)));
+  for (auto& s : shards) ASSERT_TRUE(wait_for_log(s, "caught up with its stream", 30s)) << s.read_out();
+  Process w = watcher("watch", 1.5);
+  ASSERT_EQ(w.wait(30s), 0) << w.read_err();
+  offline(path("start.nrrd"), path("offline.ply"));
+  EXPECT_TRUE(test::same_ply(path("watch.ply"), path("offline.ply")));
 }
 
 TEST_F(Cluster, InitRefusesAMapTheGridCannotHoldAndASecondInit) {

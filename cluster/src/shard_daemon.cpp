@@ -109,6 +109,12 @@ int serve_shard(const ShardDaemonOptions& o, int stop_fd, int reload_fd, std::sh
   });
   if (!leases) return 0;
   const std::string owner = owner_name();
+  if (o.shard < 0) {
+    // A standby started with the shards' own daemons would otherwise race
+    // them for leases nobody has held yet: it waits two lease times first.
+    log->info("standby: letting the shards' own daemons take their leases first ({} ms)", 2 * config->lease_ms);
+    if (stopped_during(stop_fd, std::chrono::milliseconds(2 * config->lease_ms))) return 0;
+  }
   std::optional<Lease> lease;
   int shard = o.shard;
   for (bool said = false; !lease;) {

@@ -130,6 +130,9 @@ void ShardTransport::renew_loop() {
 void ShardTransport::fetch_loop() {
   // The connection and the consumer are made once and kept: libnats
   // reconnects by itself, and the messages in the queue belong to them.
+  // Its requests time out within 2 s, so a stop never waits long for it.
+  bus::BusOptions bo = opt_.bus;
+  bo.timeout = std::min(bo.timeout, std::chrono::milliseconds(2000));
   std::optional<bus::Connection> conn;
   std::optional<bus::PullConsumer> consumer;
   auto next_state = Clock::now();
@@ -139,7 +142,7 @@ void ShardTransport::fetch_loop() {
   auto backoff = std::chrono::milliseconds(100);
   while (running_) {
     try {
-      if (!conn) conn.emplace(bus::Connection::open(opt_.bus));
+      if (!conn) conn.emplace(bus::Connection::open(bo));
       if (!consumer)
         consumer.emplace(*conn, opt_.names.stream(opt_.shard), opt_.names.frames_filter(opt_.shard),
                          opt_.names.durable(opt_.shard), std::chrono::milliseconds(30000),
@@ -209,7 +212,8 @@ void ShardTransport::fetch_loop() {
       ++metrics_.bus.fetch_errors;
       metrics_.bus.connected = conn && conn->connected();
       log_->warn("bus: {}; retrying in {} ms", e.what(), backoff.count());
-      std::this_thread::sleep_for(backoff);
+      for (const auto until = Clock::now() + backoff; running_ && Clock::now() < until;)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
       backoff = std::min(backoff * 2, std::chrono::milliseconds(5000));
     }
   }
@@ -319,7 +323,9 @@ void ShardTransport::close_frames() {
 }
 void ShardTransport::close() {
   close_frames();
-  if (leases_ && conn_) {
+  // Released only while the bus is there: a release would otherwise wait
+  // out the request timeout at every stop, and the lease lapses anyway.
+  if (leases_ && conn_ && conn_->connected()) {
     try {
       lease_.release(*leases_);  // a standby need not wait for it to lapse
       log_->info("lease {} released", opt_.names.lease_key(opt_.shard));

@@ -20,9 +20,17 @@ x-isostream: &isostream
   restart: unless-stopped
   volumes:
     - secrets:/secrets:ro
+  # The NATS nodes too, so that `stop` stops every isostream service before
+  # the bus (gateways wait for their last acks, shards commit and release).
   depends_on:
     cluster-init:
       condition: service_completed_successfully
+    nats-0:
+      condition: service_started
+    nats-1:
+      condition: service_started
+    nats-2:
+      condition: service_started
 
 x-nats: &nats
   image: isostream-nats:dev

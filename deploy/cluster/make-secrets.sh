@@ -24,7 +24,8 @@ if [ ! -s server.pem ]; then
 fi
 if [ ! -s passwords.env ]; then
   for role in OPERATOR SHARD GATEWAY SUBSCRIBER; do
-    echo "ISO_${role}_PASSWORD=$(openssl rand -hex 16)"
+    # A letter first: nats-server reads a variable that starts with a digit as a number.
+    echo "ISO_${role}_PASSWORD=pw$(openssl rand -hex 16)"
   done > passwords.env
 fi
 # Readable by the services' user (uid 10001 in both images), no one else.
