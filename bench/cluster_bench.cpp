@@ -242,11 +242,18 @@ ClusterFigures run_shards(const ClusterBenchOptions& o, const std::string& urls,
   for (int i = 0; i < frames; ++i) gw.send(frame(seq++, std::size_t(i) * 7919, (i % 2) ? 0.02f : -0.02f));
   gw.flush(120s);
   r.acked_fps = frames / std::chrono::duration<double>(Clock::now() - t0).count();
-  for (bool all = false; !all && Clock::now() - t0 < 300s;) {
+  bool all = false;
+  while (!all && Clock::now() - t0 < 120s) {
     long sum = 0;
     for (std::size_t k = 0; k < metrics.size(); ++k) sum += accepted(metrics[k]) - before[k];
     all = sum >= frames;
     if (!all) std::this_thread::sleep_for(2ms);
+  }
+  if (!all) {
+    std::printf("cluster %d shard(s): not every frame applied within 120 s (a shard died? its log is in %s)\n", shards,
+                fs::temp_directory_path().string().c_str());
+    for (pid_t& p : pids) stop(p);
+    return r;
   }
   r.applied_fps = frames / std::chrono::duration<double>(Clock::now() - t0).count();
   // Latency: the frame's brick's shard's delta reaching the follower.
@@ -259,6 +266,7 @@ ClusterFigures run_shards(const ClusterBenchOptions& o, const std::string& urls,
     int owner = 0;
     for (int k = 0; k < shards; ++k)
       if (cfg.map.shards[std::size_t(k)].contains(bc)) owner = k;
+    if (!follower.shards()[std::size_t(owner)].client) continue;  // its daemon is gone
     auto& client = *follower.shards()[std::size_t(owner)].client;
     const std::uint64_t at = client.seq();
     const auto sent = Clock::now();
@@ -270,6 +278,7 @@ ClusterFigures run_shards(const ClusterBenchOptions& o, const std::string& urls,
     lat.push_back(std::chrono::duration<double, std::milli>(Clock::now() - sent).count());
     std::this_thread::sleep_until(sent + 10ms);
   }
+  if (lat.empty()) return r;
   std::sort(lat.begin(), lat.end());
   r.median_ms = lat[lat.size() / 2];
   r.p99_ms = lat[std::min(lat.size() - 1, lat.size() * 99 / 100)];
@@ -309,7 +318,9 @@ double failover_seconds(const ClusterBenchOptions& o, const std::string& urls, i
   };
   while (owner(0).empty() || owner(1).empty()) std::this_thread::sleep_for(20ms);
   pid_t sb = start("standby");
-  std::this_thread::sleep_for(1s);
+  // Past the standby's start-up grace (two lease times, so that it does not
+  // race the owners at a cold start): from here it waits for a lapse.
+  std::this_thread::sleep_for(std::chrono::milliseconds(2 * lease_ms + 1000));
   const std::string before = owner(1);
   const auto killed = Clock::now();
   stop(s1, SIGKILL);
