@@ -144,8 +144,16 @@ TEST(BusCluster, AnR3StreamLosesNothingWhenOneNodeDies) {
   std::set<std::string> acked;
   bus::AsyncPublisher pub(c);
   int sent = 0;
+  std::vector<std::string> refused;  // publishes the client refused outright (its connection broke under them)
+  auto send = [&](const std::string& id) {
+    try {
+      pub.publish("f.0", std::string(1000, 'r'), id);
+    } catch (const bus::BusError&) {
+      refused.push_back(id);
+    }
+  };
   auto publish_until_acked = [&](int upto) {
-    for (; sent < upto; ++sent) pub.publish("f.0", std::string(1000, char('a' + sent % 26)), "id" + std::to_string(sent));
+    for (; sent < upto; ++sent) send("id" + std::to_string(sent));
     // Resend what failed, same id, until all is acknowledged: the stream
     // may have no leader for a few seconds after a node dies.
     const auto until = std::chrono::steady_clock::now() + 30s;
@@ -153,8 +161,11 @@ TEST(BusCluster, AnR3StreamLosesNothingWhenOneNodeDies) {
       pub.drain(1000ms);
       auto r = pub.take_results();
       acked.insert(r.acked.begin(), r.acked.end());
-      if (!r.failed.empty()) std::this_thread::sleep_for(100ms);
-      for (const auto& id : r.failed) pub.publish("f.0", std::string(1000, 'r'), id);
+      if (!r.failed.empty() || !refused.empty()) std::this_thread::sleep_for(100ms);
+      std::vector<std::string> again;
+      again.swap(refused);
+      again.insert(again.end(), r.failed.begin(), r.failed.end());
+      for (const auto& id : again) send(id);
     }
   };
   publish_until_acked(500);
