@@ -131,10 +131,12 @@ void ShardTransport::fetch_loop() {
   // The connection and the consumer are made once and kept: libnats
   // reconnects by itself, and the messages in the queue belong to them.
   // Its requests time out within 2 s, so a stop never waits long for it.
+  // They are members, not locals: the messages taken from them are
+  // acknowledged by the loop until close(), after this thread has ended.
   bus::BusOptions bo = opt_.bus;
   bo.timeout = std::min(bo.timeout, std::chrono::milliseconds(2000));
-  std::optional<bus::Connection> conn;
-  std::optional<bus::PullConsumer> consumer;
+  std::optional<bus::Connection>& conn = fetch_conn_;
+  std::optional<bus::PullConsumer>& consumer = consumer_;
   auto next_state = Clock::now();
   auto next_config = Clock::now();
   std::optional<bus::Bucket> config_bucket;
@@ -333,6 +335,15 @@ void ShardTransport::close() {
       log_->warn("lease release: {}", e.what());
     }
   }
+  // Every message before its subscription and connection.
+  {
+    std::lock_guard lock(mutex_);
+    queue_.clear();
+    queued_bytes_ = 0;
+  }
+  awaiting_commit_.clear();
+  consumer_.reset();
+  fetch_conn_.reset();
   ads_.reset();
   leases_.reset();
   conn_.reset();

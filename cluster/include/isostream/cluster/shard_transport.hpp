@@ -85,6 +85,10 @@ class ShardTransport final : public server::DaemonTransport {
   server::Metrics& metrics_;
   ShardTransportOptions opt_;
   std::optional<bus::Connection> conn_;
+  // The fetcher's; they outlive it, until close(), because the messages
+  // taken from them are acknowledged after it stops.
+  std::optional<bus::Connection> fetch_conn_;
+  std::optional<bus::PullConsumer> consumer_;
   std::optional<bus::Bucket> leases_, ads_;
   Lease lease_;             // the renewer thread's (and close()'s once it is joined)
   const std::string owner_;
