@@ -229,8 +229,15 @@ std::vector<Message> PullConsumer::fetch(int batch, std::chrono::milliseconds wa
   jsErrCode err = jsErrCode(0);
   const natsStatus s = natsSubscription_Fetch(&list, sub_, batch, wait.count(), &err);
   std::vector<Message> out;
-  if (s == NATS_TIMEOUT) return out;
-  if (s != NATS_OK) fail("fetch", s);
+  // A timeout may come with the messages that arrived before it.
+  if (s == NATS_TIMEOUT && list.Count == 0) {
+    natsMsgList_Destroy(&list);
+    return out;
+  }
+  if (s != NATS_OK && s != NATS_TIMEOUT) {
+    natsMsgList_Destroy(&list);
+    fail("fetch", s);
+  }
   out.reserve(std::size_t(list.Count));
   for (int i = 0; i < list.Count; ++i) {
     out.emplace_back(list.Msgs[i]);

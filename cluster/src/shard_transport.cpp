@@ -181,12 +181,15 @@ void ShardTransport::fetch_loop() {
         count = queue_.size();
         bytes = queued_bytes_;
       }
-      if (count >= opt_.max_queue_messages || bytes >= opt_.max_queue_bytes) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(5));  // the loop is behind: backpressure
+      // Room for a whole batch, or wait (the loop is behind: backpressure).
+      // Always the same batch: libnats 3.4.1 overran its message array
+      // (AddressSanitizer, heap-buffer-overflow in PullConsumer::fetch) when
+      // pull requests of different sizes followed each other under load.
+      if (count + std::size_t(opt_.fetch_batch) > opt_.max_queue_messages || bytes >= opt_.max_queue_bytes) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
         continue;
       }
-      const int room = int(std::min<std::size_t>(std::size_t(opt_.fetch_batch), opt_.max_queue_messages - count));
-      auto got = consumer->fetch(room, std::chrono::milliseconds(std::min(200, opt_.lease_ms / 3)));
+      auto got = consumer->fetch(opt_.fetch_batch, std::chrono::milliseconds(std::min(200, opt_.lease_ms / 3)));
       backoff = std::chrono::milliseconds(100);
       if (got.empty()) continue;
       std::size_t added = 0;
