@@ -3,6 +3,8 @@
 
 #include <nats/nats.h>
 
+#include "status.hpp"
+
 #include <cstring>
 #include <mutex>
 #include <utility>
@@ -10,17 +12,8 @@
 namespace isostream::bus {
 
 namespace {
-// "what: status text (last error)"; the last error often says more.
-[[noreturn]] void fail(const std::string& what, natsStatus s) {
-  std::string text = natsStatus_GetText(s);
-  const char* last = nats_GetLastError(nullptr);
-  if (last && *last && text.find(last) == std::string::npos) text += std::string(" (") + last + ")";
-  throw BusError(what + ": " + text);
-}
-
-void check(natsStatus s, const std::string& what) {
-  if (s != NATS_OK) fail(what, s);
-}
+using detail::check;
+using detail::fail;
 
 std::string join(const std::vector<std::string>& v) {
   std::string out;
@@ -168,12 +161,6 @@ void Connection::delete_consumer(const std::string& stream, const std::string& d
   fail("delete consumer " + durable + " of " + stream, s);
 }
 
-void Connection::publish(const std::string& subject, std::string_view data) {
-  check(natsConnection_Publish(nc_, subject.c_str(), data.data(), int(data.size())), "publish on " + subject);
-}
-
-void Connection::flush() { check(natsConnection_FlushTimeout(nc_, timeout_.count()), "flush"); }
-
 Message::Message(natsMsg* m) : m_(m) {
   jsMsgMetaData* meta = nullptr;
   if (m_ && natsMsg_GetMetaData(&meta, m_) == NATS_OK && meta) {
@@ -245,32 +232,6 @@ std::vector<Message> PullConsumer::fetch(int batch, std::chrono::milliseconds wa
   }
   natsMsgList_Destroy(&list);
   return out;
-}
-
-Subscription::Subscription(Connection& c, const std::string& subject, std::int64_t pending_bytes) {
-  check(natsConnection_SubscribeSync(&sub_, c.native(), subject.c_str()), "subscribe to " + subject);
-  check(natsSubscription_SetPendingLimits(sub_, 1 << 20, int(std::min<std::int64_t>(pending_bytes, 1 << 30))),
-        "pending limits");
-}
-Subscription::Subscription(Subscription&& o) noexcept : sub_(std::exchange(o.sub_, nullptr)) {}
-Subscription::~Subscription() {
-  if (sub_) {
-    natsSubscription_Unsubscribe(sub_);
-    natsSubscription_Destroy(sub_);
-  }
-}
-std::optional<Message> Subscription::next(std::chrono::milliseconds wait) {
-  natsMsg* m = nullptr;
-  const natsStatus s = natsSubscription_NextMsg(&m, sub_, wait.count());
-  // A slow consumer's dropped messages are counted in dropped(); the next call goes on.
-  if (s == NATS_TIMEOUT || s == NATS_SLOW_CONSUMER) return std::nullopt;
-  if (s != NATS_OK) fail("next message", s);
-  return Message(m);
-}
-std::int64_t Subscription::dropped() const {
-  std::int64_t n = 0;
-  natsSubscription_GetDropped(sub_, &n);
-  return n;
 }
 
 }  // namespace isostream::bus

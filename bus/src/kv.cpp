@@ -3,18 +3,15 @@
 
 #include <nats/nats.h>
 
+#include "status.hpp"
+
 #include <cstring>
 #include <utility>
 
 namespace isostream::bus {
 
 namespace {
-[[noreturn]] void fail(const std::string& what, natsStatus s) {
-  std::string text = natsStatus_GetText(s);
-  const char* last = nats_GetLastError(nullptr);
-  if (last && *last && text.find(last) == std::string::npos) text += std::string(" (") + last + ")";
-  throw BusError(what + ": " + text);
-}
+using detail::fail;
 
 // A compare-and-set that lost: JetStream answers "wrong last sequence".
 bool lost_race(natsStatus s) {

@@ -156,17 +156,4 @@ std::vector<Piece> split_box(const ShardMap& map, int ghost, const PointBox& box
   return out;
 }
 
-std::vector<float> crop_samples(const PointBox& box, std::span<const float> samples, const PointBox& part) {
-  std::vector<float> out;
-  out.reserve(part.count());
-  for (int k = 0; k < part.size[2]; ++k)
-    for (int j = 0; j < part.size[1]; ++j) {
-      const std::size_t row = (std::size_t(part.lo[2] - box.lo[2] + k) * std::size_t(box.size[1]) +
-                               std::size_t(part.lo[1] - box.lo[1] + j)) * std::size_t(box.size[0]) +
-                              std::size_t(part.lo[0] - box.lo[0]);
-      out.insert(out.end(), samples.begin() + std::ptrdiff_t(row), samples.begin() + std::ptrdiff_t(row + std::size_t(part.size[0])));
-    }
-  return out;
-}
-
 }  // namespace isostream::cluster

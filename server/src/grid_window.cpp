@@ -19,23 +19,27 @@ std::optional<WindowPart> window_part(const GridWindow& w, const Index3& dims, c
   return p;
 }
 
+std::vector<float> crop_samples(const PointBox& box, std::span<const float> samples, const PointBox& part) {
+  std::vector<float> out;
+  out.reserve(part.count());
+  for (int k = 0; k < part.size[2]; ++k)
+    for (int j = 0; j < part.size[1]; ++j) {
+      const std::size_t row = (std::size_t(part.lo[2] - box.lo[2] + k) * std::size_t(box.size[1]) +
+                               std::size_t(part.lo[1] - box.lo[1] + j)) * std::size_t(box.size[0]) +
+                              std::size_t(part.lo[0] - box.lo[0]);
+      out.insert(out.end(), samples.begin() + std::ptrdiff_t(row),
+                 samples.begin() + std::ptrdiff_t(row + std::size_t(part.size[0])));
+    }
+  return out;
+}
+
 std::size_t write_window(LiveSurface& surface, const GridWindow& w, const PointBox& box, std::span<const float> samples,
                          std::int64_t now_ms) {
   if (samples.size() != box.count()) throw std::invalid_argument("a box's samples do not match its size");
   const auto part = window_part(w, surface.grid().dims, box);
   if (!part) return 0;
   if (part->whole.count() == box.count()) return surface.write(part->local, samples, now_ms);
-  std::vector<float> cropped;
-  cropped.reserve(part->whole.count());
-  const PointBox& q = part->whole;
-  for (int k = 0; k < q.size[2]; ++k)
-    for (int j = 0; j < q.size[1]; ++j) {
-      const std::size_t row = (std::size_t(q.lo[2] - box.lo[2] + k) * std::size_t(box.size[1]) +
-                               std::size_t(q.lo[1] - box.lo[1] + j)) * std::size_t(box.size[0]) +
-                              std::size_t(q.lo[0] - box.lo[0]);
-      cropped.insert(cropped.end(), samples.begin() + std::ptrdiff_t(row),
-                     samples.begin() + std::ptrdiff_t(row + std::size_t(q.size[0])));
-    }
+  const std::vector<float> cropped = crop_samples(box, samples, part->whole);
   return surface.write(part->local, cropped, now_ms);
 }
 

@@ -2,7 +2,7 @@
 // (libnats). Small and explicit, one call per thing the cluster does:
 // connect, make sure a stream exists, publish frames asynchronously with
 // de-duplication ids, pull them with explicit acks, and read and write
-// key-value buckets (config, leases, checkpoints, brick meshes).
+// key-value buckets (config, leases, shard advertisements).
 //
 // Every call that talks to the servers returns or throws BusError naming
 // the operation and NATS's status text; no call blocks longer than the
@@ -101,12 +101,6 @@ class Connection {
   // Deletes a durable consumer; no error when there is none. Throws BusError.
   void delete_consumer(const std::string& stream, const std::string& durable);
 
-  // Core NATS publish (no persistence, no ack): mesh deltas, heartbeats.
-  // Throws BusError when the client's buffer is full or closed.
-  void publish(const std::string& subject, std::string_view data);
-  // Flushes published data to the server, waiting up to timeout().
-  void flush();
-
   __natsConnection* native() { return nc_; }
   __jsCtx* jetstream() { return js_; }
 
@@ -155,23 +149,6 @@ class PullConsumer {
   // Up to `batch` messages, waiting up to `wait` for the first. Returns an
   // empty vector on timeout. Throws BusError on anything else.
   std::vector<Message> fetch(int batch, std::chrono::milliseconds wait);
-
- private:
-  __natsSubscription* sub_ = nullptr;
-};
-
-// A core NATS subscription read synchronously (mesh deltas, heartbeats).
-class Subscription {
- public:
-  // Throws BusError. `pending_bytes` bounds what the client queues for it
-  // (a slow reader loses messages, counted in dropped(), never memory).
-  Subscription(Connection& c, const std::string& subject, std::int64_t pending_bytes = 64 << 20);
-  Subscription(Subscription&&) noexcept;
-  ~Subscription();
-  // The next message, or nullopt after `wait`.
-  std::optional<Message> next(std::chrono::milliseconds wait);
-  // Messages the client dropped because this subscription's queue was full.
-  std::int64_t dropped() const;
 
  private:
   __natsSubscription* sub_ = nullptr;

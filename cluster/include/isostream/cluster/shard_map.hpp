@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "isostream/grid.hpp"
+#include "isostream/server/grid_window.hpp"
 #include "isostream/server/live_surface.hpp"
 
 namespace isostream::cluster {
@@ -85,8 +86,7 @@ struct Piece {
 };
 std::vector<Piece> split_box(const ShardMap& map, int ghost, const PointBox& box);
 
-// Samples of `part` (which lies inside `box`) copied out of `samples`, the
-// values of `box` in x-fastest order.
-std::vector<float> crop_samples(const PointBox& box, std::span<const float> samples, const PointBox& part);
+// A piece's samples: server::crop_samples (grid_window.hpp).
+using server::crop_samples;
 
 }  // namespace isostream::cluster

@@ -28,6 +28,11 @@ struct WindowPart {
 };
 std::optional<WindowPart> window_part(const GridWindow& w, const Index3& dims, const PointBox& box);
 
+// Samples of `part` (which lies inside `box`) copied out of `samples`, the
+// values of `box` in x-fastest order (a window's share of a frame, a
+// gateway's piece of one).
+std::vector<float> crop_samples(const PointBox& box, std::span<const float> samples, const PointBox& part);
+
 // Writes the part of a whole-grid box (samples x fastest) that lies in the
 // window into `surface`. Returns how many samples changed.
 std::size_t write_window(LiveSurface& surface, const GridWindow& w, const PointBox& box, std::span<const float> samples,
