@@ -33,9 +33,11 @@ build_pkgs=(
 # drives Debian's chromium; nothing downloads a browser), prometheus for the
 # monitoring test (promtool and a real scraper).
 # clang-14 + its runtime (libFuzzer, sanitizers) for tests/fuzz/run.sh.
-# pyzmq + python protobuf (Debian's /usr/bin/python3) for the independent CURVE client test.
+# pyzmq + python protobuf (Debian's /usr/bin/python3) for the independent CURVE client test;
+# with numpy, venv and pip, the Python package's tests (pip install ./python into a venv), and
+# matplotlib for its plotting example.
 # nats-server for the cluster tests (each test starts its own on loopback ports).
-test_pkgs=(libgtest-dev libgmock-dev libbenchmark-dev docker-compose shellcheck chromium prometheus clang-14 libclang-rt-14-dev python3-zmq python3-protobuf nats-server)
+test_pkgs=(libgtest-dev libgmock-dev libbenchmark-dev docker-compose shellcheck chromium prometheus clang-14 libclang-rt-14-dev python3-zmq python3-protobuf python3-numpy python3-venv python3-pip python3-matplotlib nats-server)
 # Node.js: Debian's, unless one is already installed (a NodeSource nodejs
 # bundles npm and conflicts with Debian's npm package).
 command -v node >/dev/null || test_pkgs+=(nodejs)

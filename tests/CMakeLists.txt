@@ -79,6 +79,26 @@ add_test(NAME protocol.independent_gateway
                  $<TARGET_FILE:isostream> ${PROJECT_SOURCE_DIR}/proto/isostream.proto
                  ${CMAKE_CURRENT_BINARY_DIR}/gateway_client_work)
 set_tests_properties(protocol.independent_gateway PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
+# The Python package (python/), installed as a user installs it: `pip install` of a copy of python/
+# into a venv that sees Debian's python3-zmq, python3-protobuf and python3-numpy, offline. Then its
+# tests against real daemons (tests/python_sdk/test_sdk.py) and the plotting example of docs/PYTHON.md.
+set(ISOSTREAM_PY_WORK ${CMAKE_CURRENT_BINARY_DIR}/python_sdk)
+add_test(NAME python.sdk_install
+         COMMAND sh -c "rm -rf '${ISOSTREAM_PY_WORK}' && mkdir -p '${ISOSTREAM_PY_WORK}' && cp -r '${PROJECT_SOURCE_DIR}/python' '${ISOSTREAM_PY_WORK}/src' && /usr/bin/python3 -m venv --system-site-packages '${ISOSTREAM_PY_WORK}/venv' && '${ISOSTREAM_PY_WORK}/venv/bin/pip' install --no-index --quiet --disable-pip-version-check '${ISOSTREAM_PY_WORK}/src'")
+set_tests_properties(python.sdk_install PROPERTIES TIMEOUT 120 FIXTURES_SETUP python_sdk)
+add_test(NAME python.sdk
+         COMMAND ${ISOSTREAM_PY_WORK}/venv/bin/python ${CMAKE_CURRENT_SOURCE_DIR}/python_sdk/test_sdk.py
+                 $<TARGET_FILE:isostreamd> $<TARGET_FILE:isostream> ${ISOSTREAM_PY_WORK}/work)
+set_tests_properties(python.sdk PROPERTIES TIMEOUT 300 FIXTURES_REQUIRED python_sdk)
+add_test(NAME python.plot_example
+         COMMAND ${ISOSTREAM_PY_WORK}/venv/bin/python ${CMAKE_CURRENT_SOURCE_DIR}/python_sdk/run_example.py
+                 $<TARGET_FILE:isostreamd> ${PROJECT_SOURCE_DIR}/examples/python/plot_surface.py ${ISOSTREAM_PY_WORK}/example
+                 ${PROJECT_SOURCE_DIR}/docs/PYTHON.md)
+set_tests_properties(python.plot_example PROPERTIES TIMEOUT 120 FIXTURES_REQUIRED python_sdk)
+# The package's isostream_pb2.py is protoc's output for proto/isostream.proto, byte for byte.
+add_test(NAME python.sdk_schema_current
+         COMMAND sh -c "d=$(mktemp -d) && protoc --proto_path='${PROJECT_SOURCE_DIR}/proto' --python_out=\"$d\" isostream.proto && cmp \"$d/isostream_pb2.py\" '${PROJECT_SOURCE_DIR}/python/isostream/isostream_pb2.py'; r=$?; rm -rf \"$d\"; exit $r")
+
 # The soak runs alone: it measures the daemon's health latency under load.
 add_executable(test_soak test_soak.cpp)
 target_link_libraries(test_soak PRIVATE GTest::gtest_main ${ISOSTREAM_TEST_LIBS})
