@@ -20,7 +20,16 @@ work=$(mktemp -d /tmp/isostream-container-test.XXXXXX)
 sock="$work/podman.sock"
 t0=$(date +%s)
 step() { echo "container-test: [$(( $(date +%s) - t0 )) s] $*"; }
-fail() { echo "container-test: FAILED: $*" >&2; exit 1; }
+# On a failure, the last log lines of the services named in $diag.
+diag=""
+fail() {
+  echo "container-test: FAILED: $*" >&2
+  for c in $diag; do
+    echo "--- last lines of $c's log ---" >&2
+    podman logs --tail 40 "$c" >&2 2>&1 || true
+  done
+  exit 1
+}
 
 # --- podman and its configuration, kept in $work (nothing system-wide) ---
 step "installing podman, runc, mmdebstrap"
@@ -315,18 +324,30 @@ cstate=$(curl -s --max-time 3 --http1.1 -H 'Connection: Upgrade' -H 'Upgrade: we
   -H 'Sec-WebSocket-Key: aXNvc3RyZWFtLXRlc3Q9PQ==' http://127.0.0.1:8080/ws --output - 2>/dev/null | head -c 4000 | tr -c '[:print:]' '.' || true)
 case "$cstate" in *'"type":"state"'*) ;; *) fail "no surface state on the cluster dashboard's WebSocket: $cstate" ;; esac
 step "the dashboard serves every shard's union over its WebSocket"
-# SIGKILL shard 1's daemon: the standby takes the lease and advertises shard 1.
+# Shard 1's machine is lost: its container SIGKILLed (podman does not
+# restart a container it killed; a daemon that crashed and came back would
+# race the standby for the lapsed lease, and either may win). The standby
+# takes the lease and advertises shard 1.
 owner_of_1() { status | grep -oE '\{"shard":1,"lease":"[^"]*"' | sed 's/.*"lease":"//; s/"$//'; }
 before=$(owner_of_1)
 s1=$(container_of shard-1)
-s1_pid=$(pgrep -P "$(podman inspect "$s1" --format '{{.State.Pid}}')" -x isostreamd || true)
-[ -n "$s1_pid" ] || fail "no isostreamd under shard-1's init"
-kill -KILL "$s1_pid"
+sb=$(container_of standby)
+diag="$s1 $sb"
+podman kill --signal KILL "$s1" > /dev/null || fail "podman kill shard-1"
 killed=$(date +%s)
 taken_over() { case "$(owner_of_1)" in standby:*) return 0 ;; *) return 1 ;; esac; }
 wait_for 60 "the standby taking over shard 1 (owner was $before)" taken_over
-step "shard 1 SIGKILLed; the standby owns it after $(( $(date +%s) - killed )) s: $(owner_of_1)"
+step "shard-1's container SIGKILLed; the standby owns shard 1 after $(( $(date +%s) - killed )) s: $(owner_of_1)"
+echo "  shard-1: $(podman inspect "$s1" --format 'status {{.State.Status}}, restarts {{.RestartCount}}')" >&2
+podman logs "$sb" 2>&1 | grep -E "lease|caught up|takes stream" | tail -n 4 | sed 's/^/  standby: /' >&2
 wait_for 60 "pieces still flowing after the takeover" frames_flow
+# The machine back: shard-1's daemon finds its shard served and waits.
+podman start "$s1" > /dev/null || fail "podman start shard-1"
+waits_for_lease() { podman logs "$s1" 2>&1 | grep -q "held by another daemon"; }
+wait_for 60 "shard-1, started again, waiting for the standby's lease" waits_for_lease
+case "$(owner_of_1)" in standby:*) ;; *) fail "shard 1 changed hands when shard-1 came back: $(owner_of_1)" ;; esac
+step "shard-1 started again: it waits while the standby serves shard 1"
+diag=""
 kill "$health_pid" 2> /dev/null || true
 step "docker-compose stop (cluster)"
 stop_t0=$(date +%s)

@@ -4,7 +4,8 @@
 // `isostream control --bus`. The union of the shards' surfaces equals one
 // daemon's (byte for byte in the watchers' PLY files) and an offline
 // extraction; a SIGKILLed shard is taken over by the standby with every
-// frame acknowledged and applied once; a shard restarted on its state
+// frame acknowledged and applied once; a frozen shard woken after its
+// takeover steps down without taking a frame; a shard restarted on its state
 // directory applies nothing twice; losing one of three NATS nodes loses
 // nothing; a Control switches every shard to one epoch; a bus that is down
 // is retried with /readyz 503 meanwhile.
@@ -247,6 +248,35 @@ TEST_F(Cluster, AStandbyTakesOverAKilledShardAndEveryFrameIsAcknowledgedAndAppli
   // Shard 0's daemon and the standby (which rebuilt shard 1 from its stream)
   // applied every piece once.
   EXPECT_EQ(applied({"shard0", "standby"}), pieces_sent(gw.read_err())) << "every piece applied once";
+  Process late = watcher("late", 1.5);
+  ASSERT_EQ(late.wait(60s), 0) << late.read_err();
+  EXPECT_TRUE(test::same_ply(path("late.ply"), path("offline.ply")));
+}
+
+// A shard daemon frozen (SIGSTOP: a paused VM, a stalled machine) past its
+// lease is taken over; woken again, it must step down without pulling a
+// frame from the consumer its successor recreated under the same name, or
+// the standby would never apply that frame.
+TEST_F(Cluster, AFrozenShardWokenAfterItsTakeoverStepsDownAndTakesNoFrame) {
+  start_nats(1);
+  init(2, {"--lease-ms", "1500"});
+  Process s0 = shard("0", "shard0"), s1 = shard("1", "shard1");
+  ASSERT_TRUE(wait_for_log(s0, "ready epoch", 20s));
+  ASSERT_TRUE(wait_for_log(s1, "ready epoch", 20s));
+  Process standby = shard("standby", "standby");
+  ASSERT_TRUE(wait_for_log(standby, "waiting for a lease", 20s)) << standby.read_out();
+  Process gw = gateway("gw", 800, 250);
+  std::this_thread::sleep_for(1500ms);
+  s1.signal(SIGSTOP);
+  ASSERT_TRUE(wait_for_log(standby, "caught up with its stream", 30s)) << standby.read_out();
+  std::this_thread::sleep_for(300ms);  // pieces flowing to the standby's consumer
+  s1.signal(SIGCONT);
+  EXPECT_NE(s1.wait(15s), 0) << "the woken daemon kept running";
+  EXPECT_NE((s1.read_out() + s1.read_err()).find("lost to another owner"), std::string::npos) << s1.read_err();
+  ASSERT_EQ(gw.wait(90s), 0) << gw.read_err();
+  ASSERT_TRUE(wait_settled(60s));
+  EXPECT_EQ(applied({"shard0", "standby"}), pieces_sent(gw.read_err())) << "every piece applied once";
+  offline(path("gw.nrrd"), path("offline.ply"));
   Process late = watcher("late", 1.5);
   ASSERT_EQ(late.wait(60s), 0) << late.read_err();
   EXPECT_TRUE(test::same_ply(path("late.ply"), path("offline.ply")));

@@ -108,14 +108,21 @@ void ShardTransport::renew_loop() {
     try {
       if (!conn) conn.emplace(bus::Connection::open(o));
       if (!leases) leases.emplace(bus::Bucket::open_or_create(*conn, {opt_.names.lease_bucket(), 1, 1}));
+      const auto sent = Clock::now();
+      const auto held_until = [&] {
+        held_until_ns_ = (sent + std::chrono::milliseconds(opt_.lease_ms * 9 / 10)).time_since_epoch().count();
+      };
       if (lease_.renew(*leases)) {
+        held_until();
         ++metrics_.bus.lease_renewals;
       } else if (auto again = Lease::try_take(*leases, opt_.names.lease_key(opt_.shard), lease_.owner())) {
         // It lapsed (renewals failed for a lease time) and nobody took it:
         // ours again, with the state we kept.
         lease_ = *again;
+        held_until();
         log_->warn("lease {} lapsed and was taken again by its owner", opt_.names.lease_key(opt_.shard));
       } else {
+        held_until_ns_ = 0;
         std::lock_guard lock(mutex_);
         failure_ = "lease " + opt_.names.lease_key(opt_.shard) + " lost to another owner";
         return;
@@ -189,7 +196,14 @@ void ShardTransport::fetch_loop() {
         std::this_thread::sleep_for(std::chrono::milliseconds(5));
         continue;
       }
-      auto got = consumer->fetch(opt_.fetch_batch, std::chrono::milliseconds(std::min(200, opt_.lease_ms / 3)));
+      // Only while the lease is surely ours for the whole pull (see the
+      // header: a daemon woken after its lease lapsed must not pull).
+      const auto pull_wait = std::chrono::milliseconds(std::min(200, opt_.lease_ms / 3));
+      if (!lease_held(pull_wait)) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        continue;
+      }
+      auto got = consumer->fetch(opt_.fetch_batch, pull_wait);
       backoff = std::chrono::milliseconds(100);
       if (got.empty()) continue;
       std::size_t added = 0;
@@ -270,9 +284,16 @@ std::size_t ShardTransport::take_frames(std::size_t budget, Clock::time_point un
   return n;
 }
 
+bool ShardTransport::lease_held(std::chrono::milliseconds ahead) const {
+  return (Clock::now() + ahead).time_since_epoch().count() < held_until_ns_.load();
+}
+
 void ShardTransport::committed(std::uint64_t bus_seq) {
   committed_seq_ = std::max(committed_seq_.load(), bus_seq);
   metrics_.bus.applied_seq = committed_seq_.load();
+  // Past the lease, the consumer may be a successor's: its messages are not
+  // this daemon's to acknowledge (the renewer is about to fail the loop).
+  if (!lease_held()) return;
   while (!awaiting_commit_.empty() && awaiting_commit_.front().stream_seq() <= bus_seq) {
     try {
       awaiting_commit_.front().ack();

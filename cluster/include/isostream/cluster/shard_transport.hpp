@@ -20,6 +20,13 @@
 // sequence after the one the state store holds (or the checkpoint the shard
 // was rebuilt from), and a redelivered message at or below the last
 // sequence taken is acknowledged and skipped.
+//
+// Fenced by the lease: the fetcher pulls, and the loop acknowledges, only
+// while the last successful renewal (timed from when its request was sent)
+// is younger than nine tenths of the lease. A daemon frozen past its lease
+// (SIGSTOP, a paused VM, a swap storm) wakes unable to pull from the
+// consumer its successor recreated under the same name, and steps down at
+// its next renewal instead of taking frames the successor would miss.
 #pragma once
 #include <atomic>
 #include <deque>
@@ -106,6 +113,10 @@ class ShardTransport final : public server::DaemonTransport {
   std::atomic<std::uint64_t> committed_seq_{0};  // last sequence committed
   std::deque<bus::Message> awaiting_commit_;     // loop thread only
   std::atomic<bool> running_{false};
+  // Steady-clock nanoseconds until which the lease is surely ours (0: not
+  // renewed yet); written by the renewer, read by the fetcher and the loop.
+  std::atomic<std::int64_t> held_until_ns_{0};
+  bool lease_held(std::chrono::milliseconds ahead = {}) const;
   std::thread fetcher_, renewer_;
 };
 
