@@ -12,6 +12,7 @@ add_custom_command(
 add_library(isostream_dashboard
   src/brick_wire.cpp
   src/prom_text.cpp
+  src/caller_check.cpp
   src/web_server.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp
 )

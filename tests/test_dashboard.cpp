@@ -22,6 +22,7 @@
 #include <thread>
 
 #include "isostream/dashboard/brick_wire.hpp"
+#include "isostream/dashboard/caller_check.hpp"
 #include "isostream/dashboard/prom_text.hpp"
 #include "isostream/http/server.hpp"
 #include "isostream/dashboard/web_server.hpp"
@@ -106,13 +107,16 @@ tcp::endpoint loopback(int port) { return {asio::ip::make_address("127.0.0.1"), 
 struct Browser {
   asio::io_context ioc;
   ws::stream<tcp::socket> s{ioc};
-  explicit Browser(int port, int rcvbuf = 0) {
+  // `host` is the Host header; `origin`, when set, the page's Origin.
+  explicit Browser(int port, int rcvbuf = 0, const std::string& host = "127.0.0.1", const std::string& origin = "") {
     tcp::socket& sock = s.next_layer();
     sock.open(tcp::v4());
     if (rcvbuf) sock.set_option(asio::socket_base::receive_buffer_size(rcvbuf));
     sock.connect(loopback(port));
     s.read_message_max(64u << 20);
-    s.handshake("127.0.0.1", "/ws");
+    if (!origin.empty())
+      s.set_option(ws::stream_base::decorator([origin](ws::request_type& r) { r.set(beast::http::field::origin, origin); }));
+    s.handshake(host, "/ws");
   }
   // One message: text (JSON) or binary.
   std::pair<bool, std::string> read() {
@@ -271,7 +275,7 @@ TEST(DashboardServer, BrowsersBeyondTheLimitAreRefusedWith503) {
   s.connect(loopback(web.port()));
   for (const char* target : {"/", "/dashboard.js", "/three/three.min.js", "/three/OrbitControls.js", "/nope"}) {
     beast::http::request<beast::http::empty_body> req{beast::http::verb::get, target, 11};
-    req.set(beast::http::field::host, "x");
+    req.set(beast::http::field::host, "127.0.0.1");
     beast::http::write(s, req);
     beast::flat_buffer buf;
     beast::http::response<beast::http::string_body> res;
@@ -291,7 +295,7 @@ TEST(DashboardServer, BrowsersBeyondTheLimitAreRefusedWith503) {
     EXPECT_TRUE(head.get().body().empty()) << target;
   }
   beast::http::request<beast::http::empty_body> del{beast::http::verb::delete_, "/", 11};
-  del.set(beast::http::field::host, "x");
+  del.set(beast::http::field::host, "127.0.0.1");
   beast::http::write(s, del);
   beast::flat_buffer buf;
   beast::http::response<beast::http::string_body> refused;
@@ -313,7 +317,7 @@ TEST(DashboardServer, ConnectionsHoldingPartialHeadersDoNotLockOutAProbe) {
   for (int i = 0; i < 100; ++i) {
     auto s = std::make_unique<tcp::socket>(ioc);
     s->connect(loopback(web.port()));
-    asio::write(*s, asio::buffer(std::string("GET / HTTP/1.1\r\nHost: x\r\nX-Slow: ")));
+    asio::write(*s, asio::buffer(std::string("GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")));
     held.push_back(std::move(s));
   }
   std::this_thread::sleep_for(50ms);  // past the eviction grace
@@ -321,6 +325,108 @@ TEST(DashboardServer, ConnectionsHoldingPartialHeadersDoNotLockOutAProbe) {
   for (int i = 0; i < 10; ++i)
     answered += http::get_status("http://127.0.0.1:" + std::to_string(web.port()) + "/healthz", 2000) == 200;
   EXPECT_EQ(answered, 10);
+}
+
+TEST(CallerCheck, HostsAreIpLiteralsLocalhostTheBindHostOrAllowed) {
+  EXPECT_EQ(host_of("127.0.0.1:8080"), "127.0.0.1");
+  EXPECT_EQ(host_of("[::1]:8080"), "::1");
+  EXPECT_EQ(host_of("Dash.Example"), "dash.example");
+  EXPECT_EQ(host_of("[::1"), "");
+  EXPECT_EQ(host_of("a b:80"), "");
+  CallerPolicy p;
+  p.bind_host = "dash.internal";
+  for (const char* ok : {"127.0.0.1:8080", "10.1.2.3", "[::1]:8080", "localhost:8080", "LOCALHOST", "dash.internal:8080", ""})
+    EXPECT_TRUE(host_allowed(ok, p)) << ok;
+  for (const char* bad : {"evil.example:8080", "127.0.0.1.evil.example", "localhost.evil.example", "[::1", "x y"})
+    EXPECT_FALSE(host_allowed(bad, p)) << bad;
+  p.allow_hosts = {"Ops.Example"};
+  p.allow_origins = {"https://view.example:8443"};
+  EXPECT_TRUE(host_allowed("ops.example:8080", p));
+  EXPECT_TRUE(host_allowed("view.example:8443", p));
+  EXPECT_FALSE(host_allowed("evil.example", p));
+}
+
+TEST(CallerCheck, OriginsAreTheDashboardsOwnOrAllowed) {
+  CallerPolicy p;
+  EXPECT_TRUE(origin_allowed("", "127.0.0.1:8080", p)) << "no Origin: not a browser page";
+  EXPECT_TRUE(origin_allowed("http://127.0.0.1:8080", "127.0.0.1:8080", p));
+  EXPECT_TRUE(origin_allowed("https://127.0.0.1:8080", "127.0.0.1:8080", p)) << "behind a TLS proxy";
+  EXPECT_FALSE(origin_allowed("http://127.0.0.1:9999", "127.0.0.1:8080", p)) << "another port is another origin";
+  EXPECT_FALSE(origin_allowed("http://evil.example", "127.0.0.1:8080", p));
+  EXPECT_FALSE(origin_allowed("null", "127.0.0.1:8080", p));
+  p.allow_origins = {"https://ops.example"};
+  EXPECT_TRUE(origin_allowed("https://OPS.example", "127.0.0.1:8080", p));
+  EXPECT_FALSE(origin_allowed("http://ops.example", "127.0.0.1:8080", p));
+  p.allow_origins = {"*"};
+  EXPECT_TRUE(origin_allowed("http://anything.example", "127.0.0.1:8080", p));
+  EXPECT_NO_THROW(check_allow_origins({"*", "http://a.example", "https://b.example:8443", "http://[::1]:80"}));
+  for (const char* bad : {"a.example", "ftp://a.example", "https://a.example/path", "https://"})
+    EXPECT_THROW(check_allow_origins({bad}), std::invalid_argument) << bad;
+}
+
+// An HTTP GET with these headers; returns the status and fills `body`.
+int get(int port, const std::string& target, const std::string& host, std::string* body = nullptr) {
+  asio::io_context ioc;
+  beast::tcp_stream s(ioc);
+  s.connect(loopback(port));
+  beast::http::request<beast::http::empty_body> req{beast::http::verb::get, target, 11};
+  req.set(beast::http::field::host, host);
+  beast::http::write(s, req);
+  beast::flat_buffer buf;
+  beast::http::response<beast::http::string_body> res;
+  beast::http::read(s, buf, res);
+  if (body) *body = res.body();
+  return res.result_int();
+}
+
+// A page of another site (or one reached by DNS rebinding) cannot open the
+// WebSocket, so it cannot send a Control; both are refused with 403 and
+// counted, and the dashboard's own page, a client without Origin and an
+// allowed origin still can. The counters are on the dashboard's /metrics.
+TEST(DashboardServer, AnotherSitesPageAndARebindingHostAreRefusedAndCounted) {
+  if (!have_three()) GTEST_SKIP() << "Debian's libjs-three is not installed";
+  WebOptions o;
+  o.address = "127.0.0.1:0";
+  o.control = true;
+  o.allow_origins = {"https://ops.example"};
+  WebServer web(o);
+  const std::string self = "127.0.0.1:" + std::to_string(web.port());
+  auto refused_with_403 = [&](const std::string& host, const std::string& origin) {
+    try {
+      Browser b(web.port(), 0, host, origin);
+      return false;
+    } catch (const beast::system_error& e) {
+      return e.code() == ws::error::upgrade_declined;
+    }
+  };
+  EXPECT_TRUE(refused_with_403(self, "http://evil.example"));
+  EXPECT_EQ(web.stats().refused_origin, 1u);
+  const std::string rebound = "evil.example:" + std::to_string(web.port());
+  EXPECT_TRUE(refused_with_403(rebound, "http://" + rebound)) << "same origin by name, but a rebinding host";
+  EXPECT_EQ(web.stats().refused_host, 1u);
+  EXPECT_EQ(get(web.port(), "/", rebound), 403);
+  EXPECT_EQ(web.stats().refused_host, 2u);
+  EXPECT_EQ(web.stats().browsers_total, 0u);
+  EXPECT_FALSE(web.take_control());
+
+  for (const auto& [host, origin] : std::vector<std::pair<std::string, std::string>>{
+           {self, "http://" + self}, {self, ""}, {"ops.example", "https://ops.example"}}) {
+    Browser b(web.port(), 0, host, origin);
+    PageModel page;
+    while (!page.ready) page.take(b.read());
+    b.send(R"({"type":"control","isovalue":0.5})");
+    std::optional<ControlAsk> ask;
+    for (int i = 0; i < 200 && !ask; ++i, std::this_thread::sleep_for(5ms)) ask = web.take_control();
+    EXPECT_TRUE(ask) << host << " " << origin;
+  }
+  std::string metrics;
+  ASSERT_EQ(get(web.port(), "/metrics", self, &metrics), 200);
+  EXPECT_NE(metrics.find("isostream_dashboard_refused_total{reason=\"origin\"} 1\n"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find("isostream_dashboard_refused_total{reason=\"host\"} 2\n"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find("isostream_dashboard_browsers_total 3\n"), std::string::npos) << metrics;
+  EXPECT_NE(metrics.find("isostream_dashboard_http_evictions_total 0\n"), std::string::npos) << metrics;
+  o.allow_origins = {"ops.example"};
+  EXPECT_THROW(WebServer{o}, std::runtime_error) << "an --allow-origin that is not an origin";
 }
 
 TEST(DashboardServer, AMissingThreeJsOrBadAddressIsAClearStartUpError) {

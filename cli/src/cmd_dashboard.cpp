@@ -183,7 +183,10 @@ int run_cluster(DashboardArgs a, const sigset_t& mask) {
                        {"resyncs", st.resyncs},     {"gaps", st.gaps},
                        {"lag_ms", st.last_delta_age_s * 1e3},
                        {"shards", shards},          {"settled", f.settled()},
-                       {"browsers", web.stats().browsers.load()}};
+                       {"browsers", web.stats().browsers.load()},
+                       {"refused", web.stats().browsers_refused.load() + web.stats().refused_origin.load() +
+                                       web.stats().refused_host.load()},
+                       {"bad_requests", web.stats().bad_requests.load()}};
       web.status(j.dump());
       last_status = Clock::now();
       if (!a.quiet)
@@ -275,7 +278,10 @@ int run(DashboardArgs a) {
                        {"gaps", s.gaps},
                        {"browsers", web.stats().browsers.load()},
                        {"full_states", web.stats().full_states.load()},
-                       {"overflows", web.stats().overflows.load()}};
+                       {"overflows", web.stats().overflows.load()},
+                       {"refused", web.stats().browsers_refused.load() + web.stats().refused_origin.load() +
+                                       web.stats().refused_host.load()},
+                       {"bad_requests", web.stats().bad_requests.load()}};
       web.status(j.dump());
       deltas_at_status = s.deltas_applied;
       last_status = Clock::now();
@@ -307,6 +313,14 @@ void add_dashboard(CLI::App& app) {
                   "the daemon's /metrics URL, read once a second for the page's status panel (empty = not shown)");
   cmd->add_flag("--control", a->web.control,
                 "let pages change the isovalue and estimator (Control); without it the page is read-only");
+  cmd->add_option("--allow-origin", a->web.allow_origins,
+                  "another origin (http(s)://HOST[:PORT]) whose pages may open the WebSocket, repeatable; '*' = any. "
+                  "Default: only this dashboard's own page")
+      ->take_all();
+  cmd->add_option("--allow-host", a->web.allow_hosts,
+                  "a name the dashboard may be reached by besides IP addresses, localhost and the --http host "
+                  "(requests naming another host are refused: DNS rebinding), repeatable")
+      ->take_all();
   cmd->add_option("--three-dir", a->web.three_dir, "folder of Debian's libjs-three")->capture_default_str();
   cmd->add_option("--max-browsers", a->web.max_browsers, "WebSocket sessions at once")->capture_default_str()->check(CLI::Range(1, 10000));
   cmd->add_option("--max-queue-mib", a->max_queue_mib, "MiB of deltas queued per browser before it gets a fresh full state instead")

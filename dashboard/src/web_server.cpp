@@ -17,6 +17,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "isostream/dashboard/caller_check.hpp"
 #include "isostream/dashboard/prom_text.hpp"
 #include "isostream/http/server.hpp"
 #include "web_assets.hpp"
@@ -50,6 +51,8 @@ struct WebServer::Impl {
   Impl(WebOptions o) : opt(std::move(o)) {}
 
   WebOptions opt;
+  CallerPolicy callers;
+  http::Counters http_counters;
   // Owned by the server's loop thread. Declared before `server`: destroying it
   // destroys the pending handlers, with them the sessions, which unlink
   // from `browsers` and update `stats` as they go.
@@ -75,6 +78,9 @@ struct WebServer::Impl {
 
   void route(const http::Request& req, http::Response& res);
   bool upgrade(http::Request& req, tcp::socket& socket);
+  // Returns the reason a request is refused (counted), or nothing.
+  std::optional<std::string> refusal(const http::Request& req, bool websocket, bool count);
+  std::string metrics_text() const;
   void send_full_state(WsSession& s);
   void broadcast(const Payload& p, bool binary);
   void scrape();
@@ -224,11 +230,54 @@ bool WebServer::Impl::upgrade(http::Request& req, tcp::socket& socket) {
   std::string_view target(req.target().data(), req.target().size());
   target = target.substr(0, target.find('?'));
   if (target != "/ws" || !ws::is_upgrade(req) || browsers.size() >= std::size_t(opt.max_browsers)) return false;
+  if (refusal(req, true, false)) return false;  // route() answers 403 and counts it
   std::make_shared<WsSession>(*this, std::move(socket))->start(std::move(req));
   return true;
 }
 
-// Plain HTTP: the page, its scripts, /healthz, and a refused upgrade to /ws.
+std::optional<std::string> WebServer::Impl::refusal(const http::Request& req, bool websocket, bool count) {
+  const auto field = [&](bhttp::field f) {
+    const auto v = req[f];
+    return std::string_view(v.data(), v.size());
+  };
+  const std::string_view host = field(bhttp::field::host);
+  if (!host_allowed(host, callers)) {
+    if (count) ++stats.refused_host;
+    return "host '" + std::string(host.substr(0, 100)) + "' is not this dashboard's (start it with --allow-host NAME)";
+  }
+  const std::string_view origin = field(bhttp::field::origin);
+  if (websocket && !origin_allowed(origin, host, callers)) {
+    if (count) ++stats.refused_origin;
+    return "origin '" + std::string(origin.substr(0, 100)) + "' may not connect (start the dashboard with --allow-origin ORIGIN)";
+  }
+  return std::nullopt;
+}
+
+std::string WebServer::Impl::metrics_text() const {
+  std::string t;
+  auto one = [&](const char* name, const char* type, const char* help, std::uint64_t v, const char* labels = "") {
+    if (!*labels) t += std::string("# HELP ") + name + " " + help + "\n# TYPE " + name + " " + type + "\n";
+    t += std::string(name) + labels + " " + std::to_string(v) + "\n";
+  };
+  one("isostream_dashboard_browsers", "gauge", "WebSocket sessions open", stats.browsers.load());
+  one("isostream_dashboard_browsers_total", "counter", "WebSocket sessions accepted", stats.browsers_total.load());
+  t += "# HELP isostream_dashboard_refused_total Requests refused, by reason\n"
+       "# TYPE isostream_dashboard_refused_total counter\n";
+  one("isostream_dashboard_refused_total", "", "", stats.browsers_refused.load(), "{reason=\"browsers\"}");
+  one("isostream_dashboard_refused_total", "", "", stats.refused_origin.load(), "{reason=\"origin\"}");
+  one("isostream_dashboard_refused_total", "", "", stats.refused_host.load(), "{reason=\"host\"}");
+  one("isostream_dashboard_bad_requests_total", "counter", "Unreadable page messages and unknown paths",
+      stats.bad_requests.load());
+  one("isostream_dashboard_http_evictions_total", "counter", "HTTP connections closed to admit newcomers",
+      http_counters.evicted.load());
+  one("isostream_dashboard_http_connections", "gauge", "Plain HTTP connections open", http_counters.connections.load());
+  one("isostream_dashboard_full_states_total", "counter", "Full states sent to browsers", stats.full_states.load());
+  one("isostream_dashboard_overflows_total", "counter", "Browser queues replaced by a full state", stats.overflows.load());
+  one("isostream_dashboard_messages_total", "counter", "WebSocket messages written", stats.messages.load());
+  return t;
+}
+
+// Plain HTTP: the page, its scripts, /healthz, /metrics, and a refused upgrade to /ws.
 void WebServer::Impl::route(const http::Request& req, http::Response& res) {
   std::string_view target(req.target().data(), req.target().size());
   target = target.substr(0, target.find('?'));
@@ -240,7 +289,9 @@ void WebServer::Impl::route(const http::Request& req, http::Response& res) {
     if (status == bhttp::status::method_not_allowed) res.set(bhttp::field::allow, "GET, HEAD");
     res.body() = std::move(body);
   };
-  if (target == "/ws" && ws::is_upgrade(req)) {
+  const bool upgrade_asked = target == "/ws" && ws::is_upgrade(req);
+  if (auto why = refusal(req, upgrade_asked, true)) return send(bhttp::status::forbidden, *why + "\n", "text/plain");
+  if (upgrade_asked) {
     ++stats.browsers_refused;  // upgrade() had no room for it
     return send(bhttp::status::service_unavailable, "too many browsers connected\n", "text/plain");
   }
@@ -252,6 +303,7 @@ void WebServer::Impl::route(const http::Request& req, http::Response& res) {
   if (target == "/three/three.min.js") return send(bhttp::status::ok, three_js, "text/javascript");
   if (target == "/three/OrbitControls.js") return send(bhttp::status::ok, orbit_js, "text/javascript");
   if (target == "/healthz") return send(bhttp::status::ok, "ok\n", "text/plain");
+  if (target == "/metrics") return send(bhttp::status::ok, metrics_text(), "text/plain; version=0.0.4");
   if (target == "/favicon.ico") return send(bhttp::status::no_content, "", "image/x-icon");
   ++stats.bad_requests;
   send(bhttp::status::not_found, "not found\n", "text/plain");
@@ -330,6 +382,14 @@ void WebServer::Impl::scrape() {
 
 WebServer::WebServer(WebOptions options) : impl_(std::make_unique<Impl>(std::move(options))) {
   Impl& im = *impl_;
+  try {
+    check_allow_origins(im.opt.allow_origins);
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(e.what());
+  }
+  im.callers.allow_origins = im.opt.allow_origins;
+  im.callers.allow_hosts = im.opt.allow_hosts;
+  if (const auto hp = http::split_host_port(im.opt.address)) im.callers.bind_host = hp->host;
   im.three_js = read_file(im.opt.three_dir + "/three.min.js");
   im.orbit_js = read_file(im.opt.three_dir + "/examples/js/controls/OrbitControls.js");
   if (im.three_js.empty() || im.orbit_js.empty())
@@ -357,7 +417,7 @@ WebServer::WebServer(WebOptions options) : impl_(std::make_unique<Impl>(std::mov
   limits.body_bytes = 4096;
   im.server = std::make_unique<http::Server>(
       "--http", im.opt.address, limits, [&im](const http::Request& req, http::Response& res) { im.route(req, res); },
-      [&im](http::Request& req, tcp::socket& socket) { return im.upgrade(req, socket); });
+      [&im](http::Request& req, tcp::socket& socket) { return im.upgrade(req, socket); }, &im.http_counters);
   if (!im.opt.daemon_metrics_url.empty()) {
     im.scrape_timer.emplace(im.server->context());
     asio::post(im.server->context(), [&im] { im.scrape(); });
@@ -372,6 +432,7 @@ WebServer::~WebServer() {
 
 int WebServer::port() const { return impl_->server->port(); }
 const WebStats& WebServer::stats() const { return impl_->stats; }
+std::uint64_t WebServer::evictions() const { return impl_->http_counters.evicted.load(); }
 
 void WebServer::full_state(std::string state_json, std::vector<BrickPayload> bricks) {
   asio::post(impl_->server->context(), [im = impl_.get(), state = std::move(state_json), bricks = std::move(bricks)]() mutable {

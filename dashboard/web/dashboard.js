@@ -152,6 +152,7 @@
     $('s-dps').textContent = fmt(s.deltas_per_s, 1);
     $('s-lag').textContent = state.lastLagMs === null ? '–' : fmt(state.lastLagMs, 0) + ' ms';
     $('s-resyncs').textContent = fmt(s.resyncs);
+    $('s-refused').textContent = fmt(s.refused) + ' / ' + fmt(s.bad_requests);
     if (s.shards) {
       // Cluster mode: each shard's state, and whether a Control is still switching them.
       $('r-shards').hidden = false;

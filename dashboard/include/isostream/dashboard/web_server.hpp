@@ -14,6 +14,12 @@
 // The page may ask for a Control (isovalue, estimator); the request waits in
 // a one-slot mailbox for the subscriber thread, which sends it to the daemon
 // and answers through reply(). Without `control` the page is read-only.
+//
+// Who is calling (caller_check.hpp): every request's Host must be an IP
+// literal, localhost, the --http host or an allowed one (403 otherwise:
+// DNS rebinding), and a WebSocket upgrade's Origin this dashboard's own or
+// an allowed one (403: another site's page); both are counted. /metrics
+// serves the dashboard's own counters in Prometheus text.
 #pragma once
 #include <atomic>
 #include <cstdint>
@@ -36,6 +42,8 @@ struct WebOptions {
   int max_http_connections = 64;                       // plain HTTP connections at once
   std::string daemon_metrics_url;                      // http://HOST:PORT/metrics of isostreamd, empty = none
   bool control = false;                                // pages may send Control
+  std::vector<std::string> allow_origins;              // --allow-origin: more origins whose pages may connect ("*" = any)
+  std::vector<std::string> allow_hosts;                // --allow-host: more names the dashboard may be reached by
 };
 
 using Payload = std::shared_ptr<const std::string>;
@@ -61,12 +69,15 @@ struct WebStats {
   std::atomic<std::uint64_t> messages{0};        // WebSocket messages written
   std::atomic<std::uint64_t> max_queued_bytes{0};  // the most delta bytes queued for one browser
   std::atomic<std::uint64_t> bad_requests{0};    // unreadable page messages, unknown paths
+  std::atomic<std::uint64_t> refused_origin{0};  // WebSocket upgrades from another site's page
+  std::atomic<std::uint64_t> refused_host{0};    // requests naming a host not allowed (DNS rebinding)
 };
 
 class WebServer {
  public:
   // Binds and starts serving; throws std::runtime_error naming the option
-  // when the address is bad, the port is taken or three.js is missing.
+  // when the address is bad, the port is taken, three.js is missing or an
+  // --allow-origin is not an origin.
   explicit WebServer(WebOptions options);
   ~WebServer();
   WebServer(const WebServer&) = delete;
@@ -84,6 +95,8 @@ class WebServer {
   void reply(std::uint64_t session, std::string json);
 
   const WebStats& stats() const;
+  // Connections the HTTP layer closed to admit newcomers (slow or idle ones).
+  std::uint64_t evictions() const;
 
   struct Impl;
 
