@@ -25,6 +25,6 @@ add_library(isostream_server
   src/zap_handler.cpp
 )
 target_include_directories(isostream_server PUBLIC include)
-target_link_libraries(isostream_server PUBLIC isostream_proto isostream_http spdlog::spdlog Threads::Threads PRIVATE PkgConfig::LMDB)
+target_link_libraries(isostream_server PUBLIC isostream_proto isostream_http spdlog::spdlog Threads::Threads PRIVATE PkgConfig::LMDB ZLIB::ZLIB)
 add_executable(isostreamd src/main.cpp)
 target_link_libraries(isostreamd PRIVATE isostream_server isostream_cluster isostream_cli)

@@ -34,6 +34,9 @@ isostream_test(test_frame_path test_frame_path.cpp)
 target_link_libraries(test_frame_path PRIVATE isostream_proto_schema)  # forges frames our encoder never sends
 isostream_test(test_http test_http.cpp)
 isostream_test(test_state_store test_state_store.cpp)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(TEST_LMDB REQUIRED IMPORTED_TARGET lmdb)  # writes a format 1 store by hand
+target_link_libraries(test_state_store PRIVATE PkgConfig::TEST_LMDB)
 isostream_test(test_daemon_units test_daemon_units.cpp)
 
 set(ISOSTREAM_TEST_LIBS isostream_cluster)

@@ -274,8 +274,13 @@ TEST_F(Durability, DamagedOrForeignStoresAreRefusedByNameAndResetStartsFresh) {
   EXPECT_EQ(other.wait(10s), 1);
   EXPECT_NE(other.read_err().find("holds a 40x40x40 grid"), std::string::npos) << other.read_err();
   EXPECT_NE(other.read_err().find("data.mdb"), std::string::npos) << other.read_err();
-  // Garbage where the store was.
+  // Emptied: an error naming the file and --state-reset, not a new epoch.
   fs::resize_file(fs::path(state) / "data.mdb", 0);
+  Process emptied = daemon("emptied");
+  EXPECT_EQ(emptied.wait(10s), 1);
+  EXPECT_NE(emptied.read_err().find("data.mdb: empty (0 bytes)"), std::string::npos) << emptied.read_err();
+  EXPECT_NE(emptied.read_err().find("--state-reset"), std::string::npos) << emptied.read_err();
+  // Garbage where the store was.
   {
     std::ofstream junk(fs::path(state) / "data.mdb", std::ios::binary);
     junk << std::string(20000, '\x5a');

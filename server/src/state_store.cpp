@@ -7,9 +7,13 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <zlib.h>
+
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <string_view>
 
 namespace isostream::server {
 
@@ -44,6 +48,39 @@ std::uint64_t u64_of(const char* p) {
 
 std::string stream_key(const StreamKey& k) { return k.first + '\0' + u32_key(k.second); }
 
+// Every value but "format" ends in a CRC-32 (zlib's) of its key and its
+// bytes: LMDB checks its own structure, not the data it holds, so a bit flip
+// in a value would otherwise come back as a silently different grid.
+std::uint32_t crc_of(std::string_view key, std::string_view value) {
+  uLong c = crc32(0L, Z_NULL, 0);
+  c = crc32(c, reinterpret_cast<const Bytef*>(key.data()), uInt(key.size()));
+  for (std::size_t at = 0; at < value.size();) {  // crc32 takes at most 4 GiB at once
+    const std::size_t n = std::min<std::size_t>(value.size() - at, 1u << 30);
+    c = crc32(c, reinterpret_cast<const Bytef*>(value.data() + at), uInt(n));
+    at += n;
+  }
+  return std::uint32_t(c);
+}
+std::string sealed(std::string_view key, std::string_view value) {
+  const std::uint32_t c = crc_of(key, value);
+  std::string out(value);
+  out.append(reinterpret_cast<const char*>(&c), 4);
+  return out;
+}
+// The value without its CRC; empty when the CRC does not match.
+std::optional<std::string_view> unsealed(const MDB_val& k, const MDB_val& v) {
+  if (v.mv_size < 4) return std::nullopt;
+  const std::string_view value(static_cast<const char*>(v.mv_data), v.mv_size - 4);
+  std::uint32_t c;
+  std::memcpy(&c, value.data() + value.size(), 4);
+  if (c != crc_of(std::string_view(static_cast<const char*>(k.mv_data), k.mv_size), value)) return std::nullopt;
+  return value;
+}
+
+// Written next to data.mdb once the store exists: a data.mdb that is then
+// missing, empty or blank was lost or damaged, not a new store.
+constexpr const char* kMarker = "isostream.store";
+
 struct Txn {
   MDB_txn* t = nullptr;
   ~Txn() {
@@ -69,11 +106,27 @@ StateStore::StateStore(StoreOptions options) : options_(std::move(options)) {
     lock_fd_ = -1;
     throw StoreError("state store " + options_.dir + ": in use by another isostreamd");
   }
+  const fs::path marker = fs::path(options_.dir) / kMarker;
   if (options_.reset) {
     fs::remove(file, ec);
     fs::remove(fs::path(options_.dir) / "lock.mdb", ec);
+    fs::remove(marker, ec);
   }
   if (fs::exists(file) && !fs::is_regular_file(file)) fail("not a regular file");
+  const bool held_data = fs::exists(marker);
+  auto lost = [&](const std::string& what) {
+    ::close(lock_fd_);
+    lock_fd_ = -1;
+    fail(what + ", but " + marker.string() +
+         " says it held a store: lost or damaged. Restore it from a backup, or --state-reset to start fresh "
+         "(losing what was acknowledged)");
+  };
+  if (held_data) {
+    std::error_code size_ec;
+    const auto size = fs::file_size(file, size_ec);
+    if (size_ec) lost("missing");
+    if (size == 0) lost("empty (0 bytes)");
+  }
   env_ = new Env;
   auto check = [&](int rc, const char* what) {
     if (rc == 0) return;
@@ -116,6 +169,14 @@ StateStore::StateStore(StoreOptions options) : options_(std::move(options)) {
   MDB_val k = val("format", 6), v;
   const int rc = mdb_get(txn.t, env_->meta, &k, &v);
   if (rc == MDB_NOTFOUND) {
+    if (held_data) {
+      mdb_txn_abort(txn.t);
+      txn.t = nullptr;
+      mdb_env_close(env_->env);
+      delete env_;
+      env_ = nullptr;
+      lost("blank (no isostream records)");
+    }
     const std::uint32_t f = kFormat;
     MDB_val fv = val(&f, sizeof f);
     check(mdb_put(txn.t, env_->meta, &k, &fv, 0), "write format");
@@ -123,12 +184,45 @@ StateStore::StateStore(StoreOptions options) : options_(std::move(options)) {
     check(rc, "read format");
     std::uint32_t f = 0;
     if (v.mv_size == sizeof f) std::memcpy(&f, v.mv_data, sizeof f);
+    if (f == 1) {
+      check(seal_all(txn.t), "add checksums");  // format 1 had none: sealed in place, nothing else changes
+      f = kFormat;
+      MDB_val fv = val(&f, sizeof f);
+      check(mdb_put(txn.t, env_->meta, &k, &fv, 0), "write format");
+    }
     if (f != kFormat)
       check(MDB_INCOMPATIBLE, ("format " + std::to_string(f) + ", this isostreamd reads " +
                                std::to_string(kFormat)).c_str());
   }
   check(mdb_txn_commit(txn.t), "commit");
   txn.t = nullptr;
+  if (!held_data) {
+    // After the commit that made the store: from now on its loss is an error.
+    std::ofstream(marker) << "isostream state store: data.mdb in this folder holds acknowledged frames\n";
+    const int dfd = ::open(options_.dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    const int mfd = ::open(marker.c_str(), O_RDONLY | O_CLOEXEC);
+    if (mfd >= 0) ::fsync(mfd), ::close(mfd);
+    if (dfd >= 0) ::fsync(dfd), ::close(dfd);
+  }
+}
+
+int StateStore::seal_all(void* t) {
+  auto* txn = static_cast<MDB_txn*>(t);
+  for (MDB_dbi dbi : {env_->meta, env_->blocks, env_->streams, env_->versions}) {
+    std::vector<std::pair<std::string, std::string>> records;
+    MDB_cursor* c = nullptr;
+    if (int rc = mdb_cursor_open(txn, dbi, &c)) return rc;
+    MDB_val k, v;
+    for (int r = mdb_cursor_get(c, &k, &v, MDB_FIRST); r == 0; r = mdb_cursor_get(c, &k, &v, MDB_NEXT))
+      if (!(dbi == env_->meta && str(k) == "format")) records.emplace_back(str(k), str(v));
+    mdb_cursor_close(c);
+    for (const auto& [key, value] : records) {
+      const std::string s = sealed(key, value);
+      MDB_val kk = val(key), vv = val(s);
+      if (int rc = mdb_put(txn, dbi, &kk, &vv, 0)) return rc;
+    }
+  }
+  return 0;
 }
 
 StateStore::~StateStore() {
@@ -155,22 +249,35 @@ std::optional<StoredState> StateStore::load() {
   };
   Txn txn;
   check(mdb_txn_begin(env_->env, nullptr, MDB_RDONLY, &txn.t), "begin");
+  auto damaged = [&](const std::string& what) {
+    return StoreError("state store " + file + ": " + what +
+                      " (damaged: restore it from a backup, or --state-reset to start fresh, losing what was "
+                      "acknowledged)");
+  };
+  // The value of a record whose checksum matches; throws naming it otherwise.
+  auto checked = [&](const MDB_val& k, const MDB_val& v, const std::string& what) {
+    const auto value = unsealed(k, v);
+    if (!value) throw damaged("checksum mismatch in the " + what + " record");
+    return *value;
+  };
   StoredState s;
   MDB_val k = val("info", 4), v;
   int rc = mdb_get(txn.t, env_->meta, &k, &v);
   if (rc == MDB_NOTFOUND) return std::nullopt;
   check(rc, "read info");
-  s.info = str(v);
+  s.info = std::string(checked(k, v, "info"));
   k = val("seq", 3);
   check(mdb_get(txn.t, env_->meta, &k, &v), "read seq");
-  if (v.mv_size != 8) throw StoreError("state store " + file + ": damaged seq record");
-  s.seq = u64_of(static_cast<const char*>(v.mv_data));
+  std::string_view x = checked(k, v, "seq");
+  if (x.size() != 8) throw damaged("a seq record of " + std::to_string(x.size()) + " bytes");
+  s.seq = u64_of(x.data());
   k = val("bus_seq", 7);
   rc = mdb_get(txn.t, env_->meta, &k, &v);
   if (rc != MDB_NOTFOUND) {
     check(rc, "read bus_seq");
-    if (v.mv_size != 8) throw StoreError("state store " + file + ": damaged bus_seq record");
-    s.bus_seq = u64_of(static_cast<const char*>(v.mv_data));
+    x = checked(k, v, "bus_seq");
+    if (x.size() != 8) throw damaged("a bus_seq record of " + std::to_string(x.size()) + " bytes");
+    s.bus_seq = u64_of(x.data());
   }
   auto walk = [&](MDB_dbi dbi, const char* what, auto&& each) {
     MDB_cursor* c = nullptr;
@@ -180,31 +287,31 @@ std::optional<StoredState> StateStore::load() {
         mdb_cursor_close(c);
         check(r, what);
       }
-      if (!each()) {
+      const auto value = unsealed(k, v);
+      if (!value || !each(*value)) {
         mdb_cursor_close(c);
-        throw StoreError("state store " + file + ": damaged " + what + " record");
+        throw damaged(std::string(value ? "a malformed " : "checksum mismatch in a ") + what + " record");
       }
     }
     mdb_cursor_close(c);
   };
-  walk(env_->blocks, "blocks", [&] {
+  walk(env_->blocks, "blocks", [&](std::string_view value) {
     if (k.mv_size != 4) return false;
-    s.blocks.emplace(u32_of(k), str(v));
+    s.blocks.emplace(u32_of(k), std::string(value));
     return true;
   });
-  walk(env_->streams, "streams", [&] {
-    if (k.mv_size < 5 || v.mv_size != 16) return false;
+  walk(env_->streams, "streams", [&](std::string_view value) {
+    if (k.mv_size < 5 || value.size() != 16) return false;
     const std::string key = str(k);
     const std::size_t z = key.size() - 5;
     if (key[z] != '\0') return false;
     MDB_val tail = val(key.data() + z + 1, 4);
-    const auto* p = static_cast<const char*>(v.mv_data);
-    s.streams[{key.substr(0, z), u32_of(tail)}] = StreamRecord{u64_of(p), u64_of(p + 8)};
+    s.streams[{key.substr(0, z), u32_of(tail)}] = StreamRecord{u64_of(value.data()), u64_of(value.data() + 8)};
     return true;
   });
-  walk(env_->versions, "versions", [&] {
-    if (k.mv_size != 4 || v.mv_size != 8) return false;
-    s.versions[u32_of(k)] = u64_of(static_cast<const char*>(v.mv_data));
+  walk(env_->versions, "versions", [&](std::string_view value) {
+    if (k.mv_size != 4 || value.size() != 8) return false;
+    s.versions[u32_of(k)] = u64_of(value.data());
     return true;
   });
   return s;
@@ -217,7 +324,8 @@ void StateStore::commit(const StoreCommit& c) {
   Txn txn;
   check(mdb_txn_begin(env_->env, nullptr, 0, &txn.t), "begin");
   auto put = [&](MDB_dbi dbi, const std::string& key, const std::string& value, const char* what) {
-    MDB_val k = val(key), v = val(value);
+    const std::string s = sealed(key, value);
+    MDB_val k = val(key), v = val(s);
     check(mdb_put(txn.t, dbi, &k, &v, 0), what);
   };
   if (c.info) put(env_->meta, "info", *c.info, "write info");

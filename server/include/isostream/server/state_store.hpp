@@ -10,6 +10,8 @@
 //   blocks   u32 block index -> encoded samples and their states
 //   streams  gateway_id '\0' u32 array -> u64 last applied frame_seq, u64 frames applied
 //   versions u32 brick index -> u64 version of its last published mesh
+// Every value but "format" is followed by a u32 CRC-32 of its key and bytes,
+// checked by load(). DIR/isostream.store marks a folder that holds a store.
 // One commit per publish tick, before the tick's deltas are sent. A commit
 // either lands whole or not at all; a failing one (disk full, I/O error,
 // the map's --state-max-bytes reached) throws StoreError and leaves the store
@@ -66,16 +68,21 @@ struct StoreCommit {
 
 class StateStore {
  public:
-  static constexpr std::uint32_t kFormat = 1;
+  // 2: every value carries a CRC-32 of its key and bytes (a format 1 store
+  // is given them when it is opened).
+  static constexpr std::uint32_t kFormat = 2;
   // Opens (creating if needed) DIR. Throws StoreError naming the file when it
-  // cannot be opened, is not an LMDB file, is of another format version, or
-  // another daemon holds it.
+  // cannot be opened, is not an LMDB file, is of another format version,
+  // another daemon holds it, or DIR's marker (isostream.store, written when
+  // the store was made) says a store was there and data.mdb is now
+  // missing, empty or blank.
   explicit StateStore(StoreOptions options);
   ~StateStore();
   StateStore(const StateStore&) = delete;
   StateStore& operator=(const StateStore&) = delete;
 
-  // What a previous run committed; empty for a fresh store.
+  // What a previous run committed; empty for a fresh store. Throws
+  // StoreError naming the record when a checksum does not match.
   std::optional<StoredState> load();
   void commit(const StoreCommit& c);
   void sync();  // SyncMode::Periodic: flush to disk now
@@ -85,6 +92,7 @@ class StateStore {
 
  private:
   struct Env;
+  int seal_all(void* txn);  // format 1 -> 2: a CRC on every value (an LMDB status)
   StoreOptions options_;
   Env* env_ = nullptr;
   int lock_fd_ = -1;
