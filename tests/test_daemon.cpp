@@ -426,3 +426,38 @@ TEST(Daemon, SigtermStopsTheRealBinaryCleanlyWithinTwoSeconds) {
 
 }  // namespace
 }  // namespace isostream
+
+namespace isostream {
+namespace {
+// A frame stamped 57 years ago or an hour ahead must not poison the latency
+// histogram: counted by side, left out; a frame stamped now is observed.
+TEST(Daemon, SendTimesFarFromTheDaemonsClockAreCountedAndLeftOutOfLatency) {
+  Grid g = sample_field(Field::SixPeaks, 24);
+  NormalOptions opt;
+  test::DaemonHarness d(g, 0, opt, 8);
+  zmq::socket_t push(d.ctx, zmq::socket_type::push);
+  push.connect(d.cfg.frames_endpoint);
+  const std::uint64_t now = proto::now_unix_ns();
+  const std::uint64_t stamps[] = {1, now + 3600'000'000'000ull, now};
+  for (std::uint64_t k = 1; k <= 3; ++k) {
+    const PointBox box{{int(k) * 4, 0, 0}, {4, 4, 4}};
+    std::vector<float> v(box.count(), 0.25f * float(k));
+    proto::Header h = proto::make_header(proto::Kind::Frame, 0, 0);
+    h.sent_unix_ns = stamps[k - 1];
+    proto::send(push, proto::frame_topic("clock"), h, test::dense_frame("clock", k, box, v));
+  }
+  ASSERT_TRUE(d.wait_handled(3));
+  std::string text;
+  for (int i = 0; i < 200; ++i, std::this_thread::sleep_for(10ms)) {
+    text = d.metrics.render();
+    if (text.find("isostream_frame_to_publish_seconds_count 1\n") != std::string::npos) break;
+  }
+  EXPECT_NE(text.find("isostream_frame_stamps_outside_window_total{side=\"past\"} 1\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("isostream_frame_stamps_outside_window_total{side=\"future\"} 1\n"), std::string::npos);
+  EXPECT_NE(text.find("isostream_frame_to_publish_seconds_count 1\n"), std::string::npos) << "only the sane stamp";
+  const auto at = text.find("isostream_frame_to_publish_seconds_sum ");
+  ASSERT_NE(at, std::string::npos);
+  EXPECT_LT(std::stod(text.substr(at + 39)), 60.0) << "a sum of years would be a poisoned stamp";
+}
+}  // namespace
+}  // namespace isostream

@@ -265,11 +265,19 @@ void Daemon::acknowledge_streams() {
   }
 }
 
-// Frame to publish latency of the frames this tick published.
+// Frame to publish latency of the frames this tick published. A send time
+// far from our clock (a sender's clock that is wrong, or a forged stamp)
+// would poison the histogram's sum: counted, not observed. A stamp a little
+// ahead (clocks a few ms apart) is a latency of 0. 0 = not stamped.
 void Daemon::observe_latency() {
+  constexpr std::uint64_t kPast = 600'000'000'000ull, kFuture = 5'000'000'000ull;
   const std::uint64_t now = proto::now_unix_ns();
-  for (std::uint64_t sent : pending_sent_ns_)
-    if (sent && sent <= now) metrics_.frame_to_publish_seconds.observe(double(now - sent) * 1e-9);
+  for (std::uint64_t sent : pending_sent_ns_) {
+    if (sent == 0) continue;
+    if (sent > now + kFuture) ++metrics_.stamps_in_future;
+    else if (sent + kPast < now) ++metrics_.stamps_in_past;
+    else metrics_.frame_to_publish_seconds.observe(sent >= now ? 0.0 : double(now - sent) * 1e-9);
+  }
   pending_sent_ns_.clear();
 }
 

@@ -57,6 +57,11 @@ std::string Metrics::render() const {
        "# TYPE isostream_samples_rejected_total counter\nisostream_samples_rejected_total{reason=\"range\"} "
     << samples_out_of_range.load() << "\n";
   counter("lost_frames_total", "Frames missing from gateways' frame_seq sequences.", lost_frames);
+  o << "# HELP isostream_frame_stamps_outside_window_total Frames whose send time is more than 10 min before "
+       "or 5 s after the daemon's clock, left out of frame_to_publish_seconds.\n"
+       "# TYPE isostream_frame_stamps_outside_window_total counter\n"
+       "isostream_frame_stamps_outside_window_total{side=\"past\"} " << stamps_in_past.load() << "\n"
+       "isostream_frame_stamps_outside_window_total{side=\"future\"} " << stamps_in_future.load() << "\n";
   counter("bricks_remeshed_total", "Dirty bricks re-extracted.", bricks_remeshed);
   counter("bricks_published_total", "Brick meshes published (changed or removed).", bricks_published);
   counter("snapshots_served_total", "Snapshots streamed to clients.", snapshots_served);

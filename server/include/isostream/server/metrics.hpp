@@ -33,6 +33,10 @@ struct Metrics {
   std::atomic<std::uint64_t> samples_changed{0};
   std::atomic<std::uint64_t> samples_out_of_range{0};
   std::atomic<std::uint64_t> lost_frames{0};
+  // Frames whose Header.sent_unix_ns is more than 10 min behind or 5 s ahead
+  // of the daemon's clock (Daemon::observe_latency): left out of
+  // frame_to_publish_seconds.
+  std::atomic<std::uint64_t> stamps_in_past{0}, stamps_in_future{0};
   std::atomic<std::uint64_t> bricks_remeshed{0};
   std::atomic<std::uint64_t> bricks_published{0};
   std::atomic<std::uint64_t> snapshots_served{0};
