@@ -24,6 +24,7 @@ option(ISOSTREAM_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(ISOSTREAM_BUILD_BENCH "Build bench/ (Google Benchmark; VTK baseline when found)" ON)
 option(ISOSTREAM_FUZZ "Build the libFuzzer targets of tests/fuzz (clang; see tests/fuzz/run.sh)" OFF)
 
+include(GNUInstallDirs)
 find_package(Threads REQUIRED)
 find_package(Boost 1.74 REQUIRED)  # Beast and Asio (daemon HTTP, dashboard), header-only
 find_package(ZLIB REQUIRED)
@@ -41,6 +42,8 @@ add_subdirectory(gateway)
 add_subdirectory(subscriber)
 add_subdirectory(dashboard)
 add_subdirectory(cli)
+include(cmake/Install.cmake)    # cmake --install: programs, the SDK, its CMake package
+include(cmake/Packaging.cmake)  # cpack: the Debian packages
 if(ISOSTREAM_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -12,7 +12,7 @@ add_library(isostream_vtk_baseline STATIC vtk_baseline.cpp)
 set_target_properties(isostream_vtk_baseline PROPERTIES CXX_STANDARD 17)
 target_link_libraries(isostream_vtk_baseline PUBLIC isostream_core)
 add_executable(isostream-bench isostream_bench.cpp cluster_bench.cpp)
-target_link_libraries(isostream-bench PRIVATE isostream_server isostream_gateway isostream_subscriber isostream_cluster isostream_vtk_baseline benchmark::benchmark)
+target_link_libraries(isostream-bench PRIVATE isostream_server isostream_gateway_sources isostream_subscriber isostream_cluster isostream_vtk_baseline benchmark::benchmark)
 # The stages section times extract()'s slab phases from core's private sweep header.
 target_include_directories(isostream-bench PRIVATE ${PROJECT_SOURCE_DIR}/core/src)
 find_package(VTK 9 QUIET COMPONENTS CommonCore CommonDataModel FiltersCore)

@@ -18,7 +18,7 @@ add_executable(isostream
   src/cmd_eval.cpp
   src/cmd_cluster.cpp
 )
-target_link_libraries(isostream PRIVATE isostream_gateway isostream_subscriber isostream_dashboard isostream_eval isostream_cluster isostream_cli)
+target_link_libraries(isostream PRIVATE isostream_gateway_sources isostream_subscriber isostream_dashboard isostream_eval isostream_cluster isostream_cli)
 # build/client/isostream is the path README, the scripts and operators' own
 # tooling call; it stays where it always was.
 set_target_properties(isostream PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/client)

@@ -15,5 +15,7 @@ add_library(isostream_core
   src/surface.cpp
   src/fields.cpp
 )
-target_include_directories(isostream_core PUBLIC include)
+target_include_directories(isostream_core PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+                                             $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+set_target_properties(isostream_core PROPERTIES EXPORT_NAME core)
 target_link_libraries(isostream_core PUBLIC Threads::Threads)

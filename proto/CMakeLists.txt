@@ -7,7 +7,10 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 protobuf_generate_cpp(PROTO_SRCS PROTO_HDRS isostream.proto)
 add_library(isostream_proto ${PROTO_SRCS} src/codec.cpp src/transport.cpp src/curve.cpp)
-target_include_directories(isostream_proto PUBLIC include PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
+target_include_directories(isostream_proto PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+                                              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+                                       PRIVATE ${CMAKE_CURRENT_BINARY_DIR})
+set_target_properties(isostream_proto PROPERTIES EXPORT_NAME proto)
 target_link_libraries(isostream_proto PUBLIC PkgConfig::ZMQ isostream_core PRIVATE protobuf::libprotobuf)
 # Generated code is not ours to lint.
 set_source_files_properties(${PROTO_SRCS} PROPERTIES COMPILE_OPTIONS "-Wno-pedantic;-Wno-unused-parameter")

@@ -46,11 +46,11 @@ isostream_test(test_cluster_map test_cluster_map.cpp)
 # Debian's nats-server is not installed.
 set(ISOSTREAM_TEST_LIBS isostream_bus isostream_http)
 isostream_test(test_bus test_bus.cpp)
-set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway isostream_subscriber isostream_io isostream_bus)
+set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway_sources isostream_subscriber isostream_io isostream_bus)
 isostream_test(test_cluster test_cluster.cpp)
 add_dependencies(test_cluster isostreamd isostream)
 
-set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway isostream_subscriber isostream_proto_schema)
+set(ISOSTREAM_TEST_LIBS isostream_server isostream_gateway_sources isostream_subscriber isostream_proto_schema)
 isostream_test(test_mesh_store test_mesh_store.cpp)
 isostream_test(test_daemon test_daemon.cpp)
 add_dependencies(test_daemon isostreamd)
@@ -102,6 +102,16 @@ set_tests_properties(python.plot_example PROPERTIES TIMEOUT 120 FIXTURES_REQUIRE
 add_test(NAME python.sdk_schema_current
          COMMAND sh -c "d=$(mktemp -d) && protoc --proto_path='${PROJECT_SOURCE_DIR}/proto' --python_out=\"$d\" isostream.proto && cmp \"$d/isostream_pb2.py\" '${PROJECT_SOURCE_DIR}/python/isostream/isostream_pb2.py'; r=$?; rm -rf \"$d\"; exit $r")
 
+# The C++ SDK from outside the tree: installed (dev component), examples/cpp built against the
+# installed package only, and run against a daemon.
+# Not in sanitizer builds: their static libraries need the sanitizer runtime a user's build lacks.
+if(NOT CMAKE_BUILD_TYPE MATCHES "^(asan|fuzz)$")
+  add_test(NAME sdk.cpp_examples_against_installed_sdk
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/sdk_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
+                   ${CMAKE_CURRENT_BINARY_DIR}/sdk_work)
+  set_tests_properties(sdk.cpp_examples_against_installed_sdk PROPERTIES TIMEOUT 300)
+endif()
+
 # The soak runs alone: it measures the daemon's health latency under load.
 add_executable(test_soak test_soak.cpp)
 target_link_libraries(test_soak PRIVATE GTest::gtest_main ${ISOSTREAM_TEST_LIBS})
@@ -143,6 +153,7 @@ if(SHELLCHECK)
   add_test(NAME deploy.shellcheck
            COMMAND ${SHELLCHECK} -x ${PROJECT_SOURCE_DIR}/deploy/install-deps.sh ${PROJECT_SOURCE_DIR}/deploy/test.sh
                    ${PROJECT_SOURCE_DIR}/deploy/demo.sh ${PROJECT_SOURCE_DIR}/deploy/run-local.sh ${PROJECT_SOURCE_DIR}/deploy/container-test.sh
+                   ${PROJECT_SOURCE_DIR}/deploy/package-test.sh ${CMAKE_CURRENT_SOURCE_DIR}/sdk_test.sh
                    ${PROJECT_SOURCE_DIR}/.ci/run ${CMAKE_CURRENT_SOURCE_DIR}/run_local_smoke.sh ${PROJECT_SOURCE_DIR}/bench/run.sh
                    ${CMAKE_CURRENT_SOURCE_DIR}/monitoring_test.sh ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/run.sh
            WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
