@@ -14,6 +14,7 @@
 #include <set>
 #include <thread>
 
+#include "isostream/gateway/recording.hpp"
 #include "isostream/subscriber/clone_client.hpp"
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/random.hpp"
@@ -284,5 +285,56 @@ TEST_F(EndToEnd, GatewayFailsClearlyWhenTheDaemonIsUnreachable) {
   EXPECT_NE(gw.read_err().find("daemon unreachable"), std::string::npos) << gw.read_err();
 }
 
+}  // namespace
+}  // namespace isostream
+
+namespace isostream {
+namespace {
+// --sampling step (the default): a real array samples all of its sensors at
+// each time step, so the boxes of one sweep carry one time. The first
+// step of a drifting field is then the field at t = 0, box for box (the
+// static field's frames); with --sampling box each box is sampled at its
+// own later time, so the boxes after the first differ from it.
+class GatewaySampling : public test::ScratchTest {
+ protected:
+  GatewaySampling() : ScratchTest("isostream_sampling_") {}
+  std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
+  std::vector<proto::SensorFrame> record(const std::string& name, const std::vector<std::string>& extra) {
+    std::vector<std::string> a{test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40", "--box",
+                               "8", "--rate", "2000", "--count", "250", "--connect", frames, "--publish", pub,
+                               "--snapshot", snap, "--id", name, "--record", path(name + ".rec")};
+    a.insert(a.end(), extra.begin(), extra.end());
+    Process gw = Process::start(a, path(name));
+    EXPECT_EQ(gw.wait(60s), 0) << gw.read_err();
+    return gateway::read_recording(path(name + ".rec"));
+  }
+};
+
+TEST_F(GatewaySampling, EveryBoxOfAStepIsSampledAtTheStepsTime) {
+  Process d = Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--brick", "8",
+                              "--frames", frames, "--publish", pub, "--snapshot", snap, "--metrics", "",
+                              "--log-level", "warn"},
+                             path("daemon"));
+  const auto still = record("still", {"--evolve", "none"});
+  const auto step = record("step", {"--evolve", "drift"});
+  const auto box = record("box", {"--evolve", "drift", "--sampling", "box"});
+  ASSERT_EQ(still.size(), 250u);
+  ASSERT_EQ(step.size(), 250u);
+  ASSERT_EQ(box.size(), 250u);
+  const std::size_t tiles = 125;  // (40 / 8)^3
+  std::size_t box_differs = 0;
+  for (std::size_t i = 0; i < tiles; ++i) {
+    ASSERT_EQ(step[i].box.lo, still[i].box.lo);
+    EXPECT_TRUE(step[i].samples == still[i].samples) << "box " << i << " of the first step is not the field at t = 0";
+    box_differs += box[i].samples != still[i].samples;
+    EXPECT_EQ(step[i].capture_unix_ns, step[0].capture_unix_ns) << "one capture time per step";
+    EXPECT_EQ(step[tiles + i].capture_unix_ns, step[tiles].capture_unix_ns);
+  }
+  EXPECT_GT(step[tiles].capture_unix_ns, step[0].capture_unix_ns);
+  EXPECT_GT(box_differs, tiles / 2) << "--sampling box samples each box at its own time";
+  EXPECT_FALSE(step[tiles].samples == still[0].samples) << "the second step is later in the drift";
+  d.signal(SIGTERM);
+  EXPECT_EQ(d.wait(10s), 0);
+}
 }  // namespace
 }  // namespace isostream

@@ -42,6 +42,7 @@ struct GatewayArgs {
   gateway::FrameBuilder fb;
   gateway::FaultModel faults;
   double rate = 100;
+  std::string sampling = "step";
   std::uint64_t count = 0;
   double duration = 0;
   double connect_timeout = 5;
@@ -218,6 +219,9 @@ void run(GatewayArgs a) {
   std::uint64_t sent = 0, bytes = 0;
   bool stopped = false;
   const std::uint64_t total = replay.empty() ? a.count : (a.count ? a.count : replay.size());
+  std::uint64_t step_capture_ns = 0;
+  const std::uint64_t step_frames =
+      replay.empty() && a.sampling == "step" ? gateway::tiles_in_part(src->geometry().dims, a.fb) : 1;
   {
     for (std::uint64_t i = 0;; ++i) {
       if (total && i >= total) break;
@@ -227,13 +231,19 @@ void run(GatewayArgs a) {
         stopped = true;
         break;
       }
+      // --sampling step: the array samples every sensor of the part at one
+      // time step and sends its boxes together, at the step's time (frame i
+      // belongs to the step starting at frame `due_frame`); box: each box at
+      // its own time, evenly paced.
+      const std::uint64_t due_frame = step_frames > 1 ? i - i % step_frames : i;
       if (a.rate > 0) {
         // Wait for the frame's time while taking acks.
-        const auto due = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(double(i) / a.rate));
+        const auto due =
+            t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(double(due_frame) / a.rate));
         for (auto now = Clock::now(); now < due; now = Clock::now())
           link.pump(std::chrono::duration_cast<std::chrono::milliseconds>(due - now));
       }
-      const double t = a.rate > 0 ? double(i) / a.rate : double(i) / 100.0;
+      const double t = a.rate > 0 ? double(due_frame) / a.rate : double(due_frame) / 100.0;
       const std::uint64_t seq = first_seq + i;
       proto::SensorFrame f;
       if (!replay.empty()) {
@@ -241,6 +251,8 @@ void run(GatewayArgs a) {
         f.frame_seq = seq;
       } else {
         f = gateway::build_frame(*src, a.faults, a.fb, i, t, seq);
+        if (i == due_frame) step_capture_ns = f.capture_unix_ns;
+        if (step_frames > 1) f.capture_unix_ns = step_capture_ns;  // sampled with the step's first box
         if (!mirror.values.empty()) gateway::apply_frame(mirror, f);
       }
       if (record) record->write(proto::encode_frame(f));
@@ -310,6 +322,11 @@ void add_gateway(CLI::App& app) {
       });
   cmd->add_option("--box", a->fb.box, "frame box edge in samples")->capture_default_str()->check(CLI::Range(1, 4096));
   cmd->add_option("--rate", a->rate, "frames per second (0 = as fast as possible)")->capture_default_str();
+  cmd->add_option("--sampling", a->sampling,
+                  "step: every box of a time step sampled at the same time and sent together, as a real array does; "
+                  "box: each box sampled and sent at its own time")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"step", "box"}));
   cmd->add_option("--count", a->count, "frames to send (0 and no --duration: until stopped)");
   cmd->add_option("--duration", a->duration, "seconds to run (0 and no --count: until stopped)");
   cmd->add_option("--connect-timeout", a->connect_timeout, "give up when the daemon is unreachable this long (s)")->capture_default_str();

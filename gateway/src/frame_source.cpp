@@ -75,13 +75,20 @@ std::vector<std::pair<Index3, Index3>> tile_boxes(const Index3& dims, int box) {
   return out;
 }
 
+std::size_t tiles_in_part(const Index3& dims, const FrameBuilder& fb) {
+  const std::size_t tiles = tile_boxes(dims, fb.box).size();
+  const int parts = std::max(1, fb.parts), part = std::clamp(fb.part, 1, parts);
+  const std::size_t first = tiles * std::size_t(part - 1) / std::size_t(parts);
+  return std::max<std::size_t>(1, tiles * std::size_t(part) / std::size_t(parts) - first);
+}
+
 proto::SensorFrame build_frame(const SampleSource& src, const FaultModel& fm, const FrameBuilder& fb,
                      std::uint64_t frame_index, double t, std::uint64_t frame_seq) {
   const Grid& g = src.geometry();
   const auto tiles = tile_boxes(g.dims, fb.box);
   const int parts = std::max(1, fb.parts), part = std::clamp(fb.part, 1, parts);
   const std::size_t first = tiles.size() * std::size_t(part - 1) / std::size_t(parts);
-  const std::size_t mine = std::max<std::size_t>(1, tiles.size() * std::size_t(part) / std::size_t(parts) - first);
+  const std::size_t mine = tiles_in_part(g.dims, fb);
   const std::size_t tile = std::min(tiles.size() - 1, first + std::size_t(frame_index % mine));
   const std::uint64_t sweep = frame_index / mine;
   proto::SensorFrame out;

@@ -55,6 +55,8 @@ struct FrameBuilder {
 
 // Boxes of `box` samples tiling the grid, in x-fastest order.
 std::vector<std::pair<Index3, Index3>> tile_boxes(const Index3& dims, int box);
+// The tiles of the builder's part: frames 0..n-1 are one sweep over them.
+std::size_t tiles_in_part(const Index3& dims, const FrameBuilder& fb);
 
 // Builds frame number `frame_index` (0-based): the part's tile frame_index % (its tiles) at
 // time t; its samples are what the sensors said (NaN = dropout), x fastest.
