@@ -87,7 +87,7 @@ set_tests_properties(protocol.independent_gateway PROPERTIES TIMEOUT 180 SKIP_RE
 # tests against real daemons (tests/python_sdk/test_sdk.py) and the plotting example of docs/PYTHON.md.
 set(ISOSTREAM_PY_WORK ${CMAKE_CURRENT_BINARY_DIR}/python_sdk)
 add_test(NAME python.sdk_install
-         COMMAND sh -c "rm -rf '${ISOSTREAM_PY_WORK}' && mkdir -p '${ISOSTREAM_PY_WORK}' && cp -r '${PROJECT_SOURCE_DIR}/python' '${ISOSTREAM_PY_WORK}/src' && /usr/bin/python3 -m venv --system-site-packages '${ISOSTREAM_PY_WORK}/venv' && '${ISOSTREAM_PY_WORK}/venv/bin/pip' install --no-index --quiet --disable-pip-version-check '${ISOSTREAM_PY_WORK}/src'")
+         COMMAND sh -c "rm -rf '${ISOSTREAM_PY_WORK}' && mkdir -p '${ISOSTREAM_PY_WORK}' && cp -r '${PROJECT_SOURCE_DIR}/python' '${ISOSTREAM_PY_WORK}/src' && rm -rf '${ISOSTREAM_PY_WORK}/src/build' '${ISOSTREAM_PY_WORK}/src/isostream.egg-info' && /usr/bin/python3 -m venv --system-site-packages '${ISOSTREAM_PY_WORK}/venv' && '${ISOSTREAM_PY_WORK}/venv/bin/pip' install --no-index --quiet --disable-pip-version-check '${ISOSTREAM_PY_WORK}/src'")
 set_tests_properties(python.sdk_install PROPERTIES TIMEOUT 120 FIXTURES_SETUP python_sdk)
 add_test(NAME python.sdk
          COMMAND ${ISOSTREAM_PY_WORK}/venv/bin/python ${CMAKE_CURRENT_SOURCE_DIR}/python_sdk/test_sdk.py

@@ -11,10 +11,12 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <regex>
 #include <set>
 #include <thread>
 
 #include "isostream/gateway/recording.hpp"
+#include "isostream/http/server.hpp"
 #include "isostream/subscriber/clone_client.hpp"
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/random.hpp"
@@ -335,6 +337,47 @@ TEST_F(GatewaySampling, EveryBoxOfAStepIsSampledAtTheStepsTime) {
   EXPECT_FALSE(step[tiles].samples == still[0].samples) << "the second step is later in the drift";
   d.signal(SIGTERM);
   EXPECT_EQ(d.wait(10s), 0);
+}
+}  // namespace
+}  // namespace isostream
+
+namespace isostream {
+namespace {
+// Two gateways run with one id: the daemon takes the stream from the first
+// and refuses the second's frames (reason shared); the second exits non-zero
+// saying so, instead of both exiting 0 with half the frames dropped as
+// duplicates. The first's frames are all applied.
+TEST_F(EndToEnd, TwoLiveGatewaysWithOneIdAreToldAndOnlyOneSucceeds) {
+  const int port = test::free_tcp_port();
+  Process d = Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--brick", "8",
+                              "--frames", frames, "--publish", pub, "--snapshot", snap, "--metrics",
+                              "127.0.0.1:" + std::to_string(port), "--log-level", "warn"},
+                             path("daemon"));
+  auto gw = [&](const std::string& tag) {
+    return Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40", "--box", "8",
+                           "--rate", "100", "--count", "600", "--connect", frames, "--publish", pub, "--snapshot",
+                           snap, "--id", "twin"},
+                          path(tag));
+  };
+  // Whichever reaches the daemon first takes the stream; the other is told.
+  Process first = gw("first");
+  std::this_thread::sleep_for(300ms);
+  Process second = gw("second");
+  const int rc_first = first.wait(90s), rc_second = second.wait(90s);
+  ASSERT_TRUE((rc_first == 0) != (rc_second == 0)) << "exit codes " << rc_first << " and " << rc_second << ":\n"
+                                                 << first.read_err() << "\n" << second.read_err();
+  const Process& winner = rc_first == 0 ? first : second;
+  const Process& loser = rc_first == 0 ? second : first;
+  EXPECT_NE(loser.read_err().find("give every gateway its own --id"), std::string::npos) << loser.read_err();
+  const std::string log = winner.read_err();
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("sent ([0-9]+) frames"))) << log;
+  EXPECT_NE(log.find("daemon applied " + m[1].str()), std::string::npos) << "the winner's frames all applied: " << log;
+  std::string body;
+  ASSERT_EQ(http::get_status("http://127.0.0.1:" + std::to_string(port) + "/metrics", 2000, &body), 200);
+  EXPECT_NE(body.find("isostream_frames_rejected_total{reason=\"shared\"} "), std::string::npos);
+  EXPECT_EQ(body.find("isostream_frames_rejected_total{reason=\"shared\"} 0\n"), std::string::npos) << "none counted";
+  d.signal(SIGTERM);
 }
 }  // namespace
 }  // namespace isostream

@@ -185,6 +185,38 @@ TEST(FrameSequencer, InOrderStreamsTakeOnlyTheNextFrameAndCountWhatTheyApplied) 
   EXPECT_EQ(s.record("b", 2).applied, 481u);
 }
 
+// Two live senders of one stream (one gateway id run twice): the second's
+// frames are refused as shared while the first keeps sending; a sender that
+// fell silent for the window is succeeded (a restarted gateway); frames
+// without a sender id are not checked.
+TEST(FrameSequencer, ASecondLiveSenderIsRefusedAndASilentOneIsSucceeded) {
+  server::FrameSequencer s({16, 100, 600s, 3000ms});
+  const auto t = server::FrameSequencer::Clock::now();
+  const std::uint64_t a = 0xA, b = 0xB;
+  EXPECT_FALSE(s.admit("g", 0, 1, t, true, a).reject);
+  auto v = s.admit("g", 0, 1, t + 10ms, true, b);
+  EXPECT_EQ(v.reject, Reject::Shared);
+  EXPECT_EQ(v.owner, a);
+  EXPECT_EQ(s.admit("g", 0, 2, t + 20ms, true, b).reject, Reject::Shared) << "not even the next seq";
+  EXPECT_FALSE(s.admit("g", 0, 2, t + 2s, true, a).reject);
+  EXPECT_EQ(s.admit("g", 0, 3, t + 4s, true, b).reject, Reject::Shared) << "a seen 2 s ago: still live";
+  EXPECT_EQ(s.record("g", 0).sender, a);
+  EXPECT_EQ(s.record("g", 0).applied, 2u);
+  // a falls silent (a duplicate resend still counts as a sign of life).
+  EXPECT_EQ(s.admit("g", 0, 2, t + 3s, true, a).reject, Reject::Duplicate);
+  EXPECT_EQ(s.admit("g", 0, 3, t + 5500ms, true, b).reject, Reject::Shared);
+  EXPECT_FALSE(s.admit("g", 0, 3, t + 6500ms, true, b).reject) << "a silent for the window: b takes over";
+  EXPECT_EQ(s.record("g", 0).sender, b);
+  EXPECT_EQ(s.admit("g", 0, 4, t + 6600ms, true, a).reject, Reject::Shared) << "now a is the second";
+  EXPECT_FALSE(s.admit("g", 0, 4, t + 6600ms, true, 0).reject) << "no sender id: not checked";
+  // A third sender after b's silence whose seqs the stream has passed is not
+  // a restart: refused as shared, and b keeps the stream.
+  EXPECT_EQ(s.admit("g", 0, 2, t + 20s, true, 0xC).reject, Reject::Shared);
+  EXPECT_EQ(s.record("g", 0).sender, b);
+  EXPECT_FALSE(s.admit("g", 0, 5, t + 20s, true, 0xC).reject) << "the next seq: a restart, taken over";
+  EXPECT_EQ(s.record("g", 0).sender, 0xCu);
+}
+
 TEST(FrameSequencer, AnInOrderStreamWithNoRecordStartsAtOne) {
   // A daemon that died before committing frames 1..700 leaves no record;
   // the gateway's next frame, 701, must wait for 1..700 to be resent

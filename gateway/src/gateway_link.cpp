@@ -2,6 +2,7 @@
 #include "isostream/gateway/gateway_link.hpp"
 
 #include <algorithm>
+#include <random>
 
 #include "isostream/proto/codec.hpp"
 #include "isostream/proto/transport.hpp"
@@ -15,6 +16,8 @@ using proto::Kind;
 GatewayLink::GatewayLink(zmq::context_t& ctx, LinkOptions options, std::string gateway_id, std::uint32_t array_id)
     : ctx_(ctx), opt_(std::move(options)), gateway_(std::move(gateway_id)), topic_(proto::ack_topic(gateway_)),
       array_(array_id), push_(ctx_, zmq::socket_type::push), sub_(ctx_, zmq::socket_type::sub) {
+  std::random_device rd;
+  while (sender_ == 0) sender_ = (std::uint64_t(rd()) << 32) ^ rd();
   // immediate: queue only on completed connections, so frames wait in our
   // buffer (where a resend can reach them) rather than in libzmq's.
   push_.set(zmq::sockopt::immediate, 1);
@@ -56,6 +59,7 @@ void GatewayLink::send(proto::SensorFrame frame) {
   frame.gateway_id = gateway_;
   frame.array_id = array_;
   frame.in_order = opt_.acks;
+  frame.sender = sender_;
   std::string payload = proto::encode_frame(frame);
   if (!opt_.acks) {
     const auto r = proto::send(push_, proto::frame_topic(gateway_), proto::make_header(Kind::Frame, 0, 0), payload);
@@ -103,6 +107,14 @@ void GatewayLink::take_acks(std::chrono::milliseconds wait) {
       if (proto::decode_header(msg->part(1)).kind != Kind::Ack) continue;
       const proto::Ack a = proto::decode_ack(msg->part(2));
       if (a.gateway_id != gateway_ || a.array_id != array_) continue;
+      if (a.sender != 0 && a.sender != sender_) {
+        // Another sender's progress, not ours. When it comes with our frames
+        // refused, the clock towards "another live gateway has our id" runs.
+        ++stats_.foreign_acks;
+        foreign_applied_ = a.frames_applied;
+        if (a.shared && !pending_.empty() && shared_since_ == Clock::time_point{}) shared_since_ = Clock::now();
+        continue;
+      }
       ++stats_.acks;
       stats_.daemon_applied = std::max(stats_.daemon_applied, a.frames_applied);
       if (a.gap) gap_reported_ = true;
@@ -113,9 +125,21 @@ void GatewayLink::take_acks(std::chrono::milliseconds wait) {
       // stream's first frame at any seq); the frames after it follow in
       // order. Nothing acknowledged before is resent: it was applied.
       if (a.gap && a.durable_frame_seq < acked_ && !pending_.empty()) reopen();
+      // Ours again after another sender's acks: the stream applied only
+      // a.frames_applied - foreign_applied_ frames since, so seqs it
+      // acknowledges beyond those were the other sender's frames, not ours.
+      if (foreign_applied_ && a.durable_frame_seq > acked_ && a.frames_applied >= foreign_applied_ &&
+          a.frames_applied - foreign_applied_ < a.durable_frame_seq - acked_)
+        throw LinkError("gateway id " + gateway_ + " array " + std::to_string(array_) +
+                        " was sent by another gateway meanwhile: frames " + std::to_string(acked_ + 1) + ".." +
+                        std::to_string(a.durable_frame_seq) + " are acknowledged, but " +
+                        std::to_string(a.durable_frame_seq - acked_ - (a.frames_applied - foreign_applied_)) +
+                        " of them were the other gateway's; give every gateway its own --id");
       if (a.durable_frame_seq > acked_) {
+        foreign_applied_ = 0;
         acked_ = a.durable_frame_seq;
         progress_ = Clock::now();
+        shared_since_ = {};
         resent_since_progress_ = false;
         while (!pending_.empty() && pending_.front().seq <= acked_) {
           pending_.pop_front();
@@ -143,6 +167,11 @@ void GatewayLink::check_progress() {
     return;
   }
   const auto now = Clock::now();
+  if (shared_since_ != Clock::time_point{} && now - shared_since_ > opt_.shared_timeout)
+    throw LinkError("gateway id " + gateway_ + " array " + std::to_string(array_) +
+                    " is in use by another live gateway: the daemon has refused this one's frames (reason shared) for " +
+                    std::to_string(opt_.shared_timeout.count()) + " ms; give every gateway its own --id (" +
+                    std::to_string(pending_.size()) + " frames not applied)");
   if (now - progress_ > opt_.ack_timeout)
     throw LinkError("daemon has acknowledged nothing for " + std::to_string(opt_.ack_timeout.count()) + " ms (" +
                     std::to_string(pending_.size()) + " frames waiting, last acked frame_seq " +

@@ -144,6 +144,7 @@ std::string encode_frame(const SensorFrame& f, SampleEncoding enc) {
   m.set_frame_seq(f.frame_seq);
   m.set_capture_unix_ns(f.capture_unix_ns);
   m.set_in_order(f.in_order);
+  m.set_sender(f.sender);
   auto* b = m.mutable_box();
   b->set_x0(std::uint64_t(f.box.lo[0])); b->set_y0(std::uint64_t(f.box.lo[1])); b->set_z0(std::uint64_t(f.box.lo[2]));
   b->set_nx(std::uint64_t(f.box.size[0])); b->set_ny(std::uint64_t(f.box.size[1])); b->set_nz(std::uint64_t(f.box.size[2]));
@@ -199,6 +200,7 @@ SensorFrame decode_frame(std::string_view bytes) {
   f.frame_seq = m.frame_seq();
   f.capture_unix_ns = m.capture_unix_ns();
   f.in_order = m.in_order();
+  f.sender = m.sender();
   if (m.has_dense()) {
     const auto& d = m.dense();
     if (d.values_f32le().size() != count * 4)
@@ -429,12 +431,15 @@ std::string encode_ack(const Ack& a) {
   m.set_frames_applied(a.frames_applied);
   m.set_durable(a.durable);
   m.set_gap(a.gap);
+  m.set_sender(a.sender);
+  m.set_shared(a.shared);
   return m.SerializeAsString();
 }
 Ack decode_ack(std::string_view bytes) {
   v1::Ack m;
   parse(m, bytes, "Ack");
-  return {m.gateway_id(), m.array_id(), m.durable_frame_seq(), m.frames_applied(), m.durable(), m.gap()};
+  return {m.gateway_id(), m.array_id(), m.durable_frame_seq(), m.frames_applied(), m.durable(), m.gap(),
+          m.sender(), m.shared()};
 }
 
 std::string encode_stream_query(const StreamQuery& q) {

@@ -14,10 +14,10 @@ python3-protobuf, python3-numpy). The wire is docs/PROTOCOL.md's.
     isostream.keygen(folder, name)    # NAME.key and NAME.key_secret, as `isostream keygen`
 """
 from .control import Control
-from .gateway import Gateway
+from .gateway import Gateway, StreamConflict
 from .keys import keygen, read_certificate
 from .subscriber import Subscriber
 from .wire import ProtocolError
 
 __version__ = "0.1.0"
-__all__ = ["Gateway", "Subscriber", "Control", "keygen", "read_certificate", "ProtocolError"]
+__all__ = ["Gateway", "Subscriber", "Control", "keygen", "read_certificate", "ProtocolError", "StreamConflict"]

@@ -10,6 +10,11 @@ daemon reports a gap, every frame not acknowledged is sent again in order
 (the daemon applies only the next one of the stream, so nothing is applied
 twice); when the daemon has forgotten the stream (it restarted without a
 state directory, or the stream expired) the oldest frame waiting re-opens it.
+Every frame carries this gateway's random ``sender`` id: an ack naming
+another sender is a second live gateway using this ``gateway_id``; it
+acknowledges none of our frames, and when the daemon keeps refusing ours
+(reason ``shared``) for ``shared_timeout`` seconds, ``send``/``flush`` raise
+``isostream.StreamConflict``.
 
     gw = isostream.Gateway(frames="tcp://127.0.0.1:5558", publish="tcp://127.0.0.1:5557",
                            snapshot="tcp://127.0.0.1:5556", gateway_id="py-1")
@@ -18,6 +23,7 @@ state directory, or the stream expired) the oldest frame waiting re-opens it.
     gw.close()
 """
 import collections
+import secrets
 import time
 
 import numpy as np
@@ -27,6 +33,10 @@ from . import isostream_pb2 as pb
 from . import wire
 
 _Pending = collections.namedtuple("_Pending", "seq payload in_order")
+
+
+class StreamConflict(RuntimeError):
+    """Another live gateway sends with this gateway_id and array_id: the daemon refuses our frames."""
 
 
 class Gateway:
@@ -42,7 +52,7 @@ class Gateway:
     def __init__(self, frames="tcp://127.0.0.1:5558", publish="tcp://127.0.0.1:5557",
                  snapshot="tcp://127.0.0.1:5556", gateway_id="py-1", array_id=0, curve_server=None, curve_key=None,
                  *, max_unacked=10000, max_unacked_bytes=256 << 20, resend_after=1.0, ack_timeout=30.0,
-                 connect_timeout=5.0, max_frame_bytes=64 << 20):
+                 connect_timeout=5.0, max_frame_bytes=64 << 20, shared_timeout=10.0):
         self._frames = wire.check_endpoint("frames", frames)
         self._publish = wire.check_endpoint("publish", publish)
         self._snapshot = wire.check_endpoint("snapshot", snapshot)
@@ -55,13 +65,19 @@ class Gateway:
             if not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}: {v!r} is not a positive integer")
         for name, v in (("resend_after", resend_after), ("ack_timeout", ack_timeout),
-                        ("connect_timeout", connect_timeout)):
+                        ("connect_timeout", connect_timeout), ("shared_timeout", shared_timeout)):
             if not isinstance(v, (int, float)) or not v > 0:
                 raise ValueError(f"{name}: {v!r} is not a positive number of seconds")
         self._curve = wire.curve_options(curve_server, curve_key)
         self._max_unacked, self._max_unacked_bytes = max_unacked, max_unacked_bytes
         self._max_frame_bytes = max_frame_bytes
         self._resend_after, self._ack_timeout, self._connect_timeout = resend_after, ack_timeout, connect_timeout
+        self._shared_timeout = shared_timeout
+        self.sender = 0
+        while self.sender == 0:
+            self.sender = secrets.randbits(64)
+        self._shared_since = None  # first refusal of ours as "shared" since the last progress
+        self._foreign_applied = 0  # frames_applied of the last ack naming another sender, since our progress
         self._topic = b"F/" + self.gateway_id.encode()
         self._ack_topic = b"A/" + self.gateway_id.encode()
 
@@ -86,7 +102,7 @@ class Gateway:
         self._gap = False
         self._resent_since_progress = False
         self.stats = {"sent": 0, "resent": 0, "resend_rounds": 0, "acks": 0, "reopens": 0, "backpressure_waits": 0,
-                      "daemon_applied": 0}
+                      "daemon_applied": 0, "foreign_acks": 0}
 
     # --- the public face ---
 
@@ -129,7 +145,7 @@ class Gateway:
             dense.valid_bits = np.packbits(finite.ravel(), bitorder="little").tobytes()
         self._open()
         frame = pb.SensorFrame(gateway_id=self.gateway_id, array_id=self.array_id, frame_seq=self._next_seq,
-                               capture_unix_ns=time.time_ns(), in_order=True, dense=dense,
+                               capture_unix_ns=time.time_ns(), in_order=True, dense=dense, sender=self.sender,
                                box=pb.Box(x0=x0, y0=y0, z0=z0, nx=nx, ny=ny, nz=nz))
         payload = frame.SerializeToString()
         if len(payload) > self._max_frame_bytes:
@@ -234,6 +250,13 @@ class Gateway:
                 continue
             if a.gateway_id != self.gateway_id or a.array_id != self.array_id:
                 continue  # A/gw1 also selects A/gw10
+            if a.sender not in (0, self.sender):
+                # Another sender's progress, not ours.
+                self.stats["foreign_acks"] += 1
+                self._foreign_applied = a.frames_applied
+                if a.shared and self._pending and self._shared_since is None:
+                    self._shared_since = time.monotonic()
+                continue
             self.stats["acks"] += 1
             self.stats["daemon_applied"] = max(self.stats["daemon_applied"], a.frames_applied)
             if a.gap:
@@ -242,9 +265,20 @@ class Gateway:
             # knows the stream; the oldest frame waiting re-opens it.
             if a.gap and a.durable_frame_seq < self._acked and self._pending:
                 self._reopen()
+            # Ours again after another sender's acks: seqs acknowledged beyond
+            # the frames applied since were the other sender's, not ours.
+            claimed = a.durable_frame_seq - self._acked
+            if (self._foreign_applied and claimed > 0 and a.frames_applied >= self._foreign_applied
+                    and a.frames_applied - self._foreign_applied < claimed):
+                raise StreamConflict(f"gateway_id {self.gateway_id!r} array {self.array_id} was sent by another "
+                                     f"gateway meanwhile: frames {self._acked + 1}..{a.durable_frame_seq} are "
+                                     f"acknowledged, but {claimed - (a.frames_applied - self._foreign_applied)} of "
+                                     f"them were the other gateway's; give every gateway its own id")
             if a.durable_frame_seq > self._acked:
+                self._foreign_applied = 0
                 self._acked = a.durable_frame_seq
                 self._progress = time.monotonic()
+                self._shared_since = None
                 self._resent_since_progress = False
                 while self._pending and self._pending[0].seq <= self._acked:
                     self._pending_bytes -= len(self._pending.popleft().payload)
@@ -268,6 +302,11 @@ class Gateway:
             self._gap = False
             return
         now = time.monotonic()
+        if self._shared_since is not None and now - self._shared_since > self._shared_timeout:
+            raise StreamConflict(f"gateway_id {self.gateway_id!r} array {self.array_id} is in use by another live "
+                                 f"gateway: the daemon has refused this one's frames (reason shared) for "
+                                 f"{self._shared_timeout:g} s; give every gateway its own id "
+                                 f"({len(self._pending)} frames not applied)")
         if now - self._progress > self._ack_timeout:
             raise TimeoutError(f"the daemon has acknowledged nothing for {self._ack_timeout:g} s "
                                f"({len(self._pending)} frames waiting, last acknowledged frame_seq {self._acked})")

@@ -9,6 +9,12 @@ void AckLedger::mark_resend(const StreamKey& key, bool gap) {
   if (gap) gaps_.insert(key);
 }
 
+void AckLedger::mark_shared(const StreamKey& key) {
+  if (marked_.size() >= max_marked_ && !marked_.count(key)) return;
+  marked_.insert(key);
+  shared_.insert(key);
+}
+
 std::vector<std::pair<StreamKey, StreamRecord>> AckLedger::records(const FrameSequencer& seq) const {
   std::vector<std::pair<StreamKey, StreamRecord>> out;
   for (const auto& key : marked_) {
@@ -29,10 +35,11 @@ std::vector<proto::Ack> AckLedger::settle(const FrameSequencer& seq, bool durabl
     // A gap on a stream with no record is acknowledged as "0": its sender
     // resends from its oldest unacknowledged frame (or re-opens the stream).
     if (r.last_seq) committed_[key] = {r.last_seq, r.applied};
-    acks.push_back({key.first, key.second, r.last_seq, r.applied, durable, gap});
+    acks.push_back({key.first, key.second, r.last_seq, r.applied, durable, gap, r.sender, shared_.count(key) > 0});
   }
   marked_.clear();
   gaps_.clear();
+  shared_.clear();
   return acks;
 }
 

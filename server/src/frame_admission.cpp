@@ -1,6 +1,8 @@
 // frame_admission.cpp: see frame_admission.hpp.
 #include "isostream/server/frame_admission.hpp"
 
+#include <cstdio>
+
 #include "isostream/server/key_ring.hpp"
 
 namespace isostream::server {
@@ -30,7 +32,7 @@ std::optional<DecodedFrame> FrameAdmission::admit(const InboundMessage& msg, con
     return std::nullopt;
   }
   const SequencerLimits& lim = sequencer_.limits();
-  const auto v = sequencer_.admit(f.gateway_id, f.array_id, f.frame_seq, now, f.in_order);
+  const auto v = sequencer_.admit(f.gateway_id, f.array_id, f.frame_seq, now, f.in_order, f.sender);
   const StreamKey key{f.gateway_id, f.array_id};
   if (v.reject) {
     // A resend of what was applied, or a frame past a gap: the stream's
@@ -38,6 +40,7 @@ std::optional<DecodedFrame> FrameAdmission::admit(const InboundMessage& msg, con
     const Reject r = *v.reject;
     if ((v.last > 0 && (r == Reject::Duplicate || r == Reject::Stale)) || r == Reject::Gap)
       acks.mark_resend(key, r == Reject::Gap);
+    if (r == Reject::Shared) acks.mark_shared(key);
     const std::string at = "gateway " + f.gateway_id + " array " + std::to_string(f.array_id) + " frame_seq " +
                            std::to_string(f.frame_seq);
     switch (r) {
@@ -46,6 +49,14 @@ std::optional<DecodedFrame> FrameAdmission::admit(const InboundMessage& msg, con
       case Reject::SeqJump:
         refuse(r, at + " jumps more than " + std::to_string(lim.max_seq_jump) + " past " + std::to_string(v.last));
         break;
+      case Reject::Shared: {
+        char ids[64];
+        std::snprintf(ids, sizeof ids, "%016llx, the stream's is %016llx", (unsigned long long)f.sender,
+                      (unsigned long long)v.owner);
+        refuse(r, at + ": a second live sender of this stream (sender " + ids +
+                      "): give every gateway its own id");
+        break;
+      }
       case Reject::Gap:
         if (!v.last) refuse(r, at + ": no record of this stream, and an in-order stream starts at 1");
         else refuse(r, at + " after " + std::to_string(v.last));

@@ -29,6 +29,7 @@ std::string_view reject_name(Reject r) {
     case Reject::SeqJump: return "seq_jump";
     case Reject::Gap: return "gap";
     case Reject::Gateways: return "gateways";
+    case Reject::Shared: return "shared";
   }
   return "?";
 }

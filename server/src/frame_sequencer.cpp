@@ -17,7 +17,7 @@ void FrameSequencer::expire(Clock::time_point now) {
 }
 
 FrameSequencer::Verdict FrameSequencer::admit(std::string_view gateway, std::uint32_t array, std::uint64_t seq,
-                                              Clock::time_point now, bool in_order) {
+                                              Clock::time_point now, bool in_order, std::uint64_t sender) {
   Verdict v;
   if (seq == 0) {
     v.reject = Reject::Seq;
@@ -41,17 +41,38 @@ FrameSequencer::Verdict FrameSequencer::admit(std::string_view gateway, std::uin
       v.reject = Reject::Gateways;
       return v;
     }
-    streams_.emplace(key, Stream{seq, 1, now});
+    streams_.emplace(key, Stream{seq, 1, now, sender, now});
     v.new_stream = true;
     return v;
   }
   Stream& s = it->second;
   v.last = s.last_seq;
+  const bool foreign = sender != 0 && s.sender != 0 && sender != s.sender;
+  if (foreign && now - s.sender_seen < limits_.sender_window) {
+    v.reject = Reject::Shared;
+    v.owner = s.sender;
+    return v;
+  }
   if (seq == s.last_seq) v.reject = Reject::Duplicate;
   else if (seq < s.last_seq) v.reject = Reject::Stale;
   else if (in_order && seq != s.last_seq + 1) v.reject = Reject::Gap;
   else if (seq - s.last_seq > limits_.max_seq_jump) v.reject = Reject::SeqJump;
-  if (v.reject) return v;
+  if (v.reject) {
+    // A successor takes the stream over only with a frame it accepts: a
+    // restarted gateway continues at the next seq, while a second gateway
+    // whose seqs the stream has passed is still a second one.
+    if (foreign) {
+      v.reject = Reject::Shared;
+      v.owner = s.sender;
+    } else if (sender != 0 && sender == s.sender) {
+      s.sender_seen = now;  // the owner's resend: alive
+    }
+    return v;
+  }
+  if (sender != 0) {
+    s.sender = sender;  // the stream's own sender, or a successor after its silence
+    s.sender_seen = now;
+  }
   v.lost = seq - s.last_seq - 1;
   s.last_seq = seq;
   ++s.applied;
@@ -61,11 +82,11 @@ FrameSequencer::Verdict FrameSequencer::admit(std::string_view gateway, std::uin
 
 FrameSequencer::Record FrameSequencer::record(std::string_view gateway, std::uint32_t array) const {
   const auto it = streams_.find(std::make_pair(std::string(gateway), array));
-  return it == streams_.end() ? Record{} : Record{it->second.last_seq, it->second.applied};
+  return it == streams_.end() ? Record{} : Record{it->second.last_seq, it->second.applied, it->second.sender};
 }
 
 void FrameSequencer::restore(const std::string& gateway, std::uint32_t array, Record r, Clock::time_point now) {
-  streams_[{gateway, array}] = Stream{r.last_seq, r.applied, now};
+  streams_[{gateway, array}] = Stream{r.last_seq, r.applied, now, 0, {}};
 }
 
 std::vector<std::pair<std::string, std::uint32_t>> FrameSequencer::take_expired() {

@@ -38,6 +38,7 @@ struct ServeArgs {
   int brick = 16;
   std::string log_level = "info";
   long long gateway_idle_s = 600;
+  long long sender_window_ms = 3000;
   isostream::server::StoreOptions store;
   std::string sync = "full";
   int sync_interval_ms = 1000;
@@ -85,6 +86,7 @@ int serve_shard(const ServeArgs& a, int sfd, int hup_fd) {
   o.advertise_host = a.advertise;
   o.daemon = a.cfg;
   o.daemon.sequencer.idle_expiry = std::chrono::seconds(a.gateway_idle_s);
+  o.daemon.sequencer.sender_window = std::chrono::milliseconds(a.sender_window_ms);
   o.store = a.store;
   o.store.sync = a.sync == "periodic" ? isostream::server::SyncMode::Periodic : isostream::server::SyncMode::Full;
   o.sync_interval_ms = a.sync_interval_ms;
@@ -167,6 +169,7 @@ int serve(const ServeArgs& a) {
     zmq::context_t ctx(1);
     isostream::server::DaemonConfig cfg = a.cfg;
     cfg.sequencer.idle_expiry = std::chrono::seconds(a.gateway_idle_s);
+    cfg.sequencer.sender_window = std::chrono::milliseconds(a.sender_window_ms);
     isostream::server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics, std::move(durable));
     rc = daemon.run(sfd, hup_fd);
   }
@@ -223,6 +226,7 @@ int main(int argc, char** argv) {
   app.add_option("--router-hwm", a.cfg.router_hwm, "ROUTER send queue per client, messages")->capture_default_str()->check(CLI::Range(16, 1000000));
   app.add_option("--max-gateways", a.cfg.sequencer.max_streams, "most (gateway, array) streams tracked at once")->capture_default_str()->check(CLI::Range(1, 1000000));
   app.add_option("--max-seq-jump", a.cfg.sequencer.max_seq_jump, "largest accepted frame_seq step (a larger one is rejected, reason seq_jump)")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--sender-window-ms", a.sender_window_ms, "while a stream's sender has sent within this long, frames of another sender (a second gateway with the same id) are refused, reason shared; after it, the next sender takes the stream over (a restarted gateway)")->capture_default_str()->check(CLI::Range(0, 3600000));
   app.add_option("--gateway-idle-s", a.gateway_idle_s, "forget a stream idle this long (its next frame starts it anew)")->capture_default_str();
   app.add_option("--state-dir", a.store.dir, "keep the grid, gateways' frame_seq and settings here (LMDB); restart continues the same epoch and seq (empty = in memory only)");
   app.add_option("--sync", a.sync, "full: fsync every commit (loses nothing); periodic: every --sync-interval-ms (a power loss or OS crash loses up to that much; a process crash nothing)")

@@ -17,6 +17,7 @@ import stat
 import struct
 import subprocess
 import sys
+import tempfile
 import time
 import unittest
 
@@ -71,7 +72,9 @@ def read_ply(path):
 class Daemon:
     def __init__(self, work, name, flags=()):
         self.work, self.name, self.flags = work, name, list(flags)
-        self.frames, self.publish, self.snapshot = (f"ipc://{work}/{name}-{s}" for s in ("f", "p", "s"))
+        # ipc paths are limited to 107 bytes: a short folder of their own
+        self.ipc = tempfile.mkdtemp(prefix="isosdk")
+        self.frames, self.publish, self.snapshot = (f"ipc://{self.ipc}/{name}-{s}" for s in ("f", "p", "s"))
         self.proc = None
 
     def start(self):
@@ -97,6 +100,7 @@ class Daemon:
                 self.proc.kill()
         if self.proc:
             self.log.close()  # closing twice is harmless
+        shutil.rmtree(self.ipc, ignore_errors=True)
 
 
 class SdkTest(unittest.TestCase):
@@ -196,6 +200,25 @@ class SdkTest(unittest.TestCase):
             self.assertEqual(again.send((0, 4, 0), field()[:4, 4:8, :4]), 3, "the next frame_seq after the daemon's")
             again.flush(timeout=10.0)
             self.assertEqual(again.stats["daemon_applied"], 3)
+
+    def test_a_second_live_gateway_with_the_same_id_raises_stream_conflict(self):
+        d = self.daemon()
+        kwargs = dict(frames=d.frames, publish=d.publish, snapshot=d.snapshot, gateway_id="py-twin")
+        owner = isostream.Gateway(**kwargs)
+        owner.send((0, 0, 0), field()[:4, :4, :4])
+        owner.flush(timeout=10.0)
+        twin = isostream.Gateway(**kwargs, shared_timeout=2.0, ack_timeout=20.0)
+        with self.assertRaisesRegex(isostream.StreamConflict, "another live gateway"):
+            deadline = time.monotonic() + 15
+            while time.monotonic() < deadline:
+                owner.send((4, 0, 0), field()[:4, :4, 4:8])  # the owner stays live
+                twin.send((0, 4, 0), field()[:4, 4:8, :4])
+                time.sleep(0.05)
+        owner.flush(timeout=10.0)
+        self.assertEqual(owner.stats["daemon_applied"], owner.stats["sent"], "the owner's frames all applied")
+        self.assertGreater(twin.stats["foreign_acks"], 0)
+        owner.close()
+        twin.close()
 
     def test_frames_sent_across_a_daemon_sigkill_are_applied_once(self):
         state = os.path.join(self.work, "state")

@@ -14,6 +14,16 @@
 // restarted gateway continues after the last frame the daemon applied.
 // Without acks (LinkOptions::acks = false) it is the old fire-and-forget
 // PUSH: frames the daemon never got are lost and later ones jump ahead.
+//
+// One sender per stream: every frame carries this link's random `sender`
+// id. An ack of the stream naming another sender is not ours (a second
+// gateway runs with our id): it acknowledges none of our frames, and when
+// the daemon keeps refusing ours as `shared` for shared_timeout, send()
+// and pump() throw LinkError saying so, instead of taking the other
+// gateway's progress for our own; so they do when the stream comes back to
+// us having applied fewer frames than the seqs it acknowledges (the other
+// gateway's frames filled them). A restarted gateway (its predecessor
+// silent) takes the stream over within the daemon's --sender-window-ms.
 #pragma once
 #include <zmq.hpp>
 
@@ -36,6 +46,7 @@ struct LinkOptions {
   std::chrono::milliseconds resend_after{1000};    // no ack progress this long: resend
   std::chrono::milliseconds ack_timeout{30000};    // no ack progress this long while frames wait: give up
   std::chrono::milliseconds connect_timeout{5000};
+  std::chrono::milliseconds shared_timeout{10000};  // refused as shared this long: another live gateway has our id
   proto::CurveClient curve;  // off unless set: then every socket of the link uses it
 };
 
@@ -48,6 +59,7 @@ struct LinkStats {
   std::uint64_t reopens = 0;          // the daemon had forgotten the stream; re-opened at the oldest unacked frame
   std::uint64_t daemon_applied = 0;   // frames of this stream the daemon has applied, per its last ack
   std::uint64_t dropped = 0;          // without acks: frames whose connection died while they were sent (lost)
+  std::uint64_t foreign_acks = 0;     // acks of our stream naming another sender
 };
 
 class LinkError : public std::runtime_error {
@@ -73,6 +85,7 @@ class GatewayLink {
   bool flush(std::chrono::milliseconds timeout);
 
   std::uint64_t acked_seq() const { return acked_; }
+  std::uint64_t sender() const { return sender_; }
   std::size_t unacked() const { return pending_.size(); }
   const LinkStats& stats() const { return stats_; }
 
@@ -97,6 +110,9 @@ class GatewayLink {
   std::chrono::steady_clock::time_point progress_{}, last_resend_{};
   bool gap_reported_ = false;
   bool resent_since_progress_ = false;  // a gap after our own resend is its old frames draining
+  std::uint64_t sender_ = 0;             // random, this link's
+  std::uint64_t foreign_applied_ = 0;    // frames_applied of the last ack naming another sender, since our progress
+  std::chrono::steady_clock::time_point shared_since_{};  // first "shared" refusal of ours since progress; {} = none
   LinkStats stats_;
 };
 

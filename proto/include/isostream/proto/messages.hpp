@@ -49,6 +49,7 @@ struct SensorFrame {
   std::uint64_t frame_seq = 0;
   std::uint64_t capture_unix_ns = 0;
   bool in_order = false;  // resent until acknowledged: frame_seq must be last + 1
+  std::uint64_t sender = 0;  // the sending link's random id (0 = not given)
   PointBox box;
   std::vector<float> samples;
 };
@@ -115,6 +116,8 @@ struct Ack {
   std::uint64_t frames_applied = 0;
   bool durable = false;
   bool gap = false;
+  std::uint64_t sender = 0;  // whose frames the stream takes now
+  bool shared = false;       // another live sender's frame was refused
 };
 
 struct StreamQuery {

@@ -28,6 +28,9 @@ class AckLedger {
   // has room, so that its next ack tells its gateway where it stands (and to
   // resend from there after a gap).
   void mark_resend(const StreamKey& key, bool gap);
+  // A stream that refused a frame of a second live sender: its next ack says
+  // so (Ack.shared), with the sender it takes frames from.
+  void mark_shared(const StreamKey& key);
   // Streams the sequencer forgot (idle expiry): deleted at the next commit.
   void forget(const StreamKey& key) { forget_.push_back(key); }
   // A stream restored from the store, as committed.
@@ -49,6 +52,7 @@ class AckLedger {
   std::size_t max_marked_;
   std::set<StreamKey> marked_;                  // streams with news since the last tick
   std::set<StreamKey> gaps_;                    // of those, streams that saw a gap
+  std::set<StreamKey> shared_;                  // of those, streams that refused a second sender
   std::map<StreamKey, StreamRecord> committed_; // each stream as of the last commit
   std::vector<StreamKey> forget_;
 };

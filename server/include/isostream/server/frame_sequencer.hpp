@@ -12,6 +12,14 @@
 // gap (rejected, to be resent in order), so each frame is applied once. The
 // table (last seq and frames applied per stream) is what the state store
 // keeps and restores.
+//
+// One sender per stream: a frame carries its link's random `sender` id
+// (0 = not given, not checked). While the sender a stream takes frames
+// from has sent within sender_window, a frame of another sender is
+// refused as `shared` (two gateways run with one id, or one key); once it
+// has been silent that long, another sender takes the stream over with a
+// frame the stream accepts (the same gateway restarted, continuing at the
+// next seq); its frames the stream would refuse (behind it) stay `shared`.
 #pragma once
 #include <chrono>
 #include <cstdint>
@@ -30,6 +38,7 @@ struct SequencerLimits {
   std::size_t max_streams = 4096;
   std::uint64_t max_seq_jump = 1'000'000;
   std::chrono::seconds idle_expiry{600};
+  std::chrono::milliseconds sender_window{3000};
 };
 
 class FrameSequencer {
@@ -42,13 +51,15 @@ class FrameSequencer {
     std::uint64_t lost = 0;         // frames skipped by an accepted jump
     bool new_stream = false;
     std::uint64_t last = 0;         // the stream's last accepted seq before this frame
+    std::uint64_t owner = 0;        // Reject::Shared: the sender the stream takes frames from
   };
   Verdict admit(std::string_view gateway, std::uint32_t array, std::uint64_t seq, Clock::time_point now,
-               bool in_order = false);
+               bool in_order = false, std::uint64_t sender = 0);
 
   struct Record {
     std::uint64_t last_seq = 0;
     std::uint64_t applied = 0;
+    std::uint64_t sender = 0;  // whose frames it takes now (not stored)
   };
   // The stream's standing; {0, 0} for one not tracked.
   Record record(std::string_view gateway, std::uint32_t array) const;
@@ -66,6 +77,8 @@ class FrameSequencer {
     std::uint64_t last_seq = 0;
     std::uint64_t applied = 0;
     Clock::time_point last_seen{};
+    std::uint64_t sender = 0;
+    Clock::time_point sender_seen{};  // the sender's last frame, applied or not
   };
   void expire(Clock::time_point now);
   SequencerLimits limits_;

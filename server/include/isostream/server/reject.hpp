@@ -28,11 +28,12 @@ enum class Reject {
   SeqJump,    // frame_seq more than --max-seq-jump past the last accepted one
   Gap,        // an in-order frame that is not the last accepted one + 1 (resend expected)
   Gateways,   // too many (gateway, array) streams active at once
+  Shared,     // the stream's frames come from another live sender (SensorFrame.sender)
 };
-inline constexpr std::array<Reject, 17> kAllRejects = {
+inline constexpr std::array<Reject, 18> kAllRejects = {
     Reject::Frames, Reject::Oversize, Reject::Header,    Reject::Schema,  Reject::Kind, Reject::Payload,
     Reject::Box,    Reject::Count,    Reject::Index,     Reject::Topic,   Reject::Identity, Reject::Seq,
-    Reject::Stale,  Reject::Duplicate, Reject::SeqJump,  Reject::Gap,     Reject::Gateways};
+    Reject::Stale,  Reject::Duplicate, Reject::SeqJump,  Reject::Gap,     Reject::Gateways, Reject::Shared};
 std::string_view reject_name(Reject r);
 
 }  // namespace isostream::server
