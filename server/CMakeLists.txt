@@ -15,6 +15,7 @@ add_library(isostream_server
   src/http.cpp
   src/daemon.cpp
   src/zmq_transport.cpp
+  src/frame_intake.cpp
   src/frame_admission.cpp
   src/ack_ledger.cpp
   src/snapshot_service.cpp

@@ -118,8 +118,10 @@ target_link_libraries(test_soak PRIVATE GTest::gtest_main ${ISOSTREAM_TEST_LIBS}
 target_include_directories(test_soak PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(test_soak PRIVATE ISOSTREAM_BINARY_DIR="${PROJECT_BINARY_DIR}")
 add_dependencies(test_soak isostreamd isostream)
-add_test(NAME soak.everything_hostile_at_once COMMAND test_soak)
+add_test(NAME soak.everything_hostile_at_once COMMAND test_soak --gtest_filter=-*Flood*)
 set_tests_properties(soak.everything_hostile_at_once PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE LABELS soak)
+add_test(NAME soak.ingest_flood_held_to_budget COMMAND test_soak --gtest_filter=*Flood*)
+set_tests_properties(soak.ingest_flood_held_to_budget PROPERTIES TIMEOUT 120 RUN_SERIAL TRUE LABELS soak)
 
 # The browser dashboard: its server without a browser, then the whole thing
 # in Debian's chromium (playwright-core from tests/browser/node_modules; exit

@@ -51,9 +51,12 @@ class EndToEnd : public test::ScratchTest {
                            "--no-glb", "--width", "160", "--height", "120", "--quiet"},
                           path(name));
   }
+  // Box by box at 500 frames/s: the frames take a while, so the watchers
+  // started before the gateway follow them as deltas.
   Process gateway(const std::string& name, int count, const std::string& save) {
     return Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40", "--evolve",
-                           "drift", "--dropout", "0.1", "--box", "8", "--rate", "500", "--count", std::to_string(count),
+                           "drift", "--dropout", "0.1", "--box", "8", "--rate", "500", "--sampling", "box",
+                           "--count", std::to_string(count),
                            "--connect", frames, "--publish", pub, "--snapshot", snap, "--id", name, "--seed", "7", "--save-grid", save},
                           path(name));
   }

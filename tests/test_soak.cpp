@@ -9,6 +9,10 @@
 // ISOSTREAM_SOAK_SECONDS sets the load phase (default 20 s; CI keeps the
 // whole test under 2 minutes). It runs alone (RUN_SERIAL), so the health
 // latency it checks is the daemon's, not that of tests beside it.
+//
+// Soak.AFloodOfLargeFramesIsHeldToTheIngestBudget: 8 connections flooding
+// 1 MiB frames faster than the daemon applies them; its RSS stays within
+// the ingest queue and the per-connection pipes (frame_intake.hpp).
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <poll.h>
@@ -21,6 +25,7 @@
 #include <fstream>
 #include <thread>
 
+#include "isostream/http/server.hpp"
 #include "isostream/subscriber/clone_client.hpp"
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/proto/codec.hpp"
@@ -270,5 +275,90 @@ TEST(Soak, EverythingHostileAtOnceStaysBoundedAndEndsExact) {
   if (!HasFailure() && !std::getenv("ISOSTREAM_KEEP_TEST_FILES")) fs::remove_all(dir);
 }
 
+}  // namespace
+}  // namespace isostream
+namespace isostream {
+namespace {
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+using test::Process;
+
+// A flood of 1 MiB frames from 8 connections, faster than the daemon can
+// remesh them: ingest memory stays within --ingest-queue-mib plus the
+// per-connection pipes (16 messages each), the senders are slowed instead
+// (backpressure, counted), and the daemon keeps answering /healthz. With
+// 10,000-message pipes per connection it grew by gigabytes.
+TEST(Soak, AFloodOfLargeFramesIsHeldToTheIngestBudget) {
+  const std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
+  const fs::path log = fs::temp_directory_path() / ("isostream_flood_" + std::to_string(::getpid()));
+  const int port = test::free_tcp_port();
+  Process d = Process::start({test::bin("server/isostreamd"), "--dims", "128", "128", "128", "--brick", "16",
+                              "--max-frame-bytes", "2097152", "--ingest-queue-mib", "64", "--frames", frames,
+                              "--publish", pub, "--snapshot", snap, "--metrics", "127.0.0.1:" + std::to_string(port),
+                              "--log-level", "warn"},
+                             log.string());
+  const std::string url = "http://127.0.0.1:" + std::to_string(port);
+  for (int i = 0; i < 100 && http::get_status(url + "/readyz", 500) != 200; ++i) std::this_thread::sleep_for(50ms);
+  const long base = rss_kib(d.pid);
+  ASSERT_GT(base, 0);
+  zmq::context_t ctx;
+  std::vector<zmq::socket_t> push;
+  for (int c = 0; c < 8; ++c) {
+    push.emplace_back(ctx, zmq::socket_type::push);
+    push.back().set(zmq::sockopt::sndhwm, 8);
+    push.back().set(zmq::sockopt::linger, 0);
+    push.back().connect(frames);
+  }
+  // A plane that moves with every frame: each frame changes every sample
+  // (work for the daemon) while the surface, and so the meshes, stay small.
+  std::vector<float> values(std::size_t(64) * 64 * 64);
+  auto plane_at = [&](std::uint64_t s) {
+    for (std::size_t i = 0; i < values.size(); ++i) values[i] = float(i % 64) - float(2 + s % 60) - 0.5f;
+  };
+  std::vector<std::uint64_t> seq(8, 0);
+  std::vector<std::string> next(8);
+  long peak = base;
+  std::uint64_t sent = 0;
+  int healthy = 0, probes = 0;
+  const auto until = std::chrono::steady_clock::now() + 8s;
+  auto next_probe = std::chrono::steady_clock::now();
+  while (std::chrono::steady_clock::now() < until) {
+    for (int c = 0; c < 8; ++c) {
+      const std::string id = "flood-" + std::to_string(c);
+      if (next[c].empty()) {  // encoded once, offered until the socket takes it
+        const PointBox box{{64 * (c & 1), 64 * ((c >> 1) & 1), 64 * (c >> 2)}, {64, 64, 64}};
+        plane_at(seq[c]);
+        next[c] = test::dense_frame(id, seq[c] + 1, box, values);
+      }
+      if (proto::send(push[c], proto::frame_topic(id), proto::make_header(proto::Kind::Frame, 0, 0), next[c], true) ==
+          proto::SendResult::Sent) {
+        next[c].clear();
+        ++seq[c];
+        ++sent;
+      }
+    }
+    if (std::chrono::steady_clock::now() >= next_probe) {
+      peak = std::max(peak, rss_kib(d.pid));
+      ++probes;
+      healthy += http::get_status(url + "/healthz", 2000) == 200;
+      next_probe = std::chrono::steady_clock::now() + 100ms;
+    }
+  }
+  std::string body;
+  ASSERT_EQ(http::get_status(url + "/metrics", 2000, &body), 200);
+  const auto at = body.find("\nisostream_ingest_backpressure_total ");
+  ASSERT_NE(at, std::string::npos);
+  const long full = std::stol(body.substr(at + 37));
+  // 64 MiB of queue + 8 connections x 17 messages of 1 MiB in libzmq, and
+  // 128 MiB for everything else (decoding, the grid's pages, meshes, allocator slack).
+  const long bound_kib = (64 + 8 * 17 + 128) * 1024;
+  std::printf("flood: %llu frames of 1 MiB offered, daemon RSS %ld -> peak %ld KiB (bound +%ld), backpressure %ld\n",
+              (unsigned long long)sent, base, peak, bound_kib, full);
+  EXPECT_GT(full, 0) << "the flood never outran the daemon: the test did not test the bound";
+  EXPECT_LE(peak - base, bound_kib);
+  EXPECT_EQ(healthy, probes) << "/healthz failed under the flood";
+  d.signal(SIGTERM);
+  EXPECT_EQ(d.wait(20s), 0) << d.read_err();
+}
 }  // namespace
 }  // namespace isostream

@@ -39,6 +39,7 @@ struct ServeArgs {
   std::string log_level = "info";
   long long gateway_idle_s = 600;
   long long sender_window_ms = 3000;
+  std::size_t ingest_queue_mib = 0;
   isostream::server::StoreOptions store;
   std::string sync = "full";
   int sync_interval_ms = 1000;
@@ -87,6 +88,7 @@ int serve_shard(const ServeArgs& a, int sfd, int hup_fd) {
   o.daemon = a.cfg;
   o.daemon.sequencer.idle_expiry = std::chrono::seconds(a.gateway_idle_s);
   o.daemon.sequencer.sender_window = std::chrono::milliseconds(a.sender_window_ms);
+  o.daemon.ingest_queue_bytes = a.ingest_queue_mib << 20;
   o.store = a.store;
   o.store.sync = a.sync == "periodic" ? isostream::server::SyncMode::Periodic : isostream::server::SyncMode::Full;
   o.sync_interval_ms = a.sync_interval_ms;
@@ -170,6 +172,7 @@ int serve(const ServeArgs& a) {
     isostream::server::DaemonConfig cfg = a.cfg;
     cfg.sequencer.idle_expiry = std::chrono::seconds(a.gateway_idle_s);
     cfg.sequencer.sender_window = std::chrono::milliseconds(a.sender_window_ms);
+    cfg.ingest_queue_bytes = a.ingest_queue_mib << 20;
     isostream::server::Daemon daemon(ctx, cfg, std::move(surface), log, metrics, std::move(durable));
     rc = daemon.run(sfd, hup_fd);
   }
@@ -217,6 +220,7 @@ int main(int argc, char** argv) {
   app.add_option("--tick-ms", a.cfg.tick_ms, "publish pacing: floods are coalesced to at most 1.25 publishes per tick (bursts of 2)")->capture_default_str()->check(CLI::Range(0, 60000));
   app.add_option("--threads", a.cfg.threads, "remesh worker threads")->capture_default_str()->check(CLI::Range(1, 256));
   app.add_option("--pub-hwm", a.cfg.pub_hwm, "PUB send queue per subscriber, messages (a full queue drops: the subscriber resyncs)")->capture_default_str()->check(CLI::Range(1, 100000000));
+  app.add_option("--ingest-queue-mib", a.ingest_queue_mib, "frames read and not yet applied, at most this many MiB (then senders wait: backpressure); 0 = 1/16 of this machine's memory, 64-1024 MiB")->capture_default_str()->check(CLI::Range(0, 1 << 20));
   app.add_option("--max-frame-bytes", a.cfg.max_frame_bytes, "largest accepted message part")->capture_default_str()
       ->check(CLI::Range(std::size_t(1024), std::size_t(1) << 30));
   app.add_option("--max-snapshots", a.cfg.max_snapshots, "snapshots streamed at once; more are answered busy")->capture_default_str()->check(CLI::Range(1, 4096));

@@ -57,6 +57,11 @@ std::string Metrics::render() const {
        "# TYPE isostream_samples_rejected_total counter\nisostream_samples_rejected_total{reason=\"range\"} "
     << samples_out_of_range.load() << "\n";
   counter("lost_frames_total", "Frames missing from gateways' frame_seq sequences.", lost_frames);
+  gauge("ingest_queue_bytes", "Frame bytes read from the frames socket and waiting for the event loop.",
+        ingest_queue_bytes);
+  counter("ingest_backpressure_total",
+          "Times the frames socket was left unread because the ingest queue was full (--ingest-queue-mib).",
+          ingest_full);
   o << "# HELP isostream_frame_stamps_outside_window_total Frames whose send time is more than 10 min before "
        "or 5 s after the daemon's clock, left out of frame_to_publish_seconds.\n"
        "# TYPE isostream_frame_stamps_outside_window_total counter\n"

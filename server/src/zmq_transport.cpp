@@ -20,6 +20,14 @@ bool loopback_endpoint(const std::string& ep) {
   return host.rfind("127.", 0) == 0 || host == "localhost" || host == "[::1]";
 }
 
+std::size_t ingest_queue_bytes(const DaemonConfig& cfg) {
+  if (cfg.ingest_queue_bytes) return cfg.ingest_queue_bytes;
+  // Derived from memory: 1/16 of the machine's, between 64 MiB and 1 GiB.
+  const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGESIZE);
+  const std::size_t ram = pages > 0 && page > 0 ? std::size_t(pages) * std::size_t(page) : std::size_t(4) << 30;
+  return std::clamp<std::size_t>(ram / 16, std::size_t(64) << 20, std::size_t(1) << 30);
+}
+
 namespace {
 
 // libzmq takes tcp ports above 65535 (it wraps them); they are refused here.
@@ -69,7 +77,13 @@ void ZeroMqTransport::open() {
   // libzmq enforces MAXMSGSIZE per part by disconnecting the peer; the
   // frame decoder's own limit below it rejects and counts instead.
   pull_.set(zmq::sockopt::maxmsgsize, std::int64_t(cfg_.max_frame_bytes) * 2 + 4096);
-  pull_.set(zmq::sockopt::rcvhwm, 10000);
+  intake_ = std::make_unique<FrameIntake>(pull_, FrameIntakeLimits{ingest_queue_bytes(cfg_), cfg_.ingest_queue_messages},
+                                          metrics_);
+  // Short per-connection pipes: the intake thread keeps them drained into
+  // its byte-bounded queue.
+  FrameIntakeLimits il{ingest_queue_bytes(cfg_), cfg_.ingest_queue_messages};
+  const std::size_t max_message = cfg_.max_frame_bytes * 2 + 4096;
+  pull_.set(zmq::sockopt::rcvhwm, frame_pipe_messages(il, max_message));
   pub_.set(zmq::sockopt::sndhwm, cfg_.pub_hwm);
   // Snapshots stream through the ROUTER with their own generous queue: a tiny
   // PUB queue (which only makes a slow subscriber resync) must not starve them.
@@ -102,6 +116,7 @@ void ZeroMqTransport::open() {
                count(kSubscriber), count(kOperator));
   }
   bind_endpoint(pull_, "--frames", cfg_.frames_endpoint);
+  intake_->start();
   bind_endpoint(pub_, "--publish", cfg_.publish_endpoint);
   bind_endpoint(router_, "--snapshot", cfg_.snapshot_endpoint);
   log_->info("bound frames={} publish={} snapshot={}", cfg_.frames_endpoint, cfg_.publish_endpoint, cfg_.snapshot_endpoint);
@@ -186,12 +201,14 @@ void ZeroMqTransport::rebind() {
   // reconnect within 100 ms and go through ZAP again; frames in flight are
   // resent by their gateways' links, and subscribers resync if they lost a
   // delta.
+  if (intake_) intake_->stop();  // the PULL is the loop's while it is rebound
   for (zmq::socket_t* s : {&pull_, &pub_, &router_}) {
     if (!s->handle()) continue;
     const std::string ep = s->get(zmq::sockopt::last_endpoint);
     s->unbind(ep);
     s->bind(ep);
   }
+  if (intake_ && pull_.handle()) intake_->start();
 }
 
 WaitResult ZeroMqTransport::wait(std::chrono::milliseconds timeout, bool frames, int stop_fd, int reload_fd) {
@@ -201,7 +218,7 @@ WaitResult ZeroMqTransport::wait(std::chrono::milliseconds timeout, bool frames,
       {nullptr, reload_fd, reload_fd >= 0 ? short(ZMQ_POLLIN) : short(0), 0},
   };
   for (auto& m : monitors_) items.push_back({m.handle(), 0, ZMQ_POLLIN, 0});
-  if (frames && pull_.handle()) items.push_back({pull_.handle(), 0, ZMQ_POLLIN, 0});
+  if (frames && intake_) items.push_back({nullptr, intake_->fd(), ZMQ_POLLIN, 0});
   if (frames && frames_fd_ >= 0) items.push_back({nullptr, frames_fd_, ZMQ_POLLIN, 0});
   zmq::poll(items.data(), items.size(), timeout);
   WaitResult r;
@@ -219,8 +236,8 @@ WaitResult ZeroMqTransport::wait(std::chrono::milliseconds timeout, bool frames,
 
 std::size_t ZeroMqTransport::take_frames(std::size_t budget, Clock::time_point until, const OnMessage& on) {
   std::size_t n = 0;
-  for (; n < budget && Clock::now() < until && pull_.handle(); ++n) {
-    auto msg = proto::receive(pull_, true);
+  for (; n < budget && Clock::now() < until && intake_; ++n) {
+    auto msg = intake_->take();
     if (!msg) break;
     InboundMessage in = view(*msg, 0, zap_ != nullptr);
     in.roles = roles_admitted(AuthSocket::Frames);  // ZAP admits nothing else on this socket
@@ -267,6 +284,8 @@ std::string ZeroMqTransport::bound_publish() const { return pub_.get(zmq::sockop
 std::string ZeroMqTransport::bound_snapshot() const { return router_.get(zmq::sockopt::last_endpoint); }
 
 void ZeroMqTransport::close_frames() {
+  if (intake_) intake_->stop();
+  intake_.reset();  // frames read and not taken were never acknowledged: their gateways resend them
   if (pull_.handle()) pull_.close();
 }
 

@@ -24,6 +24,10 @@ struct DaemonConfig {
   int threads = 2;              // remesh workers
   int heartbeat_ms = 1000;
   std::size_t max_frame_bytes = 64u << 20;
+  // Frames read from the socket and not yet applied: at most this many
+  // bytes and messages (frame_intake.hpp); 0 bytes = derived from memory.
+  std::size_t ingest_queue_bytes = 0;
+  std::size_t ingest_queue_messages = 100000;
   SequencerLimits sequencer;
   int pub_hwm = 100000;
   // Snapshots (snapshot_service.hpp): at most max_snapshots at once, each

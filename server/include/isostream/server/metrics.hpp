@@ -33,6 +33,8 @@ struct Metrics {
   std::atomic<std::uint64_t> samples_changed{0};
   std::atomic<std::uint64_t> samples_out_of_range{0};
   std::atomic<std::uint64_t> lost_frames{0};
+  std::atomic<std::uint64_t> ingest_queue_bytes{0};  // frames read from the socket, not yet taken by the loop
+  std::atomic<std::uint64_t> ingest_full{0};         // times the intake stopped reading: its queue was full
   // Frames whose Header.sent_unix_ns is more than 10 min behind or 5 s ahead
   // of the daemon's clock (Daemon::observe_latency): left out of
   // frame_to_publish_seconds.

@@ -6,7 +6,8 @@
 // a ZAP handler admits the keys of the allowlist folders, each by role
 // (key_ring.hpp), and socket monitors count the handshakes that never reach
 // ZAP. Without CURVE and with an endpoint other machines can reach, it warns
-// at start and every insecure_warning_s.
+// at start and every insecure_warning_s. Frames are read off the PULL by a
+// FrameIntake thread into a queue bounded in bytes (frame_intake.hpp).
 #pragma once
 #include <zmq.hpp>
 
@@ -17,6 +18,7 @@
 
 #include "isostream/server/daemon_config.hpp"
 #include "isostream/server/daemon_transport.hpp"
+#include "isostream/server/frame_intake.hpp"
 #include "isostream/server/key_ring.hpp"
 #include "isostream/server/logging.hpp"
 #include "isostream/server/metrics.hpp"
@@ -64,6 +66,7 @@ class ZeroMqTransport final : public DaemonTransport {
   Metrics& metrics_;
   RateLimitedLog rate_log_;
   zmq::socket_t pull_, pub_, router_;
+  std::unique_ptr<FrameIntake> intake_;  // reads pull_ on its thread once open()
   std::unique_ptr<ZapHandler> zap_;      // with CURVE: answers the handshakes
   std::vector<zmq::socket_t> monitors_;  // with CURVE: failed handshakes, per socket (AuthSocket order)
   bool insecure_ = false;
@@ -71,6 +74,9 @@ class ZeroMqTransport final : public DaemonTransport {
   std::chrono::steady_clock::time_point next_insecure_warning_{};
 };
 
+// DaemonConfig::ingest_queue_bytes, or when 0 the default derived from this
+// machine's memory (1/16 of it, 64 MiB to 1 GiB).
+std::size_t ingest_queue_bytes(const DaemonConfig& cfg);
 // Reachable only from this machine: ipc, inproc, or tcp on a loopback address.
 bool loopback_endpoint(const std::string& endpoint);
 
