@@ -429,6 +429,28 @@ TEST(DashboardServer, AnotherSitesPageAndARebindingHostAreRefusedAndCounted) {
   EXPECT_THROW(WebServer{o}, std::runtime_error) << "an --allow-origin that is not an origin";
 }
 
+// A page's request over 64 KiB is answered with close code 1009 (message
+// too big) and counted, not a TCP reset.
+TEST(DashboardServer, AnOversizedRequestClosesWith1009) {
+  if (!have_three()) GTEST_SKIP() << "Debian's libjs-three is not installed";
+  WebOptions o;
+  o.address = "127.0.0.1:0";
+  WebServer web(o);
+  Browser b(web.port());
+  PageModel page;
+  while (!page.ready) page.take(b.read());
+  b.send(std::string(100 * 1024, 'x'));
+  beast::error_code ec;
+  for (int i = 0; i < 100 && !ec; ++i) {
+    beast::flat_buffer buf;
+    b.s.read(buf, ec);
+  }
+  EXPECT_EQ(ec, ws::error::closed) << ec.message();
+  EXPECT_EQ(b.s.reason().code, ws::close_code::too_big);
+  for (int i = 0; i < 200 && web.stats().bad_requests == 0; ++i) std::this_thread::sleep_for(5ms);
+  EXPECT_GE(web.stats().bad_requests, 1u);
+}
+
 TEST(DashboardServer, AMissingThreeJsOrBadAddressIsAClearStartUpError) {
   WebOptions o;
   o.address = "127.0.0.1:0";

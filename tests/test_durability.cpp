@@ -334,6 +334,8 @@ TEST_F(Durability, AFullDiskStopsAcksAndReadinessUntilSpaceReturns) {
   EXPECT_EQ(metrics.find("isostream_store_failures_total 0\n"), std::string::npos);
   std::this_thread::sleep_for(1s);
   EXPECT_EQ(waitpid(gw.pid, nullptr, WNOHANG), 0) << "the gateway finished without acks";
+  // The log names the cause: the full file system, not just an I/O error.
+  EXPECT_NE((d.read_out() + d.read_err()).find("bytes free: it is full"), std::string::npos) << d.read_out();
   EXPECT_EQ(server::http_get_status(base + "/healthz", 1000), 200) << "the daemon must keep running";
   // Space returns: acks resume, the gateway finishes with everything applied.
   fs::remove(mnt / "filler");

@@ -208,7 +208,10 @@ TEST(FrameSequencer, ASecondLiveSenderIsRefusedAndASilentOneIsSucceeded) {
   EXPECT_FALSE(s.admit("g", 0, 3, t + 6500ms, true, b).reject) << "a silent for the window: b takes over";
   EXPECT_EQ(s.record("g", 0).sender, b);
   EXPECT_EQ(s.admit("g", 0, 4, t + 6600ms, true, a).reject, Reject::Shared) << "now a is the second";
-  EXPECT_FALSE(s.admit("g", 0, 4, t + 6600ms, true, 0).reject) << "no sender id: not checked";
+  EXPECT_EQ(s.admit("g", 0, 4, t + 6600ms, true, 0).reject, Reject::Shared) << "no sender id: another sender";
+  EXPECT_FALSE(s.admit("h", 0, 1, t, true, 0).reject);
+  EXPECT_FALSE(s.admit("h", 0, 2, t, true, 0).reject) << "a stream without sender ids is not checked";
+  EXPECT_FALSE(s.admit("g", 0, 4, t + 6600ms, true, b).reject);
   // A third sender after b's silence whose seqs the stream has passed is not
   // a restart: refused as shared, and b keeps the stream.
   EXPECT_EQ(s.admit("g", 0, 2, t + 20s, true, 0xC).reject, Reject::Shared);

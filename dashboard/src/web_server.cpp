@@ -43,6 +43,8 @@ std::string read_file(const std::string& path) {
 
 Payload text(std::string s) { return std::make_shared<const std::string>(std::move(s)); }
 
+constexpr std::size_t kMaxRequest = 64 * 1024;  // a page's request (Control); larger: closed with 1009
+
 }  // namespace
 
 struct WebServer::Impl {
@@ -117,7 +119,11 @@ struct WebServer::Impl::WsSession : std::enable_shared_from_this<WsSession> {
     auto t = ws::stream_base::timeout::suggested(beast::role_type::server);
     t.idle_timeout = std::chrono::seconds(30);  // a browser that answers no ping for 30 s is gone
     stream.set_option(t);
-    stream.read_message_max(64 * 1024);  // the page only sends small requests
+    // The page only sends small requests (kMaxRequest); a larger one is read
+    // whole up to 1 MiB so the close handshake can answer it with 1009
+    // (Beast's own limit tears the connection down with the rest unread,
+    // which the peer sees as a reset).
+    stream.read_message_max(1u << 20);
     stream.async_accept(req, [self = shared_from_this()](beast::error_code ec) {
       if (ec) return;
       self->id = self->impl.next_id++;
@@ -183,6 +189,15 @@ struct WebServer::Impl::WsSession : std::enable_shared_from_this<WsSession> {
         self->closed = true;
         beast::error_code ignored;
         beast::get_lowest_layer(self->stream).socket().close(ignored);
+        return;
+      }
+      if (self->in.size() > kMaxRequest) {
+        ++self->impl.stats.bad_requests;
+        self->closed = true;
+        self->queue.clear();
+        self->in.consume(self->in.size());
+        self->stream.async_close(ws::close_reason(ws::close_code::too_big, "request over 64 KiB"),
+                                 [self](beast::error_code) {});
         return;
       }
       const std::string msg = beast::buffers_to_string(self->in.data());

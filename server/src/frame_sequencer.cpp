@@ -47,7 +47,9 @@ FrameSequencer::Verdict FrameSequencer::admit(std::string_view gateway, std::uin
   }
   Stream& s = it->second;
   v.last = s.last_seq;
-  const bool foreign = sender != 0 && s.sender != 0 && sender != s.sender;
+  // A frame without a sender id on a stream whose sender has one is
+  // another sender too (an older peer, or a forged frame).
+  const bool foreign = s.sender != 0 && sender != s.sender;
   if (foreign && now - s.sender_seen < limits_.sender_window) {
     v.reject = Reject::Shared;
     v.owner = s.sender;

@@ -5,6 +5,7 @@
 #include <lmdb.h>
 #include <sys/file.h>
 #include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include <zlib.h>
@@ -317,9 +318,21 @@ std::optional<StoredState> StateStore::load() {
   return s;
 }
 
+// What the file system holding DIR has left, for an error that may be a
+// full disk (LMDB reports a failed write as EIO or ENOSPC).
+std::string StateStore::space_note() const {
+  struct statvfs v {};
+  if (::statvfs(options_.dir.c_str(), &v) != 0) return {};
+  const std::uint64_t free = std::uint64_t(v.f_bavail) * v.f_frsize;
+  return " (the file system of " + options_.dir + " has " + std::to_string(free) + " bytes free" +
+         (free < (std::uint64_t(1) << 20) ? ": it is full" : "") + ")";
+}
+
 void StateStore::commit(const StoreCommit& c) {
   auto check = [&](int rc, const char* what) {
-    if (rc != 0) throw StoreError("state store " + data_file() + ": " + what + ": " + mdb_strerror(rc));
+    if (rc == 0) return;
+    const bool io = rc == EIO || rc == ENOSPC || rc == EDQUOT;
+    throw StoreError("state store " + data_file() + ": " + what + ": " + mdb_strerror(rc) + (io ? space_note() : ""));
   };
   Txn txn;
   check(mdb_txn_begin(env_->env, nullptr, 0, &txn.t), "begin");
@@ -349,7 +362,9 @@ void StateStore::commit(const StoreCommit& c) {
 
 void StateStore::sync() {
   const int rc = mdb_env_sync(env_->env, 1);
-  if (rc != 0) throw StoreError("state store " + data_file() + ": sync: " + mdb_strerror(rc));
+  if (rc != 0)
+    throw StoreError("state store " + data_file() + ": sync: " + mdb_strerror(rc) +
+                     (rc == EIO || rc == ENOSPC || rc == EDQUOT ? space_note() : ""));
 }
 
 }  // namespace isostream::server

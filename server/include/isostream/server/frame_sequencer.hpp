@@ -14,7 +14,9 @@
 // keeps and restores.
 //
 // One sender per stream: a frame carries its link's random `sender` id
-// (0 = not given, not checked). While the sender a stream takes frames
+// (0 = not given: a stream whose frames have none is not checked, but on a
+// stream taken by a sender with an id a frame without one is another
+// sender). While the sender a stream takes frames
 // from has sent within sender_window, a frame of another sender is
 // refused as `shared` (two gateways run with one id, or one key); once it
 // has been silent that long, another sender takes the stream over with a

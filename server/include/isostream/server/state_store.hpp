@@ -93,6 +93,7 @@ class StateStore {
  private:
   struct Env;
   int seal_all(void* txn);  // format 1 -> 2: a CRC on every value (an LMDB status)
+  std::string space_note() const;  // " (the file system of DIR has N bytes free)", or empty
   StoreOptions options_;
   Env* env_ = nullptr;
   int lock_fd_ = -1;
