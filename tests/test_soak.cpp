@@ -350,8 +350,15 @@ TEST(Soak, AFloodOfLargeFramesIsHeldToTheIngestBudget) {
   ASSERT_NE(at, std::string::npos);
   const long full = std::stol(body.substr(at + 37));
   // 64 MiB of queue + 8 connections x 17 messages of 1 MiB in libzmq, and
-  // 128 MiB for everything else (decoding, the grid's pages, meshes, allocator slack).
-  const long bound_kib = (64 + 8 * 17 + 128) * 1024;
+  // 128 MiB for everything else (decoding, the grid's pages, meshes,
+  // allocator slack); under AddressSanitizer, which keeps 256 MiB of freed
+  // memory in quarantine and pads every block, 768 MiB.
+#if defined(__SANITIZE_ADDRESS__)
+  const long other_mib = 768;
+#else
+  const long other_mib = 128;
+#endif
+  const long bound_kib = (64 + 8 * 17 + other_mib) * 1024;
   std::printf("flood: %llu frames of 1 MiB offered, daemon RSS %ld -> peak %ld KiB (bound +%ld), backpressure %ld\n",
               (unsigned long long)sent, base, peak, bound_kib, full);
   EXPECT_GT(full, 0) << "the flood never outran the daemon: the test did not test the bound";
