@@ -62,6 +62,7 @@ struct Options {
   int memory_n = 0;
   int tick_ms = 10;
   std::string data = "../shared/data";  // real volumes (the extract section's mri_head case)
+  std::vector<std::pair<std::string, float>> volumes;  // --volume FILE --iso V: the user's own cases
 };
 
 // Medians (ns) reported by Google Benchmark, by benchmark name.
@@ -115,6 +116,11 @@ long minor_faults() {
 std::vector<Case> extract_cases(const Options& o, int n, const char* section) {
   const std::string size = std::to_string(n);
   std::vector<Case> cases = {{"marschner-lobb-" + size, Field::MarschnerLobb, n, "", 0}, {"sphere-" + size, Field::Sphere, n, "", 0}};
+  // The user's volumes (--volume FILE --iso V), once, whatever the size.
+  if (n == (o.quick ? 128 : 256) || std::string(section) == "paired")
+    for (const auto& [file, iso] : o.volumes)
+      cases.push_back({std::filesystem::path(file).stem().string() + "-iso" + std::to_string(iso).substr(0, 6),
+                       Field::Sphere, 0, file, iso});
   if (n < 256) return cases;
   const auto mri = std::filesystem::path(o.data) / "mri_head_vispy_256x256x256_uint8.nhdr";
   if (std::filesystem::exists(mri)) cases.push_back({"mri-head-256", Field::Sphere, 256, mri.string(), 40});
@@ -955,6 +961,25 @@ int main(int argc, char** argv) {
     else if (a == "--quick") o.quick = true;
     else if (a == "--tick-ms" && i + 1 < argc) o.tick_ms = std::stoi(argv[++i]);
     else if (a == "--data" && i + 1 < argc) o.data = argv[++i];
+    else if (a == "--volume" && i + 1 < argc) {
+      o.volumes.push_back({argv[++i], std::numeric_limits<float>::quiet_NaN()});
+      if (!std::filesystem::exists(o.volumes.back().first)) {
+        std::fprintf(stderr, "isostream-bench: --volume %s: no such file\n", o.volumes.back().first.c_str());
+        return 2;
+      }
+    } else if (a == "--iso" && i + 1 < argc) {
+      if (o.volumes.empty() || !std::isnan(o.volumes.back().second)) {
+        std::fprintf(stderr, "isostream-bench: --iso %s must follow a --volume FILE (one --iso per volume)\n", argv[i + 1]);
+        return 2;
+      }
+      char* end = nullptr;
+      const float v = std::strtof(argv[++i], &end);
+      if (end == argv[i] || *end || !std::isfinite(v)) {
+        std::fprintf(stderr, "isostream-bench: --iso %s: not a finite number\n", argv[i]);
+        return 2;
+      }
+      o.volumes.back().second = v;
+    }
     else if (a == "--sections" && i + 1 < argc) {
       o.sections.clear();
       std::stringstream ss(argv[++i]);
@@ -962,6 +987,7 @@ int main(int argc, char** argv) {
     } else if (a == "--memory" && i + 1 < argc) o.memory_n = std::stoi(argv[++i]);
     else if (a == "--help" || a == "-h") {
       std::printf("isostream-bench [--threads N] [--quick] [--sections extract,orient,incremental,e2e,stages,paired,durable,curve,cluster] [--memory N] [--data DIR]\n"
+                  "  [--volume FILE --iso V ...]   your own volumes as extract and paired cases (repeatable)\n"
                   "  [Google Benchmark flags, e.g. --benchmark_filter=REGEX]\n"
                   "Example: isostream-bench --threads 2 --sections extract\n");
       return 0;
