@@ -77,13 +77,11 @@ void ZeroMqTransport::open() {
   // libzmq enforces MAXMSGSIZE per part by disconnecting the peer; the
   // frame decoder's own limit below it rejects and counts instead.
   pull_.set(zmq::sockopt::maxmsgsize, std::int64_t(cfg_.max_frame_bytes) * 2 + 4096);
-  intake_ = std::make_unique<FrameIntake>(pull_, FrameIntakeLimits{ingest_queue_bytes(cfg_), cfg_.ingest_queue_messages},
-                                          metrics_);
   // Short per-connection pipes: the intake thread keeps them drained into
   // its byte-bounded queue.
-  FrameIntakeLimits il{ingest_queue_bytes(cfg_), cfg_.ingest_queue_messages};
-  const std::size_t max_message = cfg_.max_frame_bytes * 2 + 4096;
-  pull_.set(zmq::sockopt::rcvhwm, frame_pipe_messages(il, max_message));
+  const FrameIntakeLimits il{ingest_queue_bytes(cfg_), cfg_.ingest_queue_messages};
+  pull_.set(zmq::sockopt::rcvhwm, frame_pipe_messages(il, cfg_.max_frame_bytes * 2 + 4096));
+  intake_ = std::make_unique<FrameIntake>(pull_, il, metrics_);
   pub_.set(zmq::sockopt::sndhwm, cfg_.pub_hwm);
   // Snapshots stream through the ROUTER with their own generous queue: a tiny
   // PUB queue (which only makes a slow subscriber resync) must not starve them.
