@@ -687,6 +687,54 @@ E2E run_e2e(const Options& o, int gateways, bool paced, int n, int port_base, co
   return r;
 }
 
+// The baseline for ingest: the same one-brick frames from the same number of
+// gateways over a plain PUSH/PULL pair on loopback, whose receiver only
+// parses each message (header and SensorFrame). frames/s.
+double run_bare_transport(const Options& o, int gateways, int n, int port) {
+  Grid g = sample_field(Field::MarschnerLobb, n);
+  const std::string ep = "tcp://127.0.0.1:" + std::to_string(port);
+  zmq::context_t ctx(1);
+  zmq::socket_t pull(ctx, zmq::socket_type::pull);
+  pull.set(zmq::sockopt::linger, 0);
+  pull.bind(ep);
+  const int per = o.quick ? 500 : 3000;
+  const std::uint64_t want = std::uint64_t(per) * std::uint64_t(gateways);
+  std::atomic<std::uint64_t> parsed{0};
+  std::thread receiver([&] {
+    while (parsed < want) {
+      auto m = proto::receive(pull);
+      if (!m || m->parts_seen != 3) continue;
+      const proto::Header h = proto::decode_header(m->part(1));
+      const proto::SensorFrame f = proto::decode_frame(m->part(2));
+      benchmark::DoNotOptimize(h.kind);
+      benchmark::DoNotOptimize(f.samples.data());
+      ++parsed;
+    }
+  });
+  const Index3 lo{18, 18, 18};
+  std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  const auto t0 = Clock::now();
+  std::vector<std::thread> gws;
+  for (int k = 0; k < gateways; ++k)
+    gws.emplace_back([&, k] {
+      zmq::socket_t push(ctx, zmq::socket_type::push);
+      push.set(zmq::sockopt::sndhwm, 100000);
+      push.set(zmq::sockopt::linger, 2000);
+      const std::string name = "gw" + std::to_string(k);
+      push.connect(ep);
+      std::vector<proto::SensorFrame> frames;
+      for (int v = 0; v < 2; ++v) frames.push_back(frame_of(g, name, 0, lo, 12, v ? 0.02f : -0.02f));
+      for (int i = 0; i < per; ++i) {
+        proto::SensorFrame& f = frames[std::size_t(i % 2)];
+        f.frame_seq = std::uint64_t(i + 1);
+        proto::send(push, proto::frame_topic(name), proto::make_header(proto::Kind::Frame, 0, 0), proto::encode_frame(f));
+      }
+    });
+  for (auto& t : gws) t.join();
+  receiver.join();
+  return double(want) / std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
 // Durable state: one acknowledged gateway (the GatewayLink) against an
 // in-process daemon with no store, or a store with --sync full / periodic.
 struct Durable {
@@ -1074,9 +1122,12 @@ int main(int argc, char** argv) {
   if (o.sections.count("e2e")) {
     const int n = o.quick ? 128 : 256;
     for (int gw : {1, 4}) {
+      const double bare = run_bare_transport(o, gw, n, 17540 + gw);
       const E2E r = run_e2e(o, gw, false, n, 17550 + 10 * gw);
       std::printf("e2e throughput: %d gateway(s), 2 subscribers, %d^3 grid: %.0f frames/s, %.1f MB/s (%zu one-brick frames)\n",
                   gw, n, r.frames_per_s, r.mb_per_s, r.frames);
+      std::printf("ingest/bare-transport: %d gateway(s): %.2f (daemon %.0f frames/s; bare PUSH/PULL + parse %.0f frames/s, "
+                  "same run)\n", gw, r.frames_per_s / bare, r.frames_per_s, bare);
     }
     const E2E r = run_e2e(o, 1, true, n, 17600);
     std::printf("e2e latency at 100 frames/s, one-brick frames, %d^3 grid: median %.2f ms, p99 %.2f ms over %zu frames%s\n",
