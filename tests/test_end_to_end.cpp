@@ -18,7 +18,9 @@
 #include "isostream/gateway/recording.hpp"
 #include "isostream/http/server.hpp"
 #include "isostream/subscriber/clone_client.hpp"
+#include "isostream/fields.hpp"
 #include "isostream/io/mesh_io.hpp"
+#include "isostream/io/volume_io.hpp"
 #include "isostream/random.hpp"
 #include "isostream/proto/transport.hpp"
 #include "support/daemon_harness.hpp"
@@ -381,6 +383,65 @@ TEST_F(EndToEnd, TwoLiveGatewaysWithOneIdAreToldAndOnlyOneSucceeds) {
   EXPECT_NE(body.find("isostream_frames_rejected_total{reason=\"shared\"} "), std::string::npos);
   EXPECT_EQ(body.find("isostream_frames_rejected_total{reason=\"shared\"} 0\n"), std::string::npos) << "none counted";
   d.signal(SIGTERM);
+}
+}  // namespace
+}  // namespace isostream
+
+namespace isostream {
+namespace {
+Grid load(const std::string& file) { return load_volume(file).grid; }
+
+// --save-truth: the field as last sent, without any fault, so a run can be
+// measured against the complete current field. A volume given with
+// --evolve moves (sub-voxel drift, intensity pulse); without it, it is still.
+TEST_F(GatewaySampling, SaveTruthIsTheFaultFreeFieldAsSentAndVolumesCanMove) {
+  Process d = Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--brick", "8",
+                              "--frames", frames, "--publish", pub, "--snapshot", snap, "--metrics", "",
+                              "--log-level", "warn"},
+                             path("daemon"));
+  auto run = [&](const std::string& name, const std::vector<std::string>& extra) {
+    std::vector<std::string> a{test::bin("client/isostream"), "gateway", "--box", "8", "--rate", "2000", "--count",
+                               "250", "--connect", frames, "--publish", pub, "--snapshot", snap, "--id", name,
+                               "--save-grid", path(name + "-sent.nrrd"), "--save-truth", path(name + "-truth.nrrd")};
+    a.insert(a.end(), extra.begin(), extra.end());
+    Process gw = Process::start(a, path(name));
+    EXPECT_EQ(gw.wait(60s), 0) << gw.read_err();
+  };
+  // A still field with dropouts: the truth is complete, and every sample
+  // that was sent equals it.
+  run("field", {"--field", "six-peaks", "--n", "40", "--evolve", "none", "--dropout", "0.2", "--stuck", "0"});
+  const Grid truth = load(path("field-truth.nrrd")), sent = load(path("field-sent.nrrd"));
+  const Grid volume = sample_field(Field::SixPeaks, 40);
+  std::size_t dropped = 0;
+  for (std::size_t p = 0; p < truth.values.size(); ++p) {
+    ASSERT_TRUE(truth.valid.get(p));
+    ASSERT_EQ(truth.values[p], volume.values[p]);
+    if (!sent.valid.get(p)) ++dropped;
+    else ASSERT_EQ(sent.values[p], truth.values[p]);
+  }
+  EXPECT_GT(dropped, truth.values.size() / 10) << "the dropouts are in --save-grid, not in --save-truth";
+  // That field as a volume file: still by default, moving with --evolve.
+  run("still", {"--volume", path("field-truth.nrrd")});
+  run("drift", {"--volume", path("field-truth.nrrd"), "--evolve", "drift", "--period", "0.5"});
+  run("pulse", {"--volume", path("field-truth.nrrd"), "--evolve", "pulse", "--period", "0.5"});
+  const Grid still = load(path("still-truth.nrrd")), drift = load(path("drift-truth.nrrd")),
+             pulse = load(path("pulse-truth.nrrd"));
+  EXPECT_TRUE(still.values == volume.values) << "a --volume without --evolve is replayed as it is";
+  std::size_t moved = 0, far = 0, pulsed = 0;
+  for (std::size_t p = 0; p < volume.values.size(); ++p) {
+    const int x = int(p % 40);
+    const float step = x + 1 < 40 ? std::abs(volume.values[p + 1] - volume.values[p]) : 0.f;
+    const float back = x > 0 ? std::abs(volume.values[p] - volume.values[p - 1]) : 0.f;
+    const float d = std::abs(drift.values[p] - volume.values[p]);
+    moved += d > 1e-6f;
+    far += d > 0.5f * std::max(step, back) + 1e-5f;  // at most half a sample: sub-voxel
+    pulsed += std::abs(pulse.values[p] - volume.values[p]) > 1e-6f;
+  }
+  EXPECT_GT(moved, volume.values.size() / 2) << "the drift moved the volume";
+  EXPECT_EQ(far, 0u) << "the drift went further than half a sample";
+  EXPECT_GT(pulsed, volume.values.size() / 2) << "the pulse changed the intensity";
+  d.signal(SIGTERM);
+  EXPECT_EQ(d.wait(10s), 0);
 }
 }  // namespace
 }  // namespace isostream

@@ -7,6 +7,7 @@
 #include <zmq.hpp>
 
 #include <chrono>
+#include <cmath>
 #include <iostream>
 #include <memory>
 #include <sstream>
@@ -31,8 +32,8 @@ namespace {
 
 struct GatewayArgs {
   SourceOptions source;
-  std::string volume, replay, record, save_grid;
-  std::string evolve = "drift";
+  std::string volume, replay, record, save_grid, save_truth;
+  std::string evolve;  // empty: drift for a --field, none for a --volume
   double period = 8;
   gateway::LinkOptions link;
   CurveArgs curve;
@@ -150,19 +151,24 @@ void run(GatewayArgs a) {
   } else if (!a.volume.empty()) {
     SourceOptions s = a.source;
     s.path = a.volume;
-    src = gateway::make_volume_source(load_source(s));
+    const gateway::Evolution e = a.evolve == "pulse" ? gateway::Evolution::Pulse
+                                : a.evolve == "drift" ? gateway::Evolution::Drift : gateway::Evolution::None;
+    src = gateway::make_volume_source(load_source(s), e, a.period);
   } else {
     const std::string name = a.source.field.empty() ? "marschner-lobb" : a.source.field;
     const auto f = parse_field(name);
     if (!f) throw CommandError("unknown field '" + name + "'");
     const gateway::Evolution e = a.evolve == "pulse" ? gateway::Evolution::Pulse
-                                : a.evolve == "drift" ? gateway::Evolution::Drift : gateway::Evolution::None;
+                                : a.evolve == "none" ? gateway::Evolution::None : gateway::Evolution::Drift;
     src = gateway::make_field_source(*f, a.source.n, e, a.period);
   }
   std::unique_ptr<gateway::RecordingWriter> record;
   if (!a.record.empty()) record = std::make_unique<gateway::RecordingWriter>(a.record);
-  Grid mirror;
+  Grid mirror, truth;
   if (src && !a.save_grid.empty()) mirror = src->geometry();
+  // --save-truth: each sample as the source gave it when last sent, before
+  // any fault: what a measurement against a live daemon compares with.
+  if (src && !a.save_truth.empty()) truth = src->geometry();
 
   // SIGINT/SIGTERM end the run like --count would: stop sending, wait
   // (bounded by --ack-timeout) for the acks of what was sent, exit 0.
@@ -254,6 +260,15 @@ void run(GatewayArgs a) {
         if (i == due_frame) step_capture_ns = f.capture_unix_ns;
         if (step_frames > 1) f.capture_unix_ns = step_capture_ns;  // sampled with the step's first box
         if (!mirror.values.empty()) gateway::apply_frame(mirror, f);
+        if (!truth.values.empty())
+          for (int z = f.box.lo[2]; z < f.box.lo[2] + f.box.size[2]; ++z)
+            for (int y = f.box.lo[1]; y < f.box.lo[1] + f.box.size[1]; ++y)
+              for (int x = f.box.lo[0]; x < f.box.lo[0] + f.box.size[0]; ++x) {
+                const float v = src->value(x, y, z, t);
+                const std::size_t p = truth.index(x, y, z);
+                truth.values[p] = v;
+                truth.valid.set(p, !std::isnan(v));
+              }
       }
       if (record) record->write(proto::encode_frame(f));
       bytes += f.samples.size() * 4;
@@ -274,6 +289,10 @@ void run(GatewayArgs a) {
     save_nrrd(mirror, a.save_grid);
     std::cerr << "gateway: final grid written to " << a.save_grid << "\n";
   }
+  if (!truth.values.empty()) {
+    save_nrrd(truth, a.save_truth);
+    std::cerr << "gateway: the fault-free field as last sent written to " << a.save_truth << "\n";
+  }
   if (!all_acked)
     throw CommandError(std::to_string(link.unacked()) + " frames not acknowledged within --ack-timeout " +
                        std::to_string(a.ack_timeout) + " s (last acked frame_seq " + std::to_string(link.acked_seq()) + ")" +
@@ -292,8 +311,10 @@ void add_gateway(CLI::App& app) {
       "  isostream gateway --bus nats://h1:4222,nats://h2:4222 --field marschner-lobb --n 128 --dropout 0.1");
   cmd->add_option("--field", a->source.field, "built-in field (default marschner-lobb): " + field_names());
   cmd->add_option("--n", a->source.n, "samples along the longest axis of the field")->capture_default_str();
-  cmd->add_option("--evolve", a->evolve, "how the field changes: drift, pulse, none")
-      ->check(CLI::IsMember({"drift", "pulse", "none"}))->capture_default_str();
+  cmd->add_option("--evolve", a->evolve,
+                  "how the readings change over time: drift (along x; a --volume by up to half a sample), pulse "
+                  "(the level moves; a --volume's intensity), none. Default: drift for a --field, none for a --volume")
+      ->check(CLI::IsMember({"drift", "pulse", "none"}));
   cmd->add_option("--period", a->period, "period of the evolution in seconds")->capture_default_str();
   cmd->add_option("--volume", a->volume, "replay a volume file as the array's readings");
   cmd->add_option("--dims", a->source.dims, "raw --volume: X Y Z")->expected(3);
@@ -301,6 +322,9 @@ void add_gateway(CLI::App& app) {
   cmd->add_option("--replay", a->replay, "resend frames recorded with --record");
   cmd->add_option("--record", a->record, "also write every frame sent to this file");
   cmd->add_option("--save-grid", a->save_grid, "write the grid as last sent (NaN = dropout) as NRRD at the end");
+  cmd->add_option("--save-truth", a->save_truth,
+                  "write, as NRRD at the end, each sample as the source gave it when last sent, without any fault "
+                  "(dropouts, failures, bursts, stuck sensors, noise): the complete current field to measure against");
   cmd->add_option("--connect", a->link.frames_endpoint, "daemon frames endpoint")->capture_default_str();
   cmd->add_option("--publish", a->link.publish_endpoint, "daemon PUB endpoint (acks)")->capture_default_str();
   cmd->add_option("--snapshot", a->link.snapshot_endpoint, "daemon request endpoint (where the stream stands at start)")->capture_default_str();

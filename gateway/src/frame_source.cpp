@@ -45,15 +45,39 @@ class FieldSource : public SampleSource {
 
 class VolumeSource : public SampleSource {
  public:
-  explicit VolumeSource(Grid g) : grid_(std::move(g)) {}
+  VolumeSource(Grid g, Evolution e, double period) : grid_(std::move(g)), evolution_(e), period_(period) {
+    float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+    for (std::size_t p = 0; p < grid_.values.size(); ++p)
+      if (grid_.valid.get(p)) lo = std::min(lo, grid_.values[p]), hi = std::max(hi, grid_.values[p]);
+    amplitude_ = hi >= lo ? 0.02 * (double(hi) - double(lo)) : 0;
+  }
   const Grid& geometry() const override { return grid_; }
-  float value(int x, int y, int z, double) const override {
-    const std::size_t p = grid_.index(x, y, z);
-    return grid_.valid.get(p) ? grid_.values[p] : std::numeric_limits<float>::quiet_NaN();
+  float value(int x, int y, int z, double t) const override {
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    if (evolution_ == Evolution::None || t == 0) return at(x, y, z);
+    const double phase = std::sin(2 * M_PI * t / period_);
+    if (evolution_ == Evolution::Pulse) {
+      const float v = at(x, y, z);
+      return std::isnan(v) ? nan : float(v + amplitude_ * phase);
+    }
+    // Drift: the value half a sample (at most) upstream along x.
+    const double sx = std::clamp(double(x) - 0.5 * phase, 0.0, double(grid_.dims[0] - 1));
+    const int x0 = int(std::floor(sx)), x1 = std::min(x0 + 1, grid_.dims[0] - 1);
+    const double f = sx - x0;
+    const float a = at(x0, y, z), b = at(x1, y, z);
+    if (std::isnan(a) || std::isnan(b)) return nan;
+    return float((1 - f) * a + f * b);
   }
 
  private:
+  float at(int x, int y, int z) const {
+    const std::size_t p = grid_.index(x, y, z);
+    return grid_.valid.get(p) ? grid_.values[p] : std::numeric_limits<float>::quiet_NaN();
+  }
   Grid grid_;
+  Evolution evolution_;
+  double period_;
+  double amplitude_ = 0;
 };
 
 enum Stream : std::uint64_t { kDrop = 101, kFail = 102, kBurst = 103, kBurstAt = 104, kStuck = 105, kNoise = 106 };
@@ -64,7 +88,9 @@ std::unique_ptr<SampleSource> make_field_source(Field f, int n, Evolution e, dou
   return std::make_unique<FieldSource>(f, n, e, period_s);
 }
 
-std::unique_ptr<SampleSource> make_volume_source(Grid grid) { return std::make_unique<VolumeSource>(std::move(grid)); }
+std::unique_ptr<SampleSource> make_volume_source(Grid grid, Evolution e, double period_s) {
+  return std::make_unique<VolumeSource>(std::move(grid), e, period_s);
+}
 
 std::vector<std::pair<Index3, Index3>> tile_boxes(const Index3& dims, int box) {
   std::vector<std::pair<Index3, Index3>> out;

@@ -29,8 +29,12 @@ enum class Evolution { None, Pulse, Drift };
 // A built-in field that evolves: Pulse moves the level set in and out
 // (F + a sin(2 pi t / T)), Drift translates the field along x and back.
 std::unique_ptr<SampleSource> make_field_source(Field f, int n, Evolution e, double period_s);
-// A volume file replayed as the array's (static) readings.
-std::unique_ptr<SampleSource> make_volume_source(Grid grid);
+// A volume file as the array's readings: still, or put in motion. Drift
+// shifts it along x by up to half a sample (sub-voxel; linear along x
+// between the samples either side, NaN where either is missing), Pulse
+// adds 2 % of its value range (the intensity breathes), each as
+// sin(2 pi t / period_s).
+std::unique_ptr<SampleSource> make_volume_source(Grid grid, Evolution e = Evolution::None, double period_s = 8);
 
 struct FaultModel {
   double dropout = 0;          // independent per-sample loss per frame
