@@ -22,14 +22,33 @@ class Control:
     """Raises ValueError (the argument named) for bad arguments,
     ProtocolError when the daemon refuses, TimeoutError when it does not answer."""
 
-    def __init__(self, snapshot="tcp://127.0.0.1:5556", curve_server=None, curve_key=None):
+    def __init__(self, snapshot="tcp://127.0.0.1:5556", curve_server=None, curve_key=None, *, isovalue=None,
+                 estimator=None, timeout=5.0):
+        """With ``isovalue`` and/or ``estimator`` the Control is sent at once
+        (its new epoch in ``.epoch``); otherwise call ``send``."""
         self._snapshot = wire.check_endpoint("snapshot", snapshot)
         self._curve = wire.curve_options(curve_server, curve_key)
         self._ctx = zmq.Context()
+        self.epoch = None
+        if isovalue is not None or estimator is not None:
+            try:
+                self.send(isovalue=isovalue, estimator=estimator, timeout=timeout)
+            except BaseException:
+                self.close()
+                raise
 
-    def send(self, isovalue=None, estimator=None, timeout=5.0):
+    def send(self, isovalue=None, estimator=None, timeout=5.0, *, iso=None, normals=None):
         """Sets ``isovalue`` (a finite number) and/or ``estimator`` (central,
-        lsn, spline, edge-trilinear or auto); returns the daemon's new epoch."""
+        lsn, spline, edge-trilinear or auto; ``iso`` and ``normals`` are the
+        same, by the command line's names); returns the daemon's new epoch."""
+        if iso is not None:
+            if isovalue is not None:
+                raise ValueError("iso, isovalue: give one of them")
+            isovalue = iso
+        if normals is not None:
+            if estimator is not None:
+                raise ValueError("normals, estimator: give one of them")
+            estimator = normals
         if isovalue is None and estimator is None:
             raise ValueError("isovalue, estimator: give at least one")
         c = pb.Control()
@@ -56,7 +75,10 @@ class Control:
                      c.SerializeToString(), timeout, on_reply, retry_every=timeout)
         if not reply[0].ok:
             raise wire.ProtocolError(f"the daemon refused the Control: {reply[0].error}")
-        return reply[0].epoch
+        self.epoch = reply[0].epoch
+        return self.epoch
+
+    __call__ = send
 
     def close(self):
         if self._ctx is not None:

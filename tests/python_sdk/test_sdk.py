@@ -280,6 +280,13 @@ class SdkTest(unittest.TestCase):
                 ctl.send(isovalue=float("nan"))
             epoch = ctl.send(isovalue=0.25, estimator="central")
         self.assertGreater(epoch, before)
+        # The other spellings: sent from the constructor, and by the command line's names.
+        once = isostream.Control(snapshot=d.snapshot, isovalue=0.25, estimator="central")
+        self.assertGreater(once.epoch, epoch)
+        first = once.epoch
+        self.assertGreater(once(iso=0.25, normals="central"), first)
+        epoch = once.epoch
+        once.close()
         deadline = time.monotonic() + 10
         while sub.info()["epoch"] != epoch and time.monotonic() < deadline:
             sub.poll(0.1)
