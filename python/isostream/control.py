@@ -9,8 +9,6 @@ under the new settings. Only an operator's key may send one when CURVE is on.
 """
 import math
 
-import zmq
-
 from . import isostream_pb2 as pb
 from . import wire
 
@@ -18,7 +16,7 @@ ESTIMATORS = {"central": pb.ESTIMATOR_CENTRAL, "lsn": pb.ESTIMATOR_LSN, "spline"
               "edge-trilinear": pb.ESTIMATOR_EDGE_TRILINEAR, "auto": pb.ESTIMATOR_AUTO}
 
 
-class Control:
+class Control(wire.Peer):
     """Raises ValueError (the argument named) for bad arguments,
     ProtocolError when the daemon refuses, TimeoutError when it does not answer."""
 
@@ -28,7 +26,7 @@ class Control:
         (its new epoch in ``.epoch``); otherwise call ``send``."""
         self._snapshot = wire.check_endpoint("snapshot", snapshot)
         self._curve = wire.curve_options(curve_server, curve_key)
-        self._ctx = zmq.Context()
+        super().__init__()
         self.epoch = None
         if isovalue is not None or estimator is not None:
             try:
@@ -79,14 +77,3 @@ class Control:
         return self.epoch
 
     __call__ = send
-
-    def close(self):
-        if self._ctx is not None:
-            self._ctx.term()
-            self._ctx = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()

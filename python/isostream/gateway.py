@@ -39,9 +39,10 @@ class StreamConflict(RuntimeError):
     """Another live gateway sends with this gateway_id and array_id: the daemon refuses our frames."""
 
 
-class Gateway:
+class Gateway(wire.Peer):
     """One gateway stream. Not thread-safe: one thread sends and flushes.
 
+    ``close()`` drops the frames not yet acknowledged: ``flush()`` first.
     Raises ValueError (the argument named) for bad arguments; ``send`` and
     ``flush`` raise TimeoutError when the daemon acknowledges nothing for
     ``ack_timeout`` seconds (send) or within the flush's timeout, and the
@@ -81,7 +82,7 @@ class Gateway:
         self._topic = b"F/" + self.gateway_id.encode()
         self._ack_topic = b"A/" + self.gateway_id.encode()
 
-        self._ctx = zmq.Context()
+        super().__init__()
         # immediate: frames wait here (where a resend reaches them) until a
         # connection is up, not in libzmq's queue.
         self._push = wire.socket(self._ctx, zmq.PUSH, self._curve)
@@ -176,20 +177,6 @@ class Gateway:
                 raise TimeoutError(f"{len(self._pending)} frames not acknowledged within {timeout:g} s "
                                    f"(last acknowledged frame_seq {self._acked})")
             self._pump(min(left, 0.02))
-
-    def close(self):
-        """Closes the sockets; frames not acknowledged are dropped (flush first)."""
-        if self._ctx is not None:
-            self._push.close()
-            self._sub.close()
-            self._ctx.term()
-            self._ctx = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
     # --- internals ---
 

@@ -48,7 +48,7 @@ class _Brick:
         self.nbytes = b.ByteSize()
 
 
-class Subscriber:
+class Subscriber(wire.Peer):
     """One daemon's surface, kept up to date. Not thread-safe.
 
     Raises ValueError (the argument named) for bad arguments, TimeoutError
@@ -63,7 +63,7 @@ class Subscriber:
             raise ValueError(f"max_bytes: {max_bytes!r} is not a positive integer")
         self._curve = wire.curve_options(curve_server, curve_key)
         self._max_bytes = max_bytes
-        self._ctx = zmq.Context()
+        super().__init__()
         self._sub = wire.socket(self._ctx, zmq.SUB, self._curve)
         self._sub.rcvhwm = rcvhwm
         for topic in (wire.BRICK_PREFIX, wire.HEARTBEAT_TOPIC, wire.INFO_TOPIC):
@@ -146,18 +146,6 @@ class Subscriber:
                 "brick_size": i.brick_size, "missing": MISSING.get(i.missing, "hole"),
                 "estimate_radius": i.estimate_radius, "hold_ms": i.hold_ms, "epoch": self._epoch, "seq": self._seq,
                 "bricks": len(self._bricks)}
-
-    def close(self):
-        if self._ctx is not None:
-            self._sub.close()
-            self._ctx.term()
-            self._ctx = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
     # --- internals ---
 

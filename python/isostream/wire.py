@@ -27,6 +27,26 @@ STREAM_QUERY_TOPIC = b"STREAM"
 MAX_ID_BYTES = 64
 
 
+class Peer:
+    """What Gateway, Subscriber and Control share: a ZeroMQ context of their
+    own, whose sockets close() (or the end of a ``with`` block) closes."""
+
+    def __init__(self):
+        self._ctx = zmq.Context()
+
+    def close(self):
+        """Closes every socket of this object (linger 0: what is unsent is dropped)."""
+        if self._ctx is not None:
+            self._ctx.destroy(linger=0)
+            self._ctx = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
 class ProtocolError(RuntimeError):
     """The daemon refused a request (its ``RequestError`` or ``ControlReply`` text is the message)."""
 
