@@ -148,6 +148,17 @@ class Cluster : public test::ScratchTest {
   }
 
   void four_shards_equal_one_daemon(const std::vector<std::string>& settings);
+  // Shards 0 and 1 serving (lease 1.5 s) and a standby waiting for a lease,
+  // in that order in `out`.
+  void two_shards_and_a_standby(std::vector<Process>& out) {
+    start_nats(1);
+    init(2, {"--lease-ms", "1500"});
+    out.push_back(shard("0", "shard0"));
+    out.push_back(shard("1", "shard1"));
+    for (const Process& s : out) ASSERT_TRUE(wait_for_log(s, "ready epoch", 20s)) << s.read_out();
+    out.push_back(shard("standby", "standby"));
+    ASSERT_TRUE(wait_for_log(out[2], "waiting for a lease", 20s)) << out[2].read_out();
+  }
   // Frames (pieces) the shard daemons started as `tags` applied, summed: with
   // each piece applied once, the gateway's count of distinct pieces.
   long applied(const std::vector<std::string>& tags) {
@@ -221,13 +232,9 @@ TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBitWithLsnAndHoles
 }
 
 TEST_F(Cluster, AStandbyTakesOverAKilledShardAndEveryFrameIsAcknowledgedAndAppliedOnce) {
-  start_nats(1);
-  init(2, {"--lease-ms", "1500"});
-  Process s0 = shard("0", "shard0"), s1 = shard("1", "shard1");
-  ASSERT_TRUE(wait_for_log(s0, "ready epoch", 20s));
-  ASSERT_TRUE(wait_for_log(s1, "ready epoch", 20s));
-  Process standby = shard("standby", "standby");
-  ASSERT_TRUE(wait_for_log(standby, "waiting for a lease", 20s)) << standby.read_out();
+  std::vector<Process> daemons;
+  ASSERT_NO_FATAL_FAILURE(two_shards_and_a_standby(daemons));
+  Process &s1 = daemons[1], &standby = daemons[2];
   Process w = watcher("watch", 4.0);
   Process gw = gateway("gw", 800, 250);
   std::this_thread::sleep_for(1500ms);
@@ -258,13 +265,9 @@ TEST_F(Cluster, AStandbyTakesOverAKilledShardAndEveryFrameIsAcknowledgedAndAppli
 // frame from the consumer its successor recreated under the same name, or
 // the standby would never apply that frame.
 TEST_F(Cluster, AFrozenShardWokenAfterItsTakeoverStepsDownAndTakesNoFrame) {
-  start_nats(1);
-  init(2, {"--lease-ms", "1500"});
-  Process s0 = shard("0", "shard0"), s1 = shard("1", "shard1");
-  ASSERT_TRUE(wait_for_log(s0, "ready epoch", 20s));
-  ASSERT_TRUE(wait_for_log(s1, "ready epoch", 20s));
-  Process standby = shard("standby", "standby");
-  ASSERT_TRUE(wait_for_log(standby, "waiting for a lease", 20s)) << standby.read_out();
+  std::vector<Process> daemons;
+  ASSERT_NO_FATAL_FAILURE(two_shards_and_a_standby(daemons));
+  Process &s1 = daemons[1], &standby = daemons[2];
   Process gw = gateway("gw", 800, 250);
   std::this_thread::sleep_for(1500ms);
   s1.signal(SIGSTOP);
