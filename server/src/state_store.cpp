@@ -62,11 +62,15 @@ std::uint32_t crc_of(std::string_view key, std::string_view value) {
   }
   return std::uint32_t(c);
 }
-std::string sealed(std::string_view key, std::string_view value) {
+// Writes `value` and its CRC straight into the record's space in the map
+// (MDB_RESERVE: no copy of the value is made first). An LMDB status.
+int put_sealed(MDB_txn* txn, MDB_dbi dbi, std::string_view key, std::string_view value) {
+  MDB_val k = val(key.data(), key.size()), v{value.size() + 4, nullptr};
+  if (const int rc = mdb_put(txn, dbi, &k, &v, MDB_RESERVE)) return rc;
   const std::uint32_t c = crc_of(key, value);
-  std::string out(value);
-  out.append(reinterpret_cast<const char*>(&c), 4);
-  return out;
+  std::memcpy(v.mv_data, value.data(), value.size());
+  std::memcpy(static_cast<char*>(v.mv_data) + value.size(), &c, 4);
+  return 0;
 }
 // The value without its CRC; empty when the CRC does not match.
 std::optional<std::string_view> unsealed(const MDB_val& k, const MDB_val& v) {
@@ -217,11 +221,8 @@ int StateStore::seal_all(void* t) {
     for (int r = mdb_cursor_get(c, &k, &v, MDB_FIRST); r == 0; r = mdb_cursor_get(c, &k, &v, MDB_NEXT))
       if (!(dbi == env_->meta && str(k) == "format")) records.emplace_back(str(k), str(v));
     mdb_cursor_close(c);
-    for (const auto& [key, value] : records) {
-      const std::string s = sealed(key, value);
-      MDB_val kk = val(key), vv = val(s);
-      if (int rc = mdb_put(txn, dbi, &kk, &vv, 0)) return rc;
-    }
+    for (const auto& [key, value] : records)
+      if (const int rc = put_sealed(txn, dbi, key, value)) return rc;
   }
   return 0;
 }
@@ -337,9 +338,7 @@ void StateStore::commit(const StoreCommit& c) {
   Txn txn;
   check(mdb_txn_begin(env_->env, nullptr, 0, &txn.t), "begin");
   auto put = [&](MDB_dbi dbi, const std::string& key, const std::string& value, const char* what) {
-    const std::string s = sealed(key, value);
-    MDB_val k = val(key), v = val(s);
-    check(mdb_put(txn.t, dbi, &k, &v, 0), what);
+    check(put_sealed(txn.t, dbi, key, value), what);
   };
   if (c.info) put(env_->meta, "info", *c.info, "write info");
   put(env_->meta, "seq", u64_bytes(c.seq), "write seq");
