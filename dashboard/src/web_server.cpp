@@ -447,7 +447,6 @@ WebServer::~WebServer() {
 
 int WebServer::port() const { return impl_->server->port(); }
 const WebStats& WebServer::stats() const { return impl_->stats; }
-std::uint64_t WebServer::evictions() const { return impl_->http_counters.evicted.load(); }
 
 void WebServer::full_state(std::string state_json, std::vector<BrickPayload> bricks) {
   asio::post(impl_->server->context(), [im = impl_.get(), state = std::move(state_json), bricks = std::move(bricks)]() mutable {

@@ -95,8 +95,6 @@ class WebServer {
   void reply(std::uint64_t session, std::string json);
 
   const WebStats& stats() const;
-  // Connections the HTTP layer closed to admit newcomers (slow or idle ones).
-  std::uint64_t evictions() const;
 
   struct Impl;
 
