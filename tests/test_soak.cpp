@@ -286,8 +286,8 @@ using test::Process;
 // A flood of 1 MiB frames from 8 connections, faster than the daemon can
 // remesh them: ingest memory stays within --ingest-queue-mib plus the
 // per-connection pipes (16 messages each), the senders are slowed instead
-// (backpressure, counted), and the daemon keeps answering /healthz. With
-// 10,000-message pipes per connection it grew by gigabytes.
+// (backpressure, counted), and the daemon keeps answering /healthz. Long
+// pipes (10,000 messages per connection) would hold gigabytes here.
 TEST(Soak, AFloodOfLargeFramesIsHeldToTheIngestBudget) {
   const std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
   const fs::path log = fs::temp_directory_path() / ("isostream_flood_" + std::to_string(::getpid()));

@@ -2,13 +2,12 @@
 // its own into a queue bounded in bytes and in messages.
 //
 // Why a thread: libzmq bounds each connection's receive pipe in messages
-// only (ZMQ_RCVHWM), so a pipe of 10,000 one-MiB frames per connection let
-// a flood from a few connections take gigabytes. The pipes are kept short
-// here (FrameIntakeLimits::pipe_messages each, derived from the bytes
-// budget), and this thread drains them into a queue counted in bytes, so a
-// busy event loop does not stall the pipes (which short pipes alone would:
-// throughput fell to 0.6 of a 1,000-message pipe at 2 messages, 0.9 at 16,
-// isostream-bench --sections e2e, one gateway). When the queue is
+// only (ZMQ_RCVHWM): with long pipes (10,000 one-MiB frames each) a flood
+// from a few connections would take gigabytes. The pipes are kept short
+// here (frame_pipe_messages() each, derived from the bytes budget), and
+// this thread drains them into a queue counted in bytes, so a busy event
+// loop does not stall the pipes, which short pipes alone would: libzmq's
+// I/O thread waits whenever its pipe is full. When the queue is
 // full the thread stops reading: the pipes fill, then TCP's window, and the
 // senders wait (backpressure); nothing accepted is dropped.
 //
@@ -41,7 +40,8 @@ struct FrameIntakeLimits {
 
 // ZMQ_RCVHWM for the frames socket: the pipe of one connection holds at
 // most this many messages of up to `max_message_bytes`: 1/16 of the queue's
-// bytes, at least 16 (fewer starve the intake thread) and at most 1000.
+// bytes, at least 16 (with fewer, libzmq's I/O thread and the intake thread
+// hand over every message or two) and at most 1000.
 int frame_pipe_messages(const FrameIntakeLimits& limits, std::size_t max_message_bytes);
 
 class FrameIntake {
