@@ -22,11 +22,13 @@ grep -q "$work/prefix/include" "$work/examples/build.ninja" || fail "the example
 ! grep -q "$src/core/include\|$src/proto/include" "$work/examples/build.ninja" || fail "the examples reach into the source tree"
 cmake --build "$work/examples" > "$work/build.log" 2>&1 || fail "build: $(tail -n 30 "$work/build.log")"
 
-ep="ipc://$work"
+# ipc paths are limited to 107 bytes, and a build folder can be deep: sockets get a short folder
+sockets=$(mktemp -d /tmp/isosdk.XXXXXX)
+ep="ipc://$sockets"
 "$build/server/isostreamd" --dims 40 32 24 --iso 0 --brick 8 --tick-ms 5 --frames "$ep/f" --publish "$ep/p" \
   --snapshot "$ep/s" --metrics "" --log-level warn > "$work/daemon.log" 2>&1 &
 daemon=$!
-trap 'kill $daemon 2> /dev/null || true' EXIT
+trap 'kill $daemon 2> /dev/null || true; rm -rf "$sockets"' EXIT
 out=$("$work/examples/example_gateway" "$ep/f" "$ep/p" "$ep/s" 40 32 24) || fail "example_gateway: $out"
 echo "gateway: $out"
 frames=$(( 5 * 4 * 3 ))

@@ -64,7 +64,9 @@ def main():
     sys.path.insert(0, gen)
     import isostream_pb2 as pb  # noqa: E402
 
-    ipc = lambda name: f"ipc://{work}/{name}"  # noqa: E731
+    # ipc paths are limited to 107 bytes, and a build folder can be deep: sockets get a short folder
+    sockets = tempfile.mkdtemp(prefix="isocurve")
+    ipc = lambda name: f"ipc://{sockets}/{name}"  # noqa: E731
     daemon = subprocess.Popen(
         [isostreamd, "--field", "six-peaks", "--n", "24", "--brick", "8", "--frames", ipc("f"),
          "--publish", ipc("p"), "--snapshot", ipc("s"), "--metrics", "", "--log-level", "warn",
@@ -128,6 +130,7 @@ def main():
             daemon.kill()
             fail("the daemon did not stop on SIGTERM")
         shutil.rmtree(gen, ignore_errors=True)
+        shutil.rmtree(sockets, ignore_errors=True)
     if rc != 0:
         fail(f"daemon exit {rc}")
     shutil.rmtree(work, ignore_errors=True)

@@ -309,13 +309,15 @@ class Run:
         self.isostreamd, self.isostream, proto_file, self.work = argv[1:5]
         shutil.rmtree(self.work, ignore_errors=True)
         os.makedirs(self.work)
+        # ipc paths are limited to 107 bytes, and a build folder can be deep: sockets get a short folder
+        self.sockets = tempfile.mkdtemp(prefix="isowire")
         self.gen = load_schema(proto_file)
         self.ctx = zmq.Context()
         self.done, self.errors, self.threads, self.subs = threading.Event(), [], [], []
         self.daemon = None
 
     def ipc(self, name):
-        return f"ipc://{self.work}/{name}"
+        return f"ipc://{self.sockets}/{name}"
 
     def path(self, name):
         return os.path.join(self.work, name)
@@ -371,6 +373,7 @@ class Run:
                 self.daemon.wait(10)
             except subprocess.TimeoutExpired:
                 self.daemon.kill()
+        shutil.rmtree(self.sockets, ignore_errors=True)
         if kind is Failure:
             sys.exit(1)
         if not failed:

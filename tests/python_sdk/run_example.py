@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 
 isostreamd, example, work, doc = sys.argv[1:5]
 with open(example) as f:
@@ -13,8 +14,10 @@ with open(doc) as f:
     assert "```python\n" + code + "```\n" in f.read(), f"{doc} does not show {example} as it is"
 shutil.rmtree(work, ignore_errors=True)
 os.makedirs(work)
-pub, snap = f"ipc://{work}/p", f"ipc://{work}/s"
-daemon = subprocess.Popen([isostreamd, "--field", "six-peaks", "--n", "40", "--frames", f"ipc://{work}/f", "--publish",
+# ipc paths are limited to 107 bytes, and a build folder can be deep: sockets get a short folder
+sockets = tempfile.mkdtemp(prefix="isoplot")
+pub, snap = f"ipc://{sockets}/p", f"ipc://{sockets}/s"
+daemon = subprocess.Popen([isostreamd, "--field", "six-peaks", "--n", "40", "--frames", f"ipc://{sockets}/f", "--publish",
                            pub, "--snapshot", snap, "--metrics", "", "--log-level", "warn"])
 try:
     png = os.path.join(work, "surface.png")
@@ -30,3 +33,4 @@ try:
 finally:
     daemon.terminate()
     daemon.wait(10)
+    shutil.rmtree(sockets, ignore_errors=True)

@@ -327,7 +327,8 @@ class SdkTest(unittest.TestCase):
             isostream.Subscriber(publish=d.publish, snapshot="nowhere")
         with self.assertRaisesRegex(ValueError, "name"):
             isostream.keygen(self.work, ".hidden")
-        unreachable = isostream.Subscriber(publish=f"ipc://{self.work}/none-p", snapshot=f"ipc://{self.work}/none-s")
+        nowhere = d.ipc + "/none"  # a short folder: ipc paths are limited to 107 bytes
+        unreachable = isostream.Subscriber(publish=f"ipc://{nowhere}-p", snapshot=f"ipc://{nowhere}-s")
         with self.assertRaises(TimeoutError):
             unreachable.sync(timeout=1.0)
         unreachable.close()
