@@ -56,9 +56,13 @@ class Cluster : public test::ScratchTest {
     if (rc != 0) ADD_FAILURE() << tag << ": " << p.read_out() << p.read_err();
     return rc;
   }
+  // Spatial estimation only (--history-frames 0) unless `histories_`: the
+  // tests that compare the cluster with an offline extraction of the grid the
+  // gateway saved need it, since sample histories are not in that grid.
   void init(int shards, const std::vector<std::string>& extra = {}) {
     std::vector<std::string> a{"cluster", "init", "--bus", urls(), "--shards", std::to_string(shards),
                                "--field", "six-peaks", "--n", "40", "--iso", "0", "--brick", "8"};
+    if (!histories_) a.insert(a.end(), {"--history-frames", "0"});
     a.insert(a.end(), extra.begin(), extra.end());
     ASSERT_EQ(run(a, "init"), 0);
   }
@@ -175,12 +179,14 @@ class Cluster : public test::ScratchTest {
 
   std::unique_ptr<test::NatsCluster> nats_;
   std::map<std::string, int> metrics_;  // shard tag -> its /metrics port
+  bool histories_ = false;              // init: space-time estimation (the default of cluster init)
 };
 
 // Four shards and one daemon on the whole grid, sent the same frames (a
 // recording), under `settings` (cluster init, daemon and extract flags alike).
 void Cluster::four_shards_equal_one_daemon(const std::vector<std::string>& settings) {
   start_nats(1);
+  histories_ = true;  // the default: shards and the single daemon keep sample histories alike
   init(4, settings);
   std::vector<Process> shards;
   for (int k = 0; k < 4; ++k) shards.push_back(shard(std::to_string(k), "shard" + std::to_string(k)));
@@ -198,7 +204,8 @@ void Cluster::four_shards_equal_one_daemon(const std::vector<std::string>& setti
   const std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
   std::vector<std::string> sa{test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--iso", "0",
                                "--brick", "8", "--tick-ms", "5", "--frames", frames, "--publish", pub,
-                               "--snapshot", snap, "--metrics", "", "--log-level", "warn"};
+                               "--snapshot", snap, "--metrics", "", "--log-level", "warn", "--state-dir",
+                               path("single-state")};
   sa.insert(sa.end(), settings.begin(), settings.end());
   Process single = Process::start(sa, path("single"));
   Process one = Process::start({test::bin("client/isostream"), "watch", "--publish", pub, "--snapshot", snap, "--out",
@@ -213,16 +220,23 @@ void Cluster::four_shards_equal_one_daemon(const std::vector<std::string>& setti
   const std::string a = bytes(path("cluster.ply")), b = bytes(path("single.ply"));
   ASSERT_GT(a.size(), 10000u);
   EXPECT_TRUE(a == b) << "the cluster's surface differs from the single daemon's";
-  std::vector<std::string> xa{"--iso", "0"};
-  xa.insert(xa.end(), settings.begin(), settings.end());
-  offline(path("gw.nrrd"), path("offline.ply"), xa);
-  EXPECT_TRUE(test::same_ply(path("cluster.ply"), path("offline.ply")));
   EXPECT_EQ(test::json_field(early.read_out(), "shards"), 4);
   for (auto& s : shards) {
     s.signal(SIGTERM);
     EXPECT_EQ(s.wait(10s), 0) << s.read_err();
   }
   single.signal(SIGTERM);
+  ASSERT_EQ(single.wait(10s), 0) << single.read_err();
+  // Offline: the single daemon's store holds the data the gateway sent, and
+  // its data with its sample histories give the cluster's surface.
+  offline(path("gw.nrrd"), path("sent-data.ply"), {"--iso", "0", "--missing", "hole", "--normals", "auto"});
+  ASSERT_EQ(run({"extract", "--state-dir", path("single-state"), "--missing", "hole", "--normals", "auto", "-o",
+                 path("store-data.ply")},
+                "extract-data"),
+            0);
+  EXPECT_TRUE(test::same_ply(path("store-data.ply"), path("sent-data.ply")));
+  ASSERT_EQ(run({"extract", "--state-dir", path("single-state"), "-o", path("offline.ply")}, "extract-state"), 0);
+  EXPECT_TRUE(test::same_ply(path("cluster.ply"), path("offline.ply")));
 }
 
 TEST_F(Cluster, FourShardsPublishTheSingleDaemonsSurfaceBitForBit) { four_shards_equal_one_daemon({}); }

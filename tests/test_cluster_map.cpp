@@ -108,9 +108,14 @@ TEST(ShardMap, TheGhostLayerIsWhatEstimationNeeds) {
   server::MissingOptions est;
   est.policy = MissingPolicy::Estimate;
   est.estimate_radius = 3;
+  est.history_frames = 0;
   EXPECT_EQ(cluster::ghost_samples(est), 1 + estimate_reach(3));
   const ShardMap map = cluster::make_shard_map({40, 36, 30}, 4, 4);
   EXPECT_EQ(cluster::ghost_bricks(map, est), 2);
+  // A history is the residual of a spatial estimate reading 2 samples around.
+  est.history_frames = 8;
+  EXPECT_EQ(cluster::ghost_samples(est), 1 + estimate_reach(3) + 2);
+  EXPECT_EQ(cluster::ghost_bricks(map, est), 3);
 }
 
 // The latest mesh of every brick, as a subscriber holds it.

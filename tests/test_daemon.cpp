@@ -94,10 +94,19 @@ TEST(Daemon, EstimatedSurfaceStreamsWithVertexFlagsThatAnIndependentDecoderSees)
   EXPECT_EQ(c.grid_info().missing, MissingPolicy::Estimate);
   EXPECT_EQ(c.grid_info().estimate_radius, mo.estimate_radius);
   Gateway gw(d.ctx, d.cfg.frames_endpoint);
-  for (std::uint64_t s = 1; s <= 40; ++s) test::send_frame(gw.push, "gw-9", random_frame(mirror, 9, s));
+  // A twin surface fed the same frames in the same order keeps the same
+  // sample histories (space-time estimation): they are state, as the data is.
+  server::LiveSurface twin(g, 0, opt, 8, mo);
+  for (std::uint64_t s = 1; s <= 40; ++s) {
+    const test::RandomBox r = test::random_box(mirror, 9, s, 10, 1, 0.3);
+    twin.write(r.box, r.values);
+    test::send_frame(gw.push, "gw-9", test::dense_frame("gw-9", s, r.box, r.values));
+  }
   ASSERT_TRUE(d.wait_handled(40));
   catch_up(c, d);
-  const Mesh full = test::full_mesh(mirror, 0, opt, MissingPolicy::Estimate, mo.estimate_radius);
+  EXPECT_GT(twin.history_samples(), 0u);
+  const Mesh full = test::full_mesh(mirror, 0, opt, MissingPolicy::Estimate, mo.estimate_radius, nullptr,
+                                    twin.histories().data());
   EXPECT_TRUE(test::same_surface(c.store().merged(), full));
   EXPECT_TRUE(test::same_flags(c.store().merged(), full));
   EXPECT_GT(d.metrics.estimated_samples, 0u);

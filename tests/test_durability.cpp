@@ -81,10 +81,23 @@ class Durability : public test::ScratchTest {
     c.sync();
     write_ply(c.store().merged(), out);
   }
-  void offline(const std::string& grid, const std::string& out) {
-    Process x = Process::start({test::bin("client/isostream"), "extract", grid, "--iso", "0", "-o", out},
-                               path("extract"));
+  void extract(std::vector<std::string> args, const std::string& out) {
+    args.insert(args.begin(), {test::bin("client/isostream"), "extract"});
+    args.insert(args.end(), {"--iso", "0", "-o", out});
+    Process x = Process::start(args, path("extract"));
     ASSERT_EQ(x.wait(60s), 0) << x.read_err();
+  }
+  // After the daemon stopped: its store holds exactly the grid the gateway
+  // sent (no frame lost, none applied twice: the data alone, --missing hole,
+  // equals the saved grid's), and the surface it served is the store's
+  // (isostream extract --state-dir: the data with its sample histories).
+  void expect_store_matches(const std::string& served_ply, const std::string& sent_nrrd,
+                            const std::string& store_dir) {
+    extract({sent_nrrd, "--missing", "hole"}, path("sent-data.ply"));
+    extract({"--state-dir", store_dir, "--missing", "hole"}, path("store-data.ply"));
+    EXPECT_TRUE(same_ply(path("store-data.ply"), path("sent-data.ply"))) << "the stored data is not the data sent";
+    extract({"--state-dir", store_dir}, path("store.ply"));
+    EXPECT_TRUE(same_ply(served_ply, path("store.ply"))) << "the surface served is not the stored state's";
   }
 };
 
@@ -108,10 +121,9 @@ TEST_F(Durability, KillNineAtRandomMomentsLosesNoFrameAndAppliesNoneTwice) {
   EXPECT_NE(gw.read_err().find("acked to frame_seq " + std::to_string(frames_total)), std::string::npos)
       << gw.read_err();
   snapshot_ply(path("daemon.ply"));
-  offline(path("final.nrrd"), path("offline.ply"));
-  EXPECT_TRUE(same_ply(path("daemon.ply"), path("offline.ply")));
   d.signal(SIGTERM);
   EXPECT_EQ(d.wait(5s), 0) << Process::slurp(d.err);
+  expect_store_matches(path("daemon.ply"), path("final.nrrd"), state);
 }
 
 using test::corner_frame;
@@ -251,13 +263,12 @@ TEST_F(Durability, ACleanRestartKeepsEpochAndSeqSoASubscriberNeverResyncs) {
   EXPECT_EQ(c.stats().gaps, 0u);
   EXPECT_GT(c.stats().deltas_applied, 0u);
   write_ply(c.store().merged(), path("subscriber.ply"));
-  offline(path("second.nrrd"), path("offline.ply"));
-  EXPECT_TRUE(same_ply(path("subscriber.ply"), path("offline.ply")));
   const auto [durable, applied] = stream_standing();
   EXPECT_EQ(durable, 600u);
   EXPECT_EQ(applied, 600u);
   d.signal(SIGTERM);
   EXPECT_EQ(d.wait(5s), 0);
+  expect_store_matches(path("subscriber.ply"), path("second.nrrd"), state);
 }
 
 TEST_F(Durability, DamagedOrForeignStoresAreRefusedByNameAndResetStartsFresh) {
@@ -345,10 +356,9 @@ TEST_F(Durability, AFullDiskStopsAcksAndReadinessUntilSpaceReturns) {
   EXPECT_EQ(durable, 600u);
   EXPECT_EQ(applied, 600u);
   snapshot_ply(path("daemon.ply"));
-  offline(path("final.nrrd"), path("offline.ply"));
-  EXPECT_TRUE(same_ply(path("daemon.ply"), path("offline.ply")));
   d.signal(SIGTERM);
   EXPECT_EQ(d.wait(5s), 0);
+  expect_store_matches(path("daemon.ply"), path("final.nrrd"), state);
 }
 
 }  // namespace

@@ -41,11 +41,16 @@ class EndToEnd : public test::ScratchTest {
  protected:
   EndToEnd() : ScratchTest("isostream_e2e_") {}
   std::string frames = test::unique_ipc("f"), pub = test::unique_ipc("p"), snap = test::unique_ipc("s");
-  Process daemon(const std::string& tag) {
-    return Process::start({test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--iso", "0",
-                           "--brick", "8", "--tick-ms", "5", "--frames", frames, "--publish", pub, "--snapshot", snap,
-                           "--metrics", "", "--log-level", "warn"},
-                          path(tag));
+  // `extra`: by default spatial estimation only (--history-frames 0), whose
+  // surface an offline extraction of the gateway's saved grid reproduces; a
+  // daemon with sample histories is reproduced from its --state-dir instead
+  // (RecordedFramesReplayToTheSameSurface).
+  Process daemon(const std::string& tag, const std::vector<std::string>& extra = {"--history-frames", "0"}) {
+    std::vector<std::string> argv{test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "40", "--iso", "0",
+                                  "--brick", "8", "--tick-ms", "5", "--frames", frames, "--publish", pub, "--snapshot", snap,
+                                  "--metrics", "", "--log-level", "warn"};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    return Process::start(argv, path(tag));
   }
   Process watcher(const std::string& name, double idle_exit) {
     return Process::start({test::bin("client/isostream"), "watch", "--publish", pub, "--snapshot", snap, "--out",
@@ -62,11 +67,14 @@ class EndToEnd : public test::ScratchTest {
                            "--connect", frames, "--publish", pub, "--snapshot", snap, "--id", name, "--seed", "7", "--save-grid", save},
                           path(name));
   }
-  void offline(const std::string& grid, const std::string& out) {
+  void offline(const std::string& grid, const std::string& out, const std::vector<std::string>& extra = {}) {
     // The defaults on both sides (--missing estimate --normals auto): the
     // daemon's surface must equal an offline extraction of the same grid.
-    Process x = Process::start({test::bin("client/isostream"), "extract", grid, "--iso", "0", "-o", out},
-                               path("extract"));
+    std::vector<std::string> argv{test::bin("client/isostream"), "extract"};
+    if (!grid.empty()) argv.push_back(grid);
+    argv.insert(argv.end(), {"--iso", "0", "-o", out});
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    Process x = Process::start(argv, path("extract"));
     ASSERT_EQ(x.wait(60s), 0) << x.read_err();
   }
 };
@@ -152,9 +160,11 @@ TEST_F(EndToEnd, ADaemonRestartMakesEveryWatcherResyncToTheNewEpoch) {
 
 TEST_F(EndToEnd, RecordedFramesReplayToTheSameSurface) {
   // Record a run against one daemon, replay the file to a fresh one: both end
-  // with the same surface as the grid the gateway saved.
+  // with the same data as the grid the gateway saved, and with the same
+  // sample histories (space-time estimation, the default), so the same
+  // surface, which an offline extraction of either's --state-dir reproduces.
   {
-    Process d = daemon("daemon1");
+    Process d = daemon("daemon1", {"--state-dir", path("state1")});
     Process gw = Process::start({test::bin("client/isostream"), "gateway", "--field", "six-peaks", "--n", "40",
                                  "--evolve", "pulse", "--dropout", "0.05", "--box", "8", "--rate", "0", "--count",
                                  "200", "--connect", frames, "--publish", pub, "--snapshot", snap, "--record", path("frames.rec"), "--save-grid",
@@ -164,7 +174,7 @@ TEST_F(EndToEnd, RecordedFramesReplayToTheSameSurface) {
     d.signal(SIGTERM);
     ASSERT_EQ(d.wait(5s), 0);
   }
-  Process d = daemon("daemon2");
+  Process d = daemon("daemon2", {"--state-dir", path("state2")});
   Process w = watcher("replayed", 2.0);
   Process gw = Process::start({test::bin("client/isostream"), "gateway", "--replay", path("frames.rec"), "--rate", "0",
                                "--connect", frames, "--publish", pub, "--snapshot", snap, "--id", "replayer"},
@@ -172,8 +182,23 @@ TEST_F(EndToEnd, RecordedFramesReplayToTheSameSurface) {
   ASSERT_EQ(gw.wait(30s), 0) << gw.read_err();
   EXPECT_NE(gw.read_err().find("sent 200 frames"), std::string::npos) << gw.read_err();
   ASSERT_EQ(w.wait(30s), 0) << w.read_err();
-  offline(path("final.nrrd"), path("offline.ply"));
-  EXPECT_TRUE(same_ply(path("replayed.ply"), path("offline.ply")));
+  d.signal(SIGTERM);
+  ASSERT_EQ(d.wait(5s), 0);
+  // The data: both stores hold the grid the gateway saved.
+  offline(path("final.nrrd"), path("sent-data.ply"), {"--missing", "hole"});
+  for (const char* state : {"state1", "state2"}) {
+    offline("", path(std::string(state) + "-data.ply"), {"--state-dir", path(state), "--missing", "hole"});
+    EXPECT_TRUE(same_ply(path(std::string(state) + "-data.ply"), path("sent-data.ply"))) << state;
+  }
+  // The surface: the replayed daemon's, from either store.
+  for (const char* state : {"state1", "state2"}) {
+    offline("", path(std::string(state) + ".ply"), {"--state-dir", path(state)});
+    EXPECT_TRUE(same_ply(path("replayed.ply"), path(std::string(state) + ".ply"))) << state;
+  }
+  // The histories made a difference: without them (the saved grid alone)
+  // the surface is another.
+  offline(path("final.nrrd"), path("spatial.ply"));
+  EXPECT_FALSE(same_ply(path("replayed.ply"), path("spatial.ply")));
 }
 
 TEST_F(EndToEnd, DaemonSettingsComeFromFlagsThenEnvironmentThenConfigFile) {

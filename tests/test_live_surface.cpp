@@ -33,6 +33,14 @@ struct Mirror {
   }
 };
 
+// The samples' histories as the state store keeps them: (index, packed).
+std::vector<std::pair<std::size_t, std::uint32_t>> histories_of(const server::LiveSurface& s) {
+  std::vector<std::pair<std::size_t, std::uint32_t>> out;
+  for (std::size_t p = 0; p < s.histories().size(); ++p)
+    if (has_history(s.histories()[p])) out.emplace_back(p, s.histories()[p]);
+  return out;
+}
+
 void random_write(server::LiveSurface& s, Grid& mirror, std::uint64_t seed, int frame) {
   const test::RandomBox r = test::random_box(mirror, seed, std::uint64_t(frame));
   s.write(r.box, r.values);
@@ -157,8 +165,11 @@ struct PolicyRun {
   }
   ::testing::AssertionResult matches(int threads) {
     for (auto& u : s.remesh(threads)) m.apply(u);
+    // The daemon's histories are state, as its data is: the whole-grid
+    // surface is computed from both.
     const Mesh full = test::full_mesh(mirror, 0, opt, mo.policy, mo.estimate_radius,
-                                      mo.policy == MissingPolicy::Hold ? &held : nullptr);
+                                      mo.policy == MissingPolicy::Hold ? &held : nullptr,
+                                      s.histories().empty() ? nullptr : s.histories().data());
     const Mesh got = m.merged();
     auto r = test::same_surface(got, full);
     if (!r) return r;
@@ -197,6 +208,129 @@ TEST(LiveSurface, IncrementalEqualsFullUnderEveryMissingPolicy) {
       }
     }
   }
+}
+
+// Space-time estimation (sample_history.hpp), one rule at a time, on a
+// frame that covers the whole grid: a sample that drops out is estimated
+// from its own last value, moved by as much as its neighbourhood's
+// prediction moved; its history ages by one per frame that covers it while
+// it is missing and is dropped past history_frames; a measurement clears it.
+struct WholeFrames {
+  Grid g = sample_field(Field::SixPeaks, 24);
+  std::size_t p = g.index(11, 12, 13);
+  server::LiveSurface surface(int frames) const {
+    server::MissingOptions mo;
+    mo.policy = MissingPolicy::Estimate;
+    mo.history_frames = frames;
+    return server::LiveSurface(g, 0, NormalOptions{}, 8, mo);
+  }
+  // The field plus `shift`, with sample p lost.
+  std::vector<float> frame(float shift, bool lose = true) const {
+    std::vector<float> v(g.values.begin(), g.values.end());
+    for (float& x : v) x += shift;
+    if (lose) v[p] = std::numeric_limits<float>::quiet_NaN();
+    return v;
+  }
+  PointBox all() const { return {{0, 0, 0}, g.dims}; }
+};
+
+TEST(LiveSurface, ADroppedSampleIsEstimatedFromItsOwnLastValue) {
+  const WholeFrames w;
+  server::LiveSurface st = w.surface(4), spatial = w.surface(0);
+  for (server::LiveSurface* s : {&st, &spatial}) {
+    s->write(w.all(), w.frame(0));
+    s->remesh(1);
+  }
+  const float truth = w.g.values[w.p];
+  const float with_history = st.surface_grid().values[w.p], without = spatial.surface_grid().values[w.p];
+  EXPECT_TRUE(has_history(st.history(w.p)));
+  EXPECT_EQ(st.history_samples(), 1u);
+  EXPECT_EQ(spatial.history(w.p), kNoHistory);
+  // Its last value, to the packing's precision (2^-15 of the residual) ...
+  const double residual = double(truth) - double(without);
+  EXPECT_LE(std::abs(with_history - truth), std::abs(residual) * 0x1p-15 + 1e-6) << "residual " << residual;
+  // ... where the neighbours alone miss it by the residual.
+  EXPECT_GT(std::abs(residual), 1e-4);
+}
+
+TEST(LiveSurface, TheNeighboursCarryTheMotionIntoTheEstimate) {
+  // The whole field rises by 0.05 a frame while the sample stays lost: the
+  // kriging weights sum to one, so its estimate rises with the neighbours
+  // and stays on the current field (hold would stay on the first).
+  const WholeFrames w;
+  server::LiveSurface s = w.surface(8);
+  s.write(w.all(), w.frame(0, false));
+  for (int f = 1; f <= 4; ++f) {
+    s.write(w.all(), w.frame(0.05f * float(f)));
+    s.remesh(1);
+    const double truth = double(w.g.values[w.p]) + 0.05 * f;
+    EXPECT_NEAR(s.surface_grid().values[w.p], truth, 1e-5) << "frame " << f;
+    EXPECT_EQ(history_age(s.history(w.p)), unsigned(f - 1));
+  }
+}
+
+TEST(LiveSurface, AHistoryOlderThanTheBoundIsDroppedAndAMeasurementClearsIt) {
+  const WholeFrames w;
+  server::LiveSurface s = w.surface(3), spatial = w.surface(0);
+  for (server::LiveSurface* t : {&s, &spatial}) t->write(w.all(), w.frame(0, false));
+  // Lost in frames 1..5: used while its age is 0..3, dropped in frame 5.
+  for (int f = 1; f <= 5; ++f) {
+    for (server::LiveSurface* t : {&s, &spatial}) {
+      t->write(w.all(), w.frame(0));
+      t->remesh(1);
+    }
+    const bool used = f <= 4;
+    EXPECT_EQ(has_history(s.history(w.p)), used) << "frame " << f;
+    const bool same = s.surface_grid().values[w.p] == spatial.surface_grid().values[w.p];
+    EXPECT_EQ(same, !used) << "frame " << f;
+  }
+  EXPECT_EQ(s.history_samples(), 0u);
+  // Lost again after a measurement: a fresh history; measured: none.
+  s.write(w.all(), w.frame(0, false));
+  s.write(w.all(), w.frame(0));
+  EXPECT_EQ(history_age(s.history(w.p)), 0u);
+  EXPECT_TRUE(has_history(s.history(w.p)));
+  s.write(w.all(), w.frame(0, false));
+  EXPECT_EQ(s.history(w.p), kNoHistory);
+  EXPECT_EQ(s.history_samples(), 0u);
+}
+
+TEST(LiveSurface, HistoriesAndTheirAgesSurviveTheStoresBlocks) {
+  const WholeFrames w;
+  server::LiveSurface s = w.surface(8);
+  s.write(w.all(), w.frame(0, false));
+  s.take_changed_blocks();
+  s.write(w.all(), w.frame(0));
+  s.write(w.all(), w.frame(0));  // age 1: the block that holds it is written again
+  const std::vector<int> changed = s.take_changed_blocks();
+  const int block = [&] {
+    for (int b = 0; b < s.block_count(); ++b) {
+      const PointBox bb = s.block_box(b);
+      const Index3 c = w.g.coords(w.p);
+      bool in = true;
+      for (int a = 0; a < 3; ++a) in = in && c[a] >= bb.lo[a] && c[a] < bb.lo[a] + bb.size[a];
+      if (in) return b;
+    }
+    return -1;
+  }();
+  EXPECT_NE(std::find(changed.begin(), changed.end(), block), changed.end()) << "an age change is stored";
+  Grid restored = field_geometry(Field::SixPeaks, 24);
+  server::RestoredSamples samples;
+  for (int b = 0; b < s.block_count(); ++b) server::decode_block(server::encode_block(s, b), b, 8, restored, samples);
+  ASSERT_EQ(samples.histories.size(), 1u);
+  EXPECT_EQ(samples.histories[0].first, w.p);
+  EXPECT_EQ(samples.histories[0].second, s.history(w.p));
+  EXPECT_EQ(history_age(samples.histories[0].second), 1u);
+  EXPECT_FALSE(restored.valid.get(w.p));
+  // A surface restored from them estimates the sample as the original does.
+  server::MissingOptions mo;
+  mo.policy = MissingPolicy::Estimate;
+  mo.history_frames = 8;
+  server::LiveSurface back(restored, 0, NormalOptions{}, 8, mo);
+  back.restore_history(samples.histories);
+  back.remesh(1);
+  s.remesh(1);
+  EXPECT_EQ(back.surface_grid().values[w.p], s.surface_grid().values[w.p]);
 }
 
 TEST(LiveSurface, ANarrowerReestimationRegionThanTheDerivedOneBreaksIncrementalEqualsFull) {
@@ -263,6 +397,7 @@ TEST(LiveSurface, AControlRemeshesEveryBrickAsASurfaceStartedWithItsSettingsWoul
     s.reset_surface(c.iso, opt, c.threads);
     const std::vector<server::BrickChange> changes = s.remesh(c.threads);
     server::LiveSurface fresh(s.grid(), c.iso, opt, 7, mo);
+    fresh.restore_history(histories_of(s));  // as a restart restores them
     std::map<int, const Mesh*> want;
     const std::vector<server::BrickChange> fresh_changes = fresh.remesh(1);
     for (const auto& u : fresh_changes) want[u.brick] = &u.mesh;
@@ -286,7 +421,8 @@ TEST(LiveSurface, AControlRemeshesEveryBrickAsASurfaceStartedWithItsSettingsWoul
     EXPECT_EQ(reported, want.size()) << "every brick with a surface is reported once more";
     EXPECT_GT(reported, 10u);
     for (auto& u : changes) m.apply(u);
-    ASSERT_TRUE(test::same_surface(m.merged(), test::full_mesh(mirror, c.iso, opt, mo.policy, mo.estimate_radius)));
+    ASSERT_TRUE(test::same_surface(m.merged(), test::full_mesh(mirror, c.iso, opt, mo.policy, mo.estimate_radius, nullptr,
+                                                               s.histories().data())));
   }
 }
 
@@ -380,9 +516,9 @@ TEST(LiveSurface, StoredBlocksGiveBackEverySampleAndItsStateAndOnlyChangedBlocks
   EXPECT_EQ(changed, (std::vector<int>{3, 4}));
 
   Grid restored = field_geometry(Field::SixPeaks, 21);
-  std::vector<std::size_t> held;
+  server::RestoredSamples held;
   for (int b = 0; b < s.block_count(); ++b) server::decode_block(server::encode_block(s, b), b, 8, restored, held);
-  EXPECT_EQ(held, (std::vector<std::size_t>{g.index(3, 3, 3), g.index(4, 3, 3)}));
+  EXPECT_EQ(held.held, (std::vector<std::size_t>{g.index(3, 3, 3), g.index(4, 3, 3)}));
   for (std::size_t p = 0; p < g.size(); ++p) {
     ASSERT_EQ(restored.valid.get(p), s.grid().valid.get(p)) << p;
     if (restored.valid.get(p)) ASSERT_EQ(restored.values[p], s.grid().values[p]) << p;

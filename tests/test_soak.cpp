@@ -94,7 +94,10 @@ TEST(Soak, EverythingHostileAtOnceStaysBoundedAndEndsExact) {
       {test::bin("server/isostreamd"), "--field", "six-peaks", "--n", "48", "--iso", "0", "--brick", "8", "--tick-ms",
        "5", "--frames", frames, "--publish", pub, "--snapshot", snap, "--metrics",
        "127.0.0.1:" + std::to_string(http_port), "--pub-hwm", "5000", "--max-snapshots", "4", "--snapshot-stall-ms",
-       "1000", "--http-max-connections", "256", "--log-level", "warn"},
+       "1000", "--http-max-connections", "256", "--log-level", "warn",
+       // Spatial estimation only: the end is compared with an offline
+       // extraction of the grid the gateway saved, which has no histories.
+       "--history-frames", "0"},
       path("daemon"));
   for (int i = 0; i < 500 && server::http_get_status(health, 200) != 200; ++i) std::this_thread::sleep_for(20ms);
   ASSERT_EQ(server::http_get_status(health, 1000), 200) << Process::slurp(d.err);

@@ -30,6 +30,7 @@ struct InitArgs {
   std::string normals = "auto";
   MissingArgs missing;
   long long hold_ms = 5000;
+  int history_frames = isostream::server::kDefaultHistoryFrames;
   int brick = 16;
   int replicas = 0;
   long long stream_max_bytes = 1ll << 30;
@@ -102,6 +103,7 @@ void run_init(const InitArgs& a) {
   c.missing.policy = a.missing.parsed();
   c.missing.estimate_radius = a.missing.radius;
   c.missing.hold_ms = a.hold_ms;
+  c.missing.history_frames = a.history_frames;
   try {
     c.map = cluster::make_shard_map(c.dims, a.brick, a.shards);
   } catch (const std::invalid_argument& e) {
@@ -218,6 +220,10 @@ void add_cluster(CLI::App& app) {
   init->add_option("--normals", ia->normals, "orientation estimator")->check(CLI::IsMember(estimator_names()))->capture_default_str();
   add_missing_options(*init, ia->missing, true);
   init->add_option("--hold-ms", ia->hold_ms, "--missing hold: how long a dropped-out sample keeps its last value")->capture_default_str();
+  init->add_option("--history-frames", ia->history_frames,
+                   "--missing estimate: for how many frames a dropped-out sample's own history enters its estimate; 0 = "
+                   "from its neighbours only")
+      ->capture_default_str()->check(CLI::Range(0, int(kMaxHistoryAge) - 1));
   init->add_option("--brick", ia->brick, "cells per brick edge")->capture_default_str()->check(CLI::Range(1, 1024));
   init->add_option("--replicas", ia->replicas, "replicas of every stream and bucket (default: 3, or fewer bus URLs)")->check(CLI::Range(1, 5));
   init->add_option("--stream-max-bytes", ia->stream_max_bytes, "each shard stream's size limit (oldest frames dropped)")->capture_default_str();

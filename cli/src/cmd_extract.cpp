@@ -13,6 +13,7 @@
 #include "isostream/marching_cubes.hpp"
 #include "isostream/io/mesh_io.hpp"
 #include "isostream/parallel.hpp"
+#include "isostream/server/sample_blocks.hpp"
 #include "isostream/sparse.hpp"
 #include "isostream/surface.hpp"
 
@@ -31,11 +32,36 @@ struct ExtractArgs {
   std::string out;
   std::vector<double> origin;
   int threads = hardware_threads();
+  std::string state_dir;
+  bool iso_given = false, normals_given = false, missing_given = false;
 };
 
-void run(const ExtractArgs& a) {
+void run(ExtractArgs a) {
   const auto t0 = std::chrono::steady_clock::now();
-  Grid grid = load_source(a.source);
+  Grid grid;
+  std::vector<std::uint32_t> history;
+  if (!a.state_dir.empty()) {
+    // A daemon's stored state: its data and sample histories, under the
+    // settings it last published (an explicit --iso, --normals or --missing
+    // wins: --missing hole shows the data alone).
+    if (a.sparse || a.dropout > 0) throw CommandError("--state-dir extracts the daemon's state: no --sparse or --dropout");
+    server::StoredGrid sg;
+    try {
+      sg = server::read_stored_grid(a.state_dir);
+    } catch (const server::StoreError& e) {
+      throw CommandError(e.what());
+    }
+    grid = std::move(sg.grid);
+    history = std::move(sg.history);
+    if (!a.iso_given) a.iso = sg.info.isovalue;
+    if (!a.normals_given) a.normals = std::string(estimator_name(sg.info.estimator));
+    if (!a.missing_given) {
+      a.missing.policy = std::string(missing_policy_name(sg.info.missing));
+      a.missing.radius = sg.info.estimate_radius;
+    }
+  } else {
+    grid = load_source(a.source);
+  }
   if (a.origin.size() == 3) grid.origin = {a.origin[0], a.origin[1], a.origin[2]};
   if (!std::isfinite(a.iso)) throw CommandError("--iso must be finite");
   if (a.dropout > 0) grid = dropout_d2(grid, a.dropout, a.seed);
@@ -57,6 +83,7 @@ void run(const ExtractArgs& a) {
     so.estimate_radius = a.missing.radius;
     so.normals = opt;
     so.threads = a.threads;
+    if (!history.empty()) so.history = history.data();
     mesh = extract_surface(grid, a.iso, so, &st);
   }
   const ExtractStats& es = st.extract;
@@ -99,7 +126,16 @@ void add_extract(CLI::App& app) {
   cmd->add_option("--seed", args->seed, "seed of the dropout model")->capture_default_str();
   cmd->add_option("-o,--output", args->out, "output mesh (.ply or .glb)")->required();
   cmd->add_option("--threads", args->threads, "worker threads")->capture_default_str()->check(CLI::Range(1, 256));
-  cmd->callback([args] { run(*args); });
+  cmd->add_option("--state-dir", args->state_dir,
+                  "extract a stopped isostreamd's --state-dir instead of a volume: its data and sample histories, at "
+                  "its isovalue, estimator and missing policy unless --iso, --normals or --missing say otherwise (the "
+                  "daemon's surface)");
+  cmd->callback([args, cmd] {
+    args->iso_given = cmd->count("--iso") > 0;
+    args->normals_given = cmd->count("--normals") > 0;
+    args->missing_given = cmd->count("--missing") > 0;
+    run(*args);
+  });
 }
 
 }  // namespace isostream::cli

@@ -41,6 +41,7 @@ std::string encode_config(const ClusterConfig& c) {
             {"missing", std::string(missing_policy_name(c.missing.policy))},
             {"estimate_radius", c.missing.estimate_radius},
             {"hold_ms", c.missing.hold_ms},
+            {"history_frames", c.missing.history_frames},
             {"brick", c.map.brick},
             {"shards", shards},
             {"replicas", c.replicas},
@@ -79,6 +80,11 @@ ClusterConfig decode_config(std::string_view text) {
     c.missing.policy = *m;
     c.missing.estimate_radius = need("estimate_radius").get<int>();
     c.missing.hold_ms = need("hold_ms").get<std::int64_t>();
+    // A config written before space-time estimation has none: spatial only,
+    // which keeps the ghost layers it was split with.
+    c.missing.history_frames = j.contains("history_frames") ? j.at("history_frames").get<int>() : 0;
+    if (c.missing.history_frames < 0 || c.missing.history_frames >= int(kMaxHistoryAge))
+      throw std::runtime_error("cluster config's history_frames is outside 0.." + std::to_string(kMaxHistoryAge - 1));
     c.map.dims = c.dims;
     c.map.brick = need("brick").get<int>();
     for (const json& s : need("shards")) c.map.shards.push_back({s.at("lo").get<Index3>(), s.at("hi").get<Index3>()});

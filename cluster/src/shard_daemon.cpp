@@ -146,7 +146,7 @@ int serve_shard(const ShardDaemonOptions& o, int stop_fd, int reload_fd, std::sh
   const int ghost = ghost_bricks(map, config->missing);
   const PointBox box = shard_window(map, shard, ghost);
   server::Durability durable;
-  std::vector<std::size_t> held;
+  server::RestoredSamples restored;
   float iso = config->iso;
   NormalOptions opt;
   opt.method = config->estimator;
@@ -158,7 +158,7 @@ int serve_shard(const ShardDaemonOptions& o, int stop_fd, int reload_fd, std::sh
     durable.sync_interval_ms = o.sync_interval_ms;
     durable.restored = durable.store->load();
     if (durable.restored) {
-      server::restore_grid(*durable.restored, durable.store->data_file(), map.brick, grid, iso, opt.method, held,
+      server::restore_grid(*durable.restored, durable.store->data_file(), map.brick, grid, iso, opt.method, restored,
                            &config->dims);
       log->info("shard {} restored from {} at stream sequence {}", shard, durable.store->data_file(),
                 durable.restored->bus_seq);
@@ -172,7 +172,8 @@ int serve_shard(const ShardDaemonOptions& o, int stop_fd, int reload_fd, std::sh
   server::LiveSurface surface(std::move(grid), iso, opt, map.brick, config->missing, o.daemon.threads);
   const BrickRange owned = owned_in_window(map, shard, ghost);
   surface.extract_only(owned.lo, owned.hi);
-  surface.restore_held(held, std::chrono::duration_cast<std::chrono::milliseconds>(
+  surface.restore_history(restored.histories);
+  surface.restore_held(restored.held, std::chrono::duration_cast<std::chrono::milliseconds>(
                                  Clock::now().time_since_epoch()).count());
 
   server::DaemonConfig cfg = o.daemon;

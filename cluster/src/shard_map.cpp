@@ -111,7 +111,10 @@ std::string check_shard_map(const ShardMap& map) {
 int ghost_samples(const server::MissingOptions& missing) {
   const bool fills = missing.policy != MissingPolicy::Hole;
   const int radius = std::clamp(missing.estimate_radius, 0, kMaxEstimateRadius);
-  return 1 + (fills ? estimate_reach(radius) : 0);
+  // A history is the residual of a spatial estimate from the data within 2
+  // samples (sample_history.hpp): the window reaches 2 further for it.
+  const bool histories = missing.policy == MissingPolicy::Estimate && missing.history_frames > 0;
+  return 1 + (fills ? estimate_reach(radius) : 0) + (histories ? 2 : 0);
 }
 
 int ghost_bricks(const ShardMap& map, const server::MissingOptions& missing) {

@@ -1,6 +1,7 @@
 // missing.cpp: the outward fill of missing.hpp.
 #include "isostream/missing.hpp"
 #include "isostream/parallel.hpp"
+#include "isostream/sample_history.hpp"
 
 #include <algorithm>
 #include <array>
@@ -113,8 +114,8 @@ struct WriteBack {
 // general path (tests/test_missing.cpp compares the two).
 // Returns false, having written nothing, when the case does not hold.
 bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, const PointBox& source, int radius,
-                      const KrigingModel& model, Grid& filled, BitMask& estimated, std::vector<std::size_t>& out,
-                      std::ptrdiff_t& est_change, std::size_t& changed) {
+                      const KrigingModel& model, const std::uint32_t* history, Grid& filled, BitMask& estimated,
+                      std::vector<std::size_t>& out, std::ptrdiff_t& est_change, std::size_t& changed) {
   const auto& taps = kriging_taps();
   Index3 slo, shi, clo, chi, wlo, whi;  // source; points checked (within 2r of it, in the box); written (in it)
   for (int a = 0; a < 3; ++a) {
@@ -201,7 +202,7 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
       for (int t = 0; t < kKrigingTaps; ++t) values[t] = double(data.values[std::size_t(c + tap_offset[std::size_t(t)])]);
       double v = 0;
       model.estimate(present, values, v);  // the gate guarantees a present tap
-      n.value = stored_estimate(v);
+      n.value = stored_estimate(history ? v + double(history_residual(history[n.p])) : v);
       continue;
     }
     for (int t = 0; t < kKrigingTaps; ++t) {
@@ -215,7 +216,7 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
     }
     double v = 0;
     model.estimate(present, values, v);  // the gate guarantees a present tap
-    n.value = stored_estimate(v);
+    n.value = stored_estimate(history ? v + double(history_residual(history[n.p])) : v);
   }
   // Write back: every point of the source (data or a needed estimate), then
   // the needed estimates outside it, each in scan order.
@@ -270,7 +271,7 @@ bool fill_near_source(const Grid& data, const Index3& blo, const Index3& bhi, co
 
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
                          BitMask& estimated, std::vector<std::size_t>* changed_points, const PointBox* source,
-                         std::ptrdiff_t* estimated_change) {
+                         std::ptrdiff_t* estimated_change, const std::uint32_t* history) {
   const auto& taps = kriging_taps();
   radius = std::clamp(radius, 0, kMaxEstimateRadius);
   const int reach = estimate_reach(radius);
@@ -288,7 +289,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
     std::vector<std::size_t> local;
     std::ptrdiff_t est_change = 0;
     std::size_t changed = 0;
-    if (fill_near_source(data, blo, bhi, *source, radius, model, filled, estimated,
+    if (fill_near_source(data, blo, bhi, *source, radius, model, history, filled, estimated,
                          changed_points ? *changed_points : local, est_change, changed)) {
       if (estimated_change) *estimated_change = est_change;
       return changed;
@@ -463,6 +464,7 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       }
       double v = 0;
       model.estimate(present, values, v);  // the gate guarantees a present tap
+      if (history) v += double(history_residual(history[data.index(w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z)]));
       w.value[o.q] = stored_estimate(v);
     }
 
@@ -499,7 +501,23 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   return changed;
 }
 
-Grid fill_missing(const Grid& data, int radius, BitMask* estimated, int threads) {
+bool spatial_estimate(const Grid& data, std::size_t p, const KrigingModel& model, double& out) {
+  const Index3 c = data.coords(p);
+  std::uint32_t present = 0;
+  double values[kKrigingTaps];
+  for (int t = 0; t < kKrigingTaps; ++t) {
+    const auto& o = kriging_taps()[std::size_t(t)];
+    const int x = c[0] + o[0], y = c[1] + o[1], z = c[2] + o[2];
+    const bool inside = x >= 0 && y >= 0 && z >= 0 && x < data.dims[0] && y < data.dims[1] && z < data.dims[2];
+    const std::size_t q = inside ? data.index(x, y, z) : p;
+    const bool has = inside && data.valid.get(q);
+    present |= std::uint32_t(has) << t;
+    values[t] = has ? double(data.values[q]) : 0.0;
+  }
+  return model.estimate(present, values, out);
+}
+
+Grid fill_missing(const Grid& data, int radius, BitMask* estimated, int threads, const std::uint32_t* history) {
   // The box version reads valid samples as data: a valid sample that is not
   // finite is made missing first (on a copy, and only if there is one).
   const Grid* source = &data;
@@ -527,7 +545,7 @@ Grid fill_missing(const Grid& data, int radius, BitMask* estimated, int threads)
     const PointBox slab{{0, 0, z0}, {data.dims[0], data.dims[1], std::min(thick, data.dims[2] - z0)}};
     // The slab is where `filled` differs from a fill of `data` (it holds no
     // estimates yet): told so, the fill takes its fast path where it holds.
-    fill_missing(*source, slab, radius, model, filled, est, nullptr, &slab);
+    fill_missing(*source, slab, radius, model, filled, est, nullptr, &slab, nullptr, history);
   });
   if (estimated) *estimated = std::move(est);
   return filled;

@@ -26,7 +26,7 @@ Mesh extract_surface(const Grid& data, float iso, const SurfaceOptions& o, Surfa
   const bool fill = o.missing != MissingPolicy::Hole;
   BitMask estimated;
   Grid filled;
-  if (fill) filled = fill_missing(data, o.estimate_radius, &estimated, o.threads);
+  if (fill) filled = fill_missing(data, o.estimate_radius, &estimated, o.threads, o.history);
   const Grid& g = fill ? filled : data;
   const Classes cls = classify(g, iso);
   Mesh mesh;

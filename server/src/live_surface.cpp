@@ -35,6 +35,8 @@ LiveSurface::LiveSurface(Grid grid, float iso, NormalOptions options, int brick_
     estimated_count_ = estimated_.count();
   }
   if (missing_.policy == MissingPolicy::Hold) held_.assign(grid_.size(), false);
+  missing_.history_frames = std::clamp(missing_.history_frames, 0, int(kMaxHistoryAge) - 1);
+  if (missing_.policy == MissingPolicy::Estimate && missing_.history_frames > 0) history_.assign(grid_.size(), kNoHistory);
   bricks_.resize(std::size_t(nb_[0]) * nb_[1] * nb_[2]);
   dirty_.assign(bricks_.size(), 0);
   nblocks_ = block_counts(grid_.dims, brick_);
@@ -78,6 +80,17 @@ void LiveSurface::restore_held(const std::vector<std::size_t>& points, std::int6
   }
 }
 
+void LiveSurface::restore_history(const std::vector<std::pair<std::size_t, std::uint32_t>>& histories) {
+  if (history_.empty()) return;
+  for (const auto& [p, h] : histories) {
+    if (p >= grid_.size() || grid_.valid.get(p) || !has_history(h)) continue;
+    history_count_ += !has_history(history_[p]);
+    history_[p] = h;
+    const Index3 c = grid_.coords(p);
+    note_changed(c[0], c[0], c[1], c[2]);
+  }
+}
+
 Index3 LiveSurface::brick_coords(int b) const {
   return {b % nb_[0], (b / nb_[0]) % nb_[1], b / (nb_[0] * nb_[1])};
 }
@@ -116,8 +129,7 @@ void LiveSurface::mark_points(int x0, int x1, int y, int z) {
       for (int i = lo[0]; i <= hi[0]; ++i) mark_brick((k * nb_[1] + j) * nb_[0] + i);
 }
 
-void LiveSurface::note_changed(int x0, int x1, int y, int z) {
-  mark_points(x0, x1, y, z);
+void LiveSurface::note_stored(int x0, int x1, int y, int z) {
   const int row = ((z / brick_) * nblocks_[1] + y / brick_) * nblocks_[0];
   for (int bx = x0 / brick_; bx <= x1 / brick_; ++bx) {
     const int blk = row + bx;
@@ -126,6 +138,11 @@ void LiveSurface::note_changed(int x0, int x1, int y, int z) {
       changed_blocks_.push_back(blk);
     }
   }
+}
+
+void LiveSurface::note_changed(int x0, int x1, int y, int z) {
+  mark_points(x0, x1, y, z);
+  note_stored(x0, x1, y, z);
   if (!fills()) return;
   // Grow the last pending box when the run touches it (a frame's box
   // arrives row by row), else start one; a long list collapses to its hull.
@@ -159,6 +176,27 @@ void LiveSurface::note_changed(int x0, int x1, int y, int z) {
 
 std::size_t LiveSurface::write(const PointBox& box, std::span<const float> samples, std::int64_t now_ms) {
   const bool hold = missing_.policy == MissingPolicy::Hold;
+  const bool remember = !history_.empty();
+  // Space-time estimation: the histories of the samples this frame drops,
+  // from the data as it was before the frame (a consistent moment: the
+  // sample's last value and its neighbours' of the same frames), in scan
+  // order; the writing pass below takes them in the same order.
+  dropping_.clear();
+  if (remember) {
+    std::size_t t = 0;
+    for (int k = 0; k < box.size[2]; ++k)
+      for (int j = 0; j < box.size[1]; ++j) {
+        std::size_t p = grid_.index(box.lo[0], box.lo[1] + j, box.lo[2] + k);
+        for (int i = 0; i < box.size[0]; ++i, ++p, ++t) {
+          if (std::isfinite(samples[t]) || !grid_.valid.get(p)) continue;
+          double spatial = 0;
+          dropping_.push_back(spatial_estimate(grid_, p, kriging_, spatial)
+                                  ? pack_history(double(grid_.values[p]) - spatial, 0)
+                                  : kNoHistory);
+        }
+      }
+  }
+  std::size_t next_drop = 0;
   std::size_t changed = 0, s = 0;
   for (int k = 0; k < box.size[2]; ++k)
     for (int j = 0; j < box.size[1]; ++j) {
@@ -194,6 +232,29 @@ std::size_t LiveSurface::write(const PointBox& box, std::span<const float> sampl
         if (was_held && valid) {
           held_.set(p, false);
           held_until_.erase(p);
+        }
+        if (remember) {
+          std::uint32_t& h = history_[p];
+          if (!valid && !was && has_history(h)) {
+            // Still missing: one frame older; past the bound, the spatial
+            // estimate alone (the sample's estimate changes).
+            h = aged_history(h);
+            note_stored(box.lo[0] + i, box.lo[0] + i, y, z);  // the store keeps the age
+            if (int(history_age(h)) > missing_.history_frames) {
+              h = kNoHistory;
+              --history_count_;
+              if (run < 0) run = i;
+              ++changed;
+              continue;
+            }
+          } else if (!valid && was) {
+            const std::uint32_t dropped = dropping_[next_drop++];
+            history_count_ += std::size_t(has_history(dropped)) - std::size_t(has_history(h));
+            h = dropped;
+          } else if (valid && has_history(h)) {
+            h = kNoHistory;
+            --history_count_;
+          }
         }
         if (!was_held && valid == was && (!valid || std::memcmp(&v, &grid_.values[p], sizeof v) == 0)) {
           end_run(i);
@@ -291,7 +352,8 @@ void LiveSurface::refill() {
     const PointBox b = grown(source, reach, grid_.dims);
     changed.clear();
     std::ptrdiff_t more_estimated = 0;
-    fill_missing(grid_, b, missing_.estimate_radius, kriging_, filled_, estimated_, &changed, &source, &more_estimated);
+    fill_missing(grid_, b, missing_.estimate_radius, kriging_, filled_, estimated_, &changed, &source, &more_estimated,
+                 history_.empty() ? nullptr : history_.data());
     estimated_count_ = std::size_t(std::ptrdiff_t(estimated_count_) + more_estimated);
     // Exactly the samples whose surface value or validity changed dirty
     // their bricks (with the estimator halo), and only where a mesh can read

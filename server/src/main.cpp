@@ -31,6 +31,7 @@ struct ServeArgs {
   std::string normals = "auto";
   isostream::cli::MissingArgs missing;
   long long hold_ms = 5000;
+  int history_frames = isostream::server::kDefaultHistoryFrames;
   isostream::NormalOptions opt;
   isostream::server::DaemonConfig cfg;
   std::string metrics = "127.0.0.1:9100";
@@ -131,7 +132,7 @@ int serve(const ServeArgs& a) {
   float iso = a.iso;
   if (!std::isfinite(iso)) throw std::runtime_error("--iso must be finite");
   isostream::server::Durability durable;
-  std::vector<std::size_t> held;
+  isostream::server::RestoredSamples restored;
   if (!a.store.dir.empty()) {
     isostream::server::StoreOptions so = a.store;
     so.sync = a.sync == "periodic" ? isostream::server::SyncMode::Periodic : isostream::server::SyncMode::Full;
@@ -144,7 +145,7 @@ int serve(const ServeArgs& a) {
     if (durable.restored) {
       // The store's samples, isovalue and estimator (Control may have changed
       // them) replace the flags'; dims, spacing, origin and brick must agree.
-      isostream::server::restore_grid(*durable.restored, durable.store->data_file(), a.brick, grid, iso, opt.method, held);
+      isostream::server::restore_grid(*durable.restored, durable.store->data_file(), a.brick, grid, iso, opt.method, restored);
       log->info("state restored from {} iso={} normals={}", durable.store->data_file(), iso,
                 isostream::estimator_name(opt.method));
     } else {
@@ -157,8 +158,10 @@ int serve(const ServeArgs& a) {
   missing.policy = a.missing.parsed();
   missing.estimate_radius = a.missing.radius;
   missing.hold_ms = a.hold_ms;
+  missing.history_frames = a.history_frames;
   isostream::server::LiveSurface surface(std::move(grid), iso, opt, a.brick, missing, a.cfg.threads);
-  surface.restore_held(held, std::chrono::duration_cast<std::chrono::milliseconds>(
+  surface.restore_history(restored.histories);
+  surface.restore_held(restored.held, std::chrono::duration_cast<std::chrono::milliseconds>(
                                  std::chrono::steady_clock::now().time_since_epoch()).count());
   isostream::server::Metrics metrics;
   std::unique_ptr<isostream::server::HttpEndpoint> http;
@@ -206,6 +209,10 @@ int main(int argc, char** argv) {
   isostream::cli::add_missing_options(app, a.missing, true);
   app.add_option("--hold-ms", a.hold_ms, "--missing hold: how long a dropped-out sample keeps its last value")
       ->capture_default_str()->check(CLI::Range(0LL, 86400000LL));
+  app.add_option("--history-frames", a.history_frames,
+                 "--missing estimate: for how many frames a dropped-out sample's own history (its last value, "
+                 "moved as its neighbours move) enters its estimate; 0 = from its neighbours only")
+      ->capture_default_str()->check(CLI::Range(0, int(isostream::kMaxHistoryAge) - 1));
   app.add_option("--frames", a.cfg.frames_endpoint, "PULL endpoint for gateways' frames")->capture_default_str();
   app.add_option("--publish", a.cfg.publish_endpoint, "PUB endpoint for brick deltas")->capture_default_str();
   app.add_option("--snapshot", a.cfg.snapshot_endpoint, "ROUTER endpoint for snapshots and control")->capture_default_str();

@@ -40,7 +40,10 @@ from wire_peers import check  # noqa: E402
 
 def main():
     with wp.Run(sys.argv) as run:
-        run.start_daemon(["--field", "six-peaks", "--n", "40", "--iso", "0", "--brick", "8", "--tick-ms", "5"])
+        # Spatial estimation only: sample histories are not in the grid sent,
+        # so an offline extraction of it reproduces the daemon without them.
+        run.start_daemon(["--field", "six-peaks", "--n", "40", "--iso", "0", "--brick", "8", "--tick-ms", "5",
+                          "--history-frames", "0"])
         run.subscriber("early")
         final = run.path("final.nrrd")
         gateway = subprocess.Popen(

@@ -172,8 +172,10 @@ def write_nrrd(path, grid):
 
 def main():
     with wp.Run(sys.argv) as run:
+        # Spatial estimation only: sample histories are not in the grid sent,
+        # so an offline extraction of it reproduces the daemon without them.
         run.start_daemon(["--dims", *map(str, DIMS), "--spacing", *map(repr, SPACING), "--origin",
-                          *map(repr, ORIGIN), "--iso", "0", "--brick", "6", "--tick-ms", "5"])
+                          *map(repr, ORIGIN), "--iso", "0", "--brick", "6", "--tick-ms", "5", "--history-frames", "0"])
         acks = run.ctx.socket(zmq.SUB)
         acks.linger = 0
         acks.setsockopt(zmq.SUBSCRIBE, f"A/{GATEWAY}".encode())

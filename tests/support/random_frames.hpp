@@ -62,12 +62,13 @@ inline Mesh full_mesh(const Grid& g, float iso, const NormalOptions& opt) {
 
 // The offline surface of `data` under a missing-sample policy, with unit
 // normals and flags; `held` marks samples a Hold policy keeps (they are data
-// with a value, but flagged).
+// with a value, but flagged); `history` the samples' packed histories
+// (space-time estimation, sample_history.hpp).
 inline Mesh full_mesh(const Grid& data, float iso, const NormalOptions& opt, MissingPolicy policy, int radius,
-                      const BitMask* held = nullptr) {
+                      const BitMask* held = nullptr, const std::uint32_t* history = nullptr) {
   if (policy == MissingPolicy::Hole) return full_mesh(data, iso, opt);
   BitMask est;
-  const Grid g = fill_missing(data, radius, &est);
+  const Grid g = fill_missing(data, radius, &est, 1, history);
   Mesh m = full_mesh(g, iso, opt);
   flag_inferred_vertices(m, g, est, held);
   return m;

@@ -3,8 +3,8 @@
 //
 // Every sample has a state: measured (a sensor said so), held (its last
 // measurement, kept for a while after it dropped out; daemon only), estimated
-// (computed here from its neighbours), or missing (none of these: its cells
-// are holes). Estimated and held samples take part in Marching Cubes and in
+// (computed here from its neighbours and, in the daemon, its own history:
+// sample_history.hpp), or missing (none of these: its cells are holes). Estimated and held samples take part in Marching Cubes and in
 // the estimators but never count as data: vertices whose edge has such an
 // endpoint are flagged (Mesh::flags).
 //
@@ -69,14 +69,27 @@ inline int estimate_reach(int radius) { return 2 * radius; }
 //
 // `estimated_change`, if given, gets how many more samples carry the
 // estimated bit than before the call (negative for fewer).
+//
+// `history`, if given, has one packed history per sample of `data`
+// (sample_history.hpp): an estimate at a point with one is the kriging
+// estimate plus its residual (space-time estimation); kNoHistory adds nothing.
+// It is part of the state the result depends on: a point whose history
+// changed must be inside `source`.
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,
                          BitMask& estimated, std::vector<std::size_t>* changed_points = nullptr,
-                         const PointBox* source = nullptr, std::ptrdiff_t* estimated_change = nullptr);
+                         const PointBox* source = nullptr, std::ptrdiff_t* estimated_change = nullptr,
+                         const std::uint32_t* history = nullptr);
 
 // The whole grid: a copy of `data` with missing samples estimated. A valid
 // sample that is not finite counts as missing (and is estimated). Filled in
 // slabs of z layers on up to `threads` threads; the result does not depend
 // on the thread count.
-Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr, int threads = 1);
+Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr, int threads = 1,
+                  const std::uint32_t* history = nullptr);
+
+// The kriging estimate at p from the taps around it that are valid in
+// `data` (p itself is not a tap): the spatial estimate a sample's history
+// is the residual of (sample_history.hpp). False when no tap is valid.
+bool spatial_estimate(const Grid& data, std::size_t p, const KrigingModel& model, double& out);
 
 }  // namespace isostream

@@ -15,6 +15,9 @@ struct SurfaceOptions {
   NormalOptions normals{Estimator::Auto};
   bool unit_normals = false;  // normalise every normal (zero stays zero)
   int threads = 1;
+  // Per sample of the data, its packed history (sample_history.hpp), or
+  // null: a daemon's state extracted offline (isostream extract --state-dir).
+  const std::uint32_t* history = nullptr;
 };
 
 struct SurfaceStats {

@@ -35,6 +35,7 @@
 #include "isostream/marching_cubes.hpp"
 #include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
+#include "isostream/sample_history.hpp"
 
 namespace isostream::server {
 
@@ -58,10 +59,19 @@ enum class SampleState : std::uint8_t { Missing = 0, Measured = 1, Held = 2 };
 Index3 block_counts(const Index3& dims, int edge);
 PointBox block_box(const Index3& dims, int edge, int block);
 
+// How many frames a missing sample's history is used for (sample_history.hpp)
+// unless told otherwise: docs/ALGORITHMS.md ("Space-time estimation") has
+// the measurement that chose it.
+inline constexpr int kDefaultHistoryFrames = 32;
+
 struct MissingOptions {
   MissingPolicy policy = MissingPolicy::Hole;
   int estimate_radius = kDefaultEstimateRadius;
   std::int64_t hold_ms = 5000;   // MissingPolicy::Hold
+  // MissingPolicy::Estimate: a sample that drops out keeps its history for
+  // this many frames that cover it while it is missing (at most
+  // kMaxHistoryAge - 1); 0 = spatial estimation only.
+  int history_frames = kDefaultHistoryFrames;
   // How far around a data change samples are re-estimated; -1 = the derived
   // estimate_reach(radius). Only tests set it, to show that a narrower
   // region breaks incremental == full.
@@ -86,8 +96,13 @@ class LiveSurface {
 
   // Writes a box of samples (x fastest); NaN/Inf = dropout. With
   // MissingPolicy::Hold a measured sample that drops out is held until
-  // now_ms + hold_ms. Returns how many samples changed value or state. The
-  // box must lie inside the grid (the caller validated).
+  // now_ms + hold_ms. With MissingPolicy::Estimate and history_frames > 0 it
+  // keeps its history (sample_history.hpp): the residual of the spatial
+  // estimate from the data as it was before this frame; a missing sample
+  // the box covers ages by one frame, and its history is dropped once older
+  // than history_frames. Returns how many samples changed value or state
+  // (a dropped history counts: its estimate changes). The box must lie
+  // inside the grid (the caller validated).
   std::size_t write(const PointBox& box, std::span<const float> samples, std::int64_t now_ms = 0);
   // Held samples whose time is up (<= now_ms) become missing (then estimated).
   // Returns how many expired.
@@ -139,6 +154,16 @@ class LiveSurface {
   // hold restarts; ignored unless MissingPolicy::Hold); brick versions
   // continue from what was published.
   void restore_held(const std::vector<std::size_t>& points, std::int64_t now_ms);
+  // Restoring a stored state: the histories of missing samples (index,
+  // packed history). Ignored without space-time estimation, and for samples
+  // that are not missing. Their estimates are recomputed by the next remesh().
+  void restore_history(const std::vector<std::pair<std::size_t, std::uint32_t>>& histories);
+  // The packed history of sample p (kNoHistory when none, or without
+  // space-time estimation).
+  std::uint32_t history(std::size_t p) const { return history_.empty() ? kNoHistory : history_[p]; }
+  // Per sample, or empty without space-time estimation.
+  const std::vector<std::uint32_t>& histories() const { return history_; }
+  std::size_t history_samples() const { return history_count_; }
   void set_brick_version(int brick, std::uint64_t version) { bricks_[std::size_t(brick)].version = version; }
   std::uint64_t brick_version(int brick) const { return bricks_[std::size_t(brick)].version; }
   std::size_t brick_total() const { return bricks_.size(); }
@@ -163,6 +188,7 @@ class LiveSurface {
   void mark_points(int x0, int x1, int y, int z);  // the bricks samples x0..x1 of one row can dirty
   void mark_brick(int b);
   void note_changed(int x0, int x1, int y, int z);  // samples x0..x1 of a row changed: dirty bricks, blocks, region to re-estimate
+  void note_stored(int x0, int x1, int y, int z);   // only their stored state changed (a history's age): blocks
   void refill();
   bool crossing_near(std::size_t p) const;  // some sample of [p-2, p+2] differs in class, or is unknown
   bool bricks_dirty(std::size_t p) const;   // every brick mark_points(p) would mark is dirty already
@@ -171,6 +197,9 @@ class LiveSurface {
   Grid grid_;
   KrigingModel kriging_;     // the estimate's system for grid_.spacing (missing.hpp)
   Grid filled_;              // fills() only
+  std::vector<std::uint32_t> history_;  // per sample, space-time estimation only (sample_history.hpp)
+  std::size_t history_count_ = 0;       // samples with a history
+  std::vector<std::uint32_t> dropping_; // write() scratch: the histories of the samples a frame drops
   BitMask estimated_, held_; // per sample; held_ only with MissingPolicy::Hold
   std::unordered_map<std::size_t, std::int64_t> held_until_;
   std::deque<std::pair<std::int64_t, std::size_t>> hold_queue_;  // (expiry, sample), in write order
