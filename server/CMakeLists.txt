@@ -22,6 +22,7 @@ add_library(isostream_server
   src/store_health.cpp
   src/state_store.cpp
   src/sample_blocks.cpp
+  src/sample_histories.cpp
   src/key_ring.cpp
   src/zap_handler.cpp
 )

@@ -464,7 +464,9 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
       }
       double v = 0;
       model.estimate(present, values, v);  // the gate guarantees a present tap
-      if (history) v += double(history_residual(history[data.index(w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z)]));
+      // A residual is kept against the round-1 estimate (data taps only):
+      // it is added there and nowhere else (sample_history.hpp).
+      if (history && r == 1) v += double(history_residual(history[data.index(w.lo[0] + o.x, w.lo[1] + o.y, w.lo[2] + o.z)]));
       w.value[o.q] = stored_estimate(v);
     }
 

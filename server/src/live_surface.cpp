@@ -177,26 +177,7 @@ void LiveSurface::note_changed(int x0, int x1, int y, int z) {
 std::size_t LiveSurface::write(const PointBox& box, std::span<const float> samples, std::int64_t now_ms) {
   const bool hold = missing_.policy == MissingPolicy::Hold;
   const bool remember = !history_.empty();
-  // Space-time estimation: the histories of the samples this frame drops,
-  // from the data as it was before the frame (a consistent moment: the
-  // sample's last value and its neighbours' of the same frames), in scan
-  // order; the writing pass below takes them in the same order.
-  dropping_.clear();
-  if (remember) {
-    std::size_t t = 0;
-    for (int k = 0; k < box.size[2]; ++k)
-      for (int j = 0; j < box.size[1]; ++j) {
-        std::size_t p = grid_.index(box.lo[0], box.lo[1] + j, box.lo[2] + k);
-        for (int i = 0; i < box.size[0]; ++i, ++p, ++t) {
-          if (std::isfinite(samples[t]) || !grid_.valid.get(p)) continue;
-          double spatial = 0;
-          dropping_.push_back(spatial_estimate(grid_, p, kriging_, spatial)
-                                  ? pack_history(double(grid_.values[p]) - spatial, 0)
-                                  : kNoHistory);
-        }
-      }
-  }
-  std::size_t next_drop = 0;
+  if (remember) histories_before(box, samples);
   std::size_t changed = 0, s = 0;
   for (int k = 0; k < box.size[2]; ++k)
     for (int j = 0; j < box.size[1]; ++j) {
@@ -233,29 +214,6 @@ std::size_t LiveSurface::write(const PointBox& box, std::span<const float> sampl
           held_.set(p, false);
           held_until_.erase(p);
         }
-        if (remember) {
-          std::uint32_t& h = history_[p];
-          if (!valid && !was && has_history(h)) {
-            // Still missing: one frame older; past the bound, the spatial
-            // estimate alone (the sample's estimate changes).
-            h = aged_history(h);
-            note_stored(box.lo[0] + i, box.lo[0] + i, y, z);  // the store keeps the age
-            if (int(history_age(h)) > missing_.history_frames) {
-              h = kNoHistory;
-              --history_count_;
-              if (run < 0) run = i;
-              ++changed;
-              continue;
-            }
-          } else if (!valid && was) {
-            const std::uint32_t dropped = dropping_[next_drop++];
-            history_count_ += std::size_t(has_history(dropped)) - std::size_t(has_history(h));
-            h = dropped;
-          } else if (valid && has_history(h)) {
-            h = kNoHistory;
-            --history_count_;
-          }
-        }
         if (!was_held && valid == was && (!valid || std::memcmp(&v, &grid_.values[p], sizeof v) == 0)) {
           end_run(i);
           continue;
@@ -271,6 +229,7 @@ std::size_t LiveSurface::write(const PointBox& box, std::span<const float> sampl
       }
       end_run(box.size[0]);
     }
+  if (remember) changed += histories_after(box);
   return changed;
 }
 

@@ -71,8 +71,9 @@ inline int estimate_reach(int radius) { return 2 * radius; }
 // estimated bit than before the call (negative for fewer).
 //
 // `history`, if given, has one packed history per sample of `data`
-// (sample_history.hpp): an estimate at a point with one is the kriging
-// estimate plus its residual (space-time estimation); kNoHistory adds nothing.
+// (sample_history.hpp): a round-1 estimate (from data taps) at a point with
+// one is the kriging estimate plus its residual (space-time estimation);
+// later rounds, whose taps are estimates, and kNoHistory add nothing.
 // It is part of the state the result depends on: a point whose history
 // changed must be inside `source`.
 std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, const KrigingModel& model, Grid& filled,

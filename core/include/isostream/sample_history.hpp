@@ -1,15 +1,15 @@
 // sample_history.hpp: what a missing sample keeps of its own past, in 32
-// bits, for space-time estimation (missing.hpp).
+// bits, for space-time estimation (missing.hpp, docs/ALGORITHMS.md §8.1).
 //
-// When a measured sample drops out it keeps its residual: its last measured
-// value minus the spatial estimate of it from the data around it at that
-// moment — the part of its value its neighbours did not predict. While it is
-// missing it is estimated as the spatial estimate now plus that residual: its
-// own last value, moved by as much as its neighbourhood's prediction moved
-// since. On a field that holds still that is its last value (to the packing's
-// precision); on a moving one the neighbours carry the motion. The age counts
-// the frames that covered the sample while it was missing; past a bound
-// (LiveSurface's history_frames) the residual no longer predicts and the
+// A missing sample with a history is estimated as its round-1 kriging
+// estimate from the data around it plus a residual d. When a measured
+// sample drops out, d is set so that the estimate is its last measured
+// value; each later frame that covers it while it is missing re-bases d so
+// that the estimate moves by the kriging-weighted change of the data taps
+// around it (LiveSurface, server/src/sample_histories.cpp). On a field that
+// holds still that is its last value (to the packing's precision); on a
+// moving one the neighbours carry the motion. The age counts the frames that
+// covered the sample while it was missing; past a bound (history_frames) the
 // history is dropped, leaving the spatial estimate.
 //
 // Packing: the residual as an IEEE float whose 8 low mantissa bits are cut

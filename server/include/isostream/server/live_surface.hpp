@@ -97,12 +97,14 @@ class LiveSurface {
   // Writes a box of samples (x fastest); NaN/Inf = dropout. With
   // MissingPolicy::Hold a measured sample that drops out is held until
   // now_ms + hold_ms. With MissingPolicy::Estimate and history_frames > 0 it
-  // keeps its history (sample_history.hpp): the residual of the spatial
-  // estimate from the data as it was before this frame; a missing sample
-  // the box covers ages by one frame, and its history is dropped once older
-  // than history_frames. Returns how many samples changed value or state
-  // (a dropped history counts: its estimate changes). The box must lie
-  // inside the grid (the caller validated).
+  // keeps a history (sample_history.hpp): a residual that, added to the
+  // kriging estimate from the data, gives its last value; each later frame
+  // that covers it while it is missing re-bases the residual so that its
+  // estimate moves by the kriging-weighted change of the data around it
+  // (sample_histories.cpp), and ages it by one; a history older than
+  // history_frames is dropped. Returns how many samples changed value or
+  // state (a history whose residual moved counts: its estimate changes).
+  // The box must lie inside the grid (the caller validated).
   std::size_t write(const PointBox& box, std::span<const float> samples, std::int64_t now_ms = 0);
   // Held samples whose time is up (<= now_ms) become missing (then estimated).
   // Returns how many expired.
@@ -199,7 +201,20 @@ class LiveSurface {
   Grid filled_;              // fills() only
   std::vector<std::uint32_t> history_;  // per sample, space-time estimation only (sample_history.hpp)
   std::size_t history_count_ = 0;       // samples with a history
-  std::vector<std::uint32_t> dropping_; // write() scratch: the histories of the samples a frame drops
+  // Space-time estimation around a frame (sample_histories.cpp): the missing
+  // samples the frame covers, with their estimate before it (age -1: the
+  // frame drops them, `before` is their last value), and the box's values
+  // before it.
+  struct Rebase {
+    std::size_t p;
+    double before;
+    int age;
+  };
+  std::vector<Rebase> rebase_;
+  std::vector<float> box_before_;
+  void histories_before(const PointBox& box, std::span<const float> samples);
+  std::size_t histories_after(const PointBox& box);  // returns the samples whose estimate moved
+  bool rebase_estimate(const PointBox& box, std::size_t p, double& out) const;
   BitMask estimated_, held_; // per sample; held_ only with MissingPolicy::Hold
   std::unordered_map<std::size_t, std::int64_t> held_until_;
   std::deque<std::pair<std::int64_t, std::size_t>> hold_queue_;  // (expiry, sample), in write order
