@@ -7,7 +7,10 @@ add_library(isostream_eval
   src/report.cpp
   src/run_all.cpp
   src/streaming.cpp
+  src/timeline.cpp
   src/volume_study.cpp
 )
 target_include_directories(isostream_eval PUBLIC include)
-target_link_libraries(isostream_eval PUBLIC isostream_core isostream_io)
+# The timeline section runs the daemon's own surface code (isostream_server)
+# on frames from the gateway's own fault model (isostream_gateway_sources).
+target_link_libraries(isostream_eval PUBLIC isostream_core isostream_io isostream_server isostream_gateway_sources)

@@ -10,6 +10,7 @@
 #include "isostream/eval/prediction_floor.hpp"
 #include "isostream/eval/report.hpp"
 #include "isostream/eval/streaming.hpp"
+#include "isostream/eval/timeline.hpp"
 #include "isostream/eval/volume_study.hpp"
 #include "isostream/fields.hpp"
 #include "isostream/io/volume_io.hpp"
@@ -126,9 +127,38 @@ TEST(Eval, QuickRunWritesReportTablesAndPictures) {
     EXPECT_TRUE(std::filesystem::exists(out / f)) << f;
   std::ifstream in(out / "RESULTS.md");
   const std::string md((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  for (const char* h : {"Table 1", "Table 3", "Table 5", "Per-base-topology", "dropout-d1", "Ablations"})
+  for (const char* h : {"Table 1", "Table 3", "Table 5", "Per-base-topology", "dropout-d1", "Ablations",
+                        "Streaming over time"})
     EXPECT_NE(md.find(h), std::string::npos) << h;
   std::filesystem::remove_all(out);
+}
+
+// Streaming over time on a field that holds still, sent as frames with 20 %
+// dropouts, bursts and failure windows into the daemon's own surface: the
+// default estimation (space-time) keeps each lost sample's last value, so it
+// keeps what hold keeps, and more of the surface than estimating from the
+// neighbours alone, with normals closer to the complete data's.
+TEST(Eval, OnAStillFieldSpaceTimeKeepsWhatHoldKeepsAndMoreThanSpatial) {
+  const auto src = gateway::make_field_source(Field::MarschnerLobb, 32, gateway::Evolution::None, 8);
+  TimelineCase c;
+  c.dataset = "ml";
+  c.p = 0.2;
+  c.evolve = gateway::Evolution::None;
+  c.sweeps = 8;
+  c.measured = 2;
+  Results r;
+  timeline_study(*src, c, r);
+  auto get = [&](const char* method, const char* metric) {
+    for (const Row& row : r.rows())
+      if (row.experiment == "timeline" && row.method == method && row.metric == metric) return row.value;
+    ADD_FAILURE() << method << " " << metric << " missing";
+    return std::nan("");
+  };
+  EXPECT_GE(get("space-time", "crossings_kept"), get("hold", "crossings_kept") - 0.002);
+  EXPECT_GT(get("space-time", "crossings_kept"), get("spatial", "crossings_kept") + 0.02);
+  EXPECT_LT(get("space-time", "rms_vs_cd"), get("spatial", "rms_vs_cd"));
+  EXPECT_LT(get("hole", "crossings_kept"), 0.9);  // the faults were real
+  EXPECT_FALSE(timeline_report(r).empty());
 }
 
 // The prediction floor the streaming section reports: on a smooth field the

@@ -41,6 +41,8 @@ void add_eval(CLI::App& app) {
       ->capture_default_str()
       ->check(CLI::Range(0.0, 1.0));
   cmd->add_flag("--no-oracle{false}", vol->oracle, "with --volume: skip the prediction floor (faster)");
+  cmd->add_flag("--no-timeline{false}", vol->timeline,
+                "with --volume: skip streaming over time (the volume in motion, sent as frames with faults)");
   cmd->callback([cmd, cfg, vol] {
     if (!vol->files.empty()) {
       vol->out_dir = cfg->out_dir;

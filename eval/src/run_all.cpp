@@ -12,6 +12,7 @@
 #include "isostream/eval/experiments.hpp"
 #include "isostream/eval/report.hpp"
 #include "isostream/eval/streaming.hpp"
+#include "isostream/eval/timeline.hpp"
 #include "isostream/parallel.hpp"
 #include "isostream/io/volume_io.hpp"
 
@@ -67,6 +68,9 @@ Results run_all(const EvalConfig& cfg) {
       tasks.push_back([g, iso, risk, name = v.name](Results& r) { real_volume_iso(name, *g, iso, risk, r); });
     if (v.eight_bit) tasks.push_back([g, name = v.name](Results& r) { undefined_counts(name, *g, 40, r); });
     if (cfg.streaming)
+      for (const auto& c : timeline_cases(v.name, v.stream[1], cfg.quick))
+        tasks.push_back([g, c](Results& r) { timeline_study(*gateway::make_volume_source(timeline_crop(*g), c.evolve, c.period_s), c, r); });
+    if (cfg.streaming)
       for (float iso : v.stream) {
         if (cfg.quick && iso != v.stream[0]) continue;
         for (double p : cfg.quick ? std::vector<double>{0.05, 0.2} : kStreamingP)
@@ -99,6 +103,16 @@ Results run_all(const EvalConfig& cfg) {
           const StreamingCase c{std::string(field_info(f).name), 0, p, 7, int(f)};
           const Grid g = sample_field(f, mid);
           streaming_study(g, c, {{MissingPolicy::Hole, Estimator::Spline}, {ours, Estimator::Spline}, {ours, Estimator::Auto}}, r);
+        });
+    }
+  if (cfg.streaming)
+    for (Field f : {Field::MarschnerLobb, Field::SixPeaks}) {
+      const int n = cfg.quick ? 32 : 64;
+      for (const auto& c : timeline_cases(std::string(field_info(f).name), 0, cfg.quick))
+        tasks.push_back([f, n, c](Results& r) {
+          TimelineCase fc = c;
+          fc.field = int(f);
+          timeline_study(*gateway::make_field_source(f, n, c.evolve, c.period_s), fc, r);
         });
     }
   for (Field f : {Field::MarschnerLobb, Field::SixPeaks}) {
@@ -143,6 +157,7 @@ Results run_all(const EvalConfig& cfg) {
   const double secs = std::chrono::duration<double>(Clock::now() - t0).count();
   std::string md = markdown_report(all, cfg, secs);
   md += streaming_report(all, cfg.out_dir, cfg.missing);
+  md += timeline_report(all);
   if (cfg.streaming && picture_volume) {
     const float iso = cfg.quick ? 40.f : 60.f;
     md += "Picture row (" + std::string(cfg.quick ? "head-mr" : "lobster") + ", isovalue " +

@@ -5,6 +5,7 @@
 #include <cctype>
 #include <cmath>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <map>
 #include <set>
@@ -31,6 +32,55 @@ double surface_area(const Mesh& m) {
   return a;
 }
 
+SurfaceReference surface_reference(const Grid& complete, float iso) {
+  SurfaceReference r;
+  r.iso = iso;
+  r.classes = classify(complete, iso);
+  r.mesh = extract(complete, r.classes, iso);
+  r.cd = reference_central(complete, iso, r.mesh);
+  r.index.reserve(r.mesh.vertex_count());
+  for (std::size_t i = 0; i < r.mesh.vertex_count(); ++i) r.index.emplace(r.mesh.keys[i], i);
+  r.area = surface_area(r.mesh);
+  r.spacing = complete.spacing;
+  return r;
+}
+
+SurfaceScore score_surface(const SurfaceReference& ref, const Mesh& m, const std::function<void(std::size_t)>& each_common) {
+  SurfaceScore sc;
+  std::size_t common = 0;
+  double disp = 0;
+  ErrorStats vs_cd, vs_cd_inferred;
+  for (std::size_t i = 0; i < m.vertex_count(); ++i) {
+    const Vec3 n = to_d(m.normals[i]);
+    const bool flagged = m.flagged(i, kVertexInferred);
+    sc.inferred += flagged;
+    auto it = ref.index.find(m.keys[i]);
+    if (it == ref.index.end()) continue;
+    ++common;
+    const int axis = key_axis(m.keys[i]);
+    disp += std::abs(to_d(m.positions[i])[axis] - to_d(ref.mesh.positions[it->second])[axis]) / ref.spacing[axis];
+    const Vec3& r = ref.cd[it->second];
+    if (!(norm(r) > 0)) continue;
+    if (!(norm(n) > 0)) {
+      ++vs_cd.vertices;
+      ++vs_cd.undefined;
+      continue;
+    }
+    vs_cd.add(angle_between(n, r));
+    if (flagged) vs_cd_inferred.add(angle_between(n, r));
+    if (each_common) each_common(i);
+  }
+  const double nref = double(ref.mesh.vertex_count());
+  sc.area_kept = ref.area > 0 ? surface_area(m) / ref.area : std::nan("");
+  sc.crossings_kept = nref > 0 ? double(common) / nref : std::nan("");
+  sc.extra_crossings = nref > 0 ? double(m.vertex_count() - common) / nref : 0;
+  sc.displacement_voxels = common ? disp / double(common) : std::nan("");
+  sc.rms_vs_cd = vs_cd.rms();
+  sc.rms_vs_cd_inferred = vs_cd_inferred.rms();
+  sc.undefined = vs_cd.undefined;
+  return sc;
+}
+
 void streaming_study(const Grid& complete, const StreamingCase& c, const std::vector<StreamingMethod>& methods,
                      Results& out) {
   std::ostringstream ps;
@@ -40,19 +90,13 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
   // Once per case: the complete data's mesh, central differences at every
   // crossing (the reference), CD's own error on analytic fields, and the
   // dropped grid every method starts from.
-  const Classes full_cls = classify(complete, c.iso);
-  const Mesh ref = extract(complete, full_cls, c.iso);
-  const std::vector<Vec3> ref_cd = reference_central(complete, c.iso, ref);
-  std::unordered_map<std::uint64_t, std::size_t> ref_index;
-  ref_index.reserve(ref.vertex_count());
-  for (std::size_t i = 0; i < ref.vertex_count(); ++i) ref_index.emplace(ref.keys[i], i);
+  const SurfaceReference ref = surface_reference(complete, c.iso);
   ErrorStats cd_exact;
   if (c.field >= 0)
-    for (std::size_t i = 0; i < ref.vertex_count(); ++i) {
-      const Vec3 g = field_gradient(Field(c.field), to_d(ref.positions[i]));
-      if (norm(g) > 0 && norm(ref_cd[i]) > 0) cd_exact.add(angle_between(ref_cd[i], g));
+    for (std::size_t i = 0; i < ref.mesh.vertex_count(); ++i) {
+      const Vec3 g = field_gradient(Field(c.field), to_d(ref.mesh.positions[i]));
+      if (norm(g) > 0 && norm(ref.cd[i]) > 0) cd_exact.add(angle_between(ref.cd[i], g));
     }
-  const double ref_area = surface_area(ref);
   const Grid dropped = dropout_d2(complete, c.p, c.seed);
 
   // Our fill of the dropped grid, for the residual of the estimated samples
@@ -61,53 +105,32 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
   const double ours_residual = estimate_residual(complete, dropped, ours_filled);
 
   auto record = [&](const std::string& method, const Mesh& m, const SurfaceStats& st, double residual) {
-    std::size_t common = 0, inferred = 0;
-    double disp = 0;
     // vs_exact_where_cd: auto against the exact gradient at the vertices where
     // CD on the complete grid is defined, the set cd_exact is taken over (CD
     // has no value on the volume's boundary layer, where auto is one-sided).
-    ErrorStats vs_cd, vs_cd_inferred, vs_exact, vs_exact_where_cd;
-    for (std::size_t i = 0; i < m.vertex_count(); ++i) {
-      const Vec3 n = to_d(m.normals[i]);
-      const bool flagged = m.flagged(i, kVertexInferred);
-      inferred += flagged;
-      Vec3 g{};
-      if (c.field >= 0) {
-        g = field_gradient(Field(c.field), to_d(m.positions[i]));
-        if (norm(g) > 0) {
-          if (norm(n) > 0) vs_exact.add(angle_between(n, g));
-          else { ++vs_exact.vertices; ++vs_exact.undefined; }
-        }
+    ErrorStats vs_exact, vs_exact_where_cd;
+    if (c.field >= 0)
+      for (std::size_t i = 0; i < m.vertex_count(); ++i) {
+        const Vec3 g = field_gradient(Field(c.field), to_d(m.positions[i]));
+        if (!(norm(g) > 0)) continue;
+        if (norm(to_d(m.normals[i])) > 0) vs_exact.add(angle_between(to_d(m.normals[i]), g));
+        else { ++vs_exact.vertices; ++vs_exact.undefined; }
       }
-      auto it = ref_index.find(m.keys[i]);
-      if (it == ref_index.end()) continue;
-      ++common;
-      const int axis = key_axis(m.keys[i]);
-      disp += std::abs(to_d(m.positions[i])[axis] - to_d(ref.positions[it->second])[axis]) / complete.spacing[axis];
-      const Vec3& r = ref_cd[it->second];
-      if (!(norm(r) > 0)) {
-        ++vs_cd.excluded;
-        continue;
-      }
-      if (!(norm(n) > 0)) {
-        ++vs_cd.vertices;
-        ++vs_cd.undefined;
-        continue;
-      }
-      vs_cd.add(angle_between(n, r));
-      if (flagged) vs_cd_inferred.add(angle_between(n, r));
-      if (c.field >= 0 && norm(g) > 0) vs_exact_where_cd.add(angle_between(n, g));
-    }
+    const SurfaceScore sc = score_surface(ref, m, [&](std::size_t i) {
+      if (c.field < 0) return;
+      const Vec3 g = field_gradient(Field(c.field), to_d(m.positions[i]));
+      if (norm(g) > 0) vs_exact_where_cd.add(angle_between(to_d(m.normals[i]), g));
+    });
     auto add = [&](const char* metric, double v) { out.add({"streaming", c.dataset, param, method, metric, v}); };
-    add("area_kept", ref_area > 0 ? surface_area(m) / ref_area : std::nan(""));
-    add("crossings_kept", ref.vertex_count() ? double(common) / double(ref.vertex_count()) : std::nan(""));
-    add("extra_crossings", ref.vertex_count() ? double(m.vertex_count() - common) / double(ref.vertex_count()) : 0);
-    add("displacement_voxels", common ? disp / double(common) : std::nan(""));
-    add("rms_vs_cd", vs_cd.rms());
-    add("rms_vs_cd_inferred", vs_cd_inferred.rms());
-    add("undefined", double(vs_cd.undefined + (c.field >= 0 ? vs_exact.undefined : 0)));
+    add("area_kept", sc.area_kept);
+    add("crossings_kept", sc.crossings_kept);
+    add("extra_crossings", sc.extra_crossings);
+    add("displacement_voxels", sc.displacement_voxels);
+    add("rms_vs_cd", sc.rms_vs_cd);
+    add("rms_vs_cd_inferred", sc.rms_vs_cd_inferred);
+    add("undefined", double(sc.undefined + (c.field >= 0 ? vs_exact.undefined : 0)));
     add("vertices", double(m.vertex_count()));
-    add("inferred_vertices", double(inferred));
+    add("inferred_vertices", double(sc.inferred));
     add("estimated_samples", double(st.estimated));
     add("missing_samples", double(st.missing));
     add("hole_cells", double(st.extract.hole_cells));
@@ -146,7 +169,7 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
     shade(kOracleMethod, g);
     // The surface oracle: the fit that knows which samples decide the
     // crossings at this isovalue, on those samples only.
-    const BitMask surface = support_points(complete, full_cls);
+    const BitMask surface = support_points(complete, ref.classes);
     const LinearPredictor lp = fit_surface_predictor(complete, surface);
     if (!lp.weights.empty()) shade(kSurfaceOracleMethod, apply_surface_predictor(lp, surface, complete, dropped, g));
   }

@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "isostream/eval/streaming.hpp"
+#include "isostream/eval/timeline.hpp"
 #include "isostream/io/volume_io.hpp"
 #include "isostream/parallel.hpp"
 
@@ -61,6 +62,18 @@ Results run_volume_study(const VolumeStudyConfig& cfg) {
           streaming_study(*g, c, {{MissingPolicy::Hole, Estimator::Spline}, {cfg.missing, Estimator::Spline},
                                   {cfg.missing, Estimator::Auto}}, r);
         });
+  // Streaming over time (timeline.hpp): the volume put in motion, at its
+  // middle isovalue.
+  if (cfg.timeline)
+    for (const Input& in : inputs) {
+      if (in.isovalues.empty()) continue;
+      for (TimelineCase c : timeline_cases(in.name, in.isovalues[in.isovalues.size() / 2], false)) {
+        c.seed = cfg.seed;
+        tasks.push_back([g = in.grid, c](Results& r) {
+          timeline_study(*gateway::make_volume_source(timeline_crop(*g), c.evolve, c.period_s), c, r);
+        });
+      }
+    }
   std::vector<Results> parts(tasks.size());
   parallel_for(tasks.size(), cfg.jobs, [&](std::size_t i, int) { tasks[i](parts[i]); });
   Results all;
@@ -76,6 +89,7 @@ Results run_volume_study(const VolumeStudyConfig& cfg) {
       md << "\n" << in.name << ": no isovalue was found inside the data (at most one value besides the "
          << "background); nothing was measured. Name the isovalues with --iso.\n";
   md << streaming_report(all, cfg.out_dir, cfg.missing);
+  md << timeline_report(all);
   if (cfg.pictures)
     for (const Input& in : inputs) {
       if (in.isovalues.empty()) continue;

@@ -5,10 +5,14 @@
 // central differences on the complete grid (and, for analytic fields, to
 // the exact gradient, beside CD's own error on the complete grid).
 #pragma once
+#include <array>
+#include <functional>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "isostream/eval/experiments.hpp"
+#include "isostream/marching_cubes.hpp"
 #include "isostream/missing.hpp"
 #include "isostream/normals.hpp"
 
@@ -44,6 +48,35 @@ void streaming_study(const Grid& complete, const StreamingCase& c, const std::ve
 
 // Area of a triangle mesh (world units).
 double surface_area(const Mesh& m);
+
+// The complete data's surface at an isovalue, as the streaming metrics
+// measure against: its mesh, central differences on the complete grid at
+// each crossing, the crossings by vertex key, its area.
+struct SurfaceReference {
+  float iso = 0;
+  Classes classes;
+  Mesh mesh;
+  std::vector<Vec3> cd;
+  std::unordered_map<std::uint64_t, std::size_t> index;
+  double area = 0;
+  std::array<double, 3> spacing{1, 1, 1};
+};
+SurfaceReference surface_reference(const Grid& complete, float iso);
+
+// A surface measured against the reference: area and crossings kept (the
+// complete surface's intersected edges that `m` has), crossings it adds,
+// mean displacement of the kept crossings along their edge (voxels), RMS
+// angle to complete-data CD at the kept crossings (all, and those flagged
+// inferred), undefined normals among them, flagged vertices.
+struct SurfaceScore {
+  double area_kept = 0, crossings_kept = 0, extra_crossings = 0, displacement_voxels = 0;
+  double rms_vs_cd = 0, rms_vs_cd_inferred = 0;
+  std::size_t undefined = 0, inferred = 0;
+};
+// `each_common`, if given, is called with every vertex of `m` that is a kept
+// crossing with a defined normal and reference.
+SurfaceScore score_surface(const SurfaceReference& ref, const Mesh& m,
+                           const std::function<void(std::size_t)>& each_common = {});
 
 // The methods the streaming section compares: holes with spline normals
 // (the behaviour before estimation) first, then `ours` with spline and auto.

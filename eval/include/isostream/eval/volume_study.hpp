@@ -21,6 +21,7 @@ struct VolumeStudyConfig {
   MissingPolicy missing = MissingPolicy::Estimate;  // compared with holes
   bool oracle = true;                           // the prediction floor (costs a fit per case)
   bool pictures = true;                         // one picture row per volume
+  bool timeline = true;                         // streaming over time (timeline.hpp) at the middle isovalue
   int jobs = 2;
   std::string out_dir = "eval-out";
 };

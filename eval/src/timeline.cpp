@@ -1,0 +1,231 @@
+// timeline.cpp: see timeline.hpp.
+#include "isostream/eval/timeline.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <set>
+#include <sstream>
+#include <tuple>
+
+#include "isostream/eval/prediction_floor.hpp"
+#include "isostream/eval/report.hpp"
+#include "isostream/eval/streaming.hpp"
+#include "isostream/marching_cubes.hpp"
+#include "isostream/mesh.hpp"
+#include "isostream/server/live_surface.hpp"
+
+namespace isostream::eval {
+
+namespace {
+
+std::string evolution_name(gateway::Evolution e) {
+  switch (e) {
+    case gateway::Evolution::None: return "none";
+    case gateway::Evolution::Pulse: return "pulse";
+    case gateway::Evolution::Drift: return "drift";
+  }
+  return "?";
+}
+
+// One method's daemon surface and the meshes it has published, by brick.
+struct Follower {
+  std::string method;
+  server::LiveSurface surface;
+  std::map<int, Mesh> bricks;
+  void remesh() {
+    for (auto& c : surface.remesh(1)) {
+      if (c.removed) bricks.erase(c.brick);
+      else bricks[c.brick] = std::move(c.mesh);
+    }
+  }
+  Mesh merged() const {
+    Mesh m;
+    for (const auto& [b, mesh] : bricks) append_merged(m, mesh);
+    return m;
+  }
+};
+
+server::MissingOptions options(MissingPolicy policy, int history_frames, std::int64_t hold_ms) {
+  server::MissingOptions mo;
+  mo.policy = policy;
+  mo.history_frames = history_frames;
+  mo.hold_ms = hold_ms;
+  return mo;
+}
+
+}  // namespace
+
+Grid timeline_crop(const Grid& g, int max_edge) {
+  Index3 lo{0, 0, 0}, n = g.dims;
+  for (int a = 0; a < 3; ++a)
+    if (n[a] > max_edge) {
+      lo[a] = (g.dims[a] - max_edge) / 2;
+      n[a] = max_edge;
+    }
+  if (n == g.dims) return g;
+  const Vec3 first = g.position(lo[0], lo[1], lo[2]);
+  Grid out = make_grid(n, g.spacing, {first.x, first.y, first.z});
+  for (int z = 0; z < n[2]; ++z)
+    for (int y = 0; y < n[1]; ++y)
+      for (int x = 0; x < n[0]; ++x) {
+        const std::size_t p = g.index(lo[0] + x, lo[1] + y, lo[2] + z), q = out.index(x, y, z);
+        out.values[q] = g.values[p];
+        out.valid.set(q, g.valid.get(p));
+      }
+  return out;
+}
+
+std::vector<TimelineCase> timeline_cases(const std::string& dataset, float iso, bool quick) {
+  std::vector<TimelineCase> out;
+  for (gateway::Evolution e : {gateway::Evolution::Drift, gateway::Evolution::Pulse}) {
+    if (quick && e != gateway::Evolution::Drift) continue;
+    for (double p : {0.05, 0.2}) {
+      TimelineCase c;
+      c.dataset = dataset;
+      c.iso = iso;
+      c.p = p;
+      c.evolve = e;
+      out.push_back(c);
+    }
+  }
+  return out;
+}
+
+void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, Results& out) {
+  const Grid& geo = source.geometry();
+  gateway::FaultModel faults;
+  faults.dropout = c.p;
+  faults.seed = c.seed;
+  if (c.windows) {
+    faults.burst = 0.1;
+    faults.burst_size = 6;
+    faults.sensor_failure = 0.01;
+    faults.failure_frames = 12;
+  }
+  const gateway::FaultModel none;
+  gateway::FrameBuilder fb;
+  fb.box = c.box;
+  const std::size_t tiles = gateway::tiles_in_part(geo.dims, fb);
+  const double dt = c.period_s / 32;
+  const std::int64_t forever = std::int64_t(1000 * dt * (c.sweeps + 1)) + 1000;
+
+  // The daemon starts knowing nothing; so does the truth.
+  Grid start = geo;
+  start.valid.assign(start.size(), false);
+  for (float& v : start.values) v = std::numeric_limits<float>::quiet_NaN();
+  Grid truth = start;
+  NormalOptions auto_normals;
+  auto_normals.method = Estimator::Auto;
+  const int history = c.history_frames >= 0 ? c.history_frames : server::kDefaultHistoryFrames;
+  std::vector<Follower> followers;
+  followers.reserve(4);
+  followers.push_back({"hole", server::LiveSurface(start, c.iso, auto_normals, 16, options(MissingPolicy::Hole, 0, 0)), {}});
+  followers.push_back({"hold", server::LiveSurface(start, c.iso, auto_normals, 16, options(MissingPolicy::Hold, 0, forever)), {}});
+  followers.push_back({"spatial", server::LiveSurface(start, c.iso, auto_normals, 16, options(MissingPolicy::Estimate, 0, 0)), {}});
+  followers.push_back(
+      {"space-time", server::LiveSurface(start, c.iso, auto_normals, 16, options(MissingPolicy::Estimate, history, 0)), {}});
+
+  std::map<std::string, std::map<std::string, double>> sums;  // method -> metric -> sum over measured sweeps
+  auto add = [&](const std::string& method, const SurfaceScore& s) {
+    auto& m = sums[method];
+    m["area_kept"] += s.area_kept;
+    m["crossings_kept"] += s.crossings_kept;
+    m["extra_crossings"] += s.extra_crossings;
+    m["displacement_voxels"] += s.displacement_voxels;
+    m["rms_vs_cd"] += s.rms_vs_cd;
+    m["undefined"] += double(s.undefined);
+  };
+  int measured = 0;
+  for (int sweep = 0; sweep < c.sweeps; ++sweep) {
+    const double t = dt * sweep;
+    const std::int64_t now_ms = std::int64_t(std::llround(t * 1000));
+    for (std::size_t i = 0; i < tiles; ++i) {
+      const std::uint64_t index = std::uint64_t(sweep) * tiles + i;
+      const proto::SensorFrame f = gateway::build_frame(source, faults, fb, index, t, index + 1);
+      gateway::apply_frame(truth, gateway::build_frame(source, none, fb, index, t, index + 1));
+      for (Follower& w : followers) w.surface.write(f.box, f.samples, now_ms);
+    }
+    for (Follower& w : followers) {
+      w.surface.expire_holds(now_ms);
+      w.remesh();
+    }
+    if (sweep < c.sweeps - c.measured) continue;
+    ++measured;
+    const SurfaceReference ref = surface_reference(truth, c.iso);
+    for (const Follower& w : followers) add(w.method, score_surface(ref, w.merged()));
+    // The spatial oracle on the same lost samples: the least-squares linear
+    // predictor fitted on the complete current field and handed the
+    // neighbours' true values; samples it cannot reach keep our estimate.
+    const Grid& dropped = followers[0].surface.grid();
+    const Grid oracle = apply_linear_predictor(fit_linear_predictor(truth), truth, dropped,
+                                               followers[2].surface.surface_grid());
+    const Classes cls = classify(oracle, c.iso);
+    Mesh m = extract(oracle, cls, c.iso);
+    estimate_mesh_normals(oracle, cls, c.iso, m, auto_normals);
+    add("oracle", score_surface(ref, m));
+  }
+  std::ostringstream ps;
+  ps << "iso=" << c.iso << ";p=" << c.p << ";evolve=" << evolution_name(c.evolve);
+  for (const auto& [method, metrics] : sums)
+    for (const auto& [metric, sum] : metrics)
+      out.add({"timeline", c.dataset, ps.str(), method, metric, sum / std::max(1, measured)});
+}
+
+std::string timeline_report(const Results& r) {
+  // (dataset, param) -> method -> metric -> value
+  std::map<std::pair<std::string, std::string>, std::map<std::string, std::map<std::string, double>>> rows;
+  std::vector<std::string> order;
+  for (const Row& row : r.rows()) {
+    if (row.experiment != "timeline") continue;
+    rows[{row.dataset, row.param}][row.method][row.metric] = row.value;
+    if (std::find(order.begin(), order.end(), row.dataset) == order.end()) order.push_back(row.dataset);
+  }
+  if (rows.empty()) return "";
+  auto num = [](double v, int prec = 3) { return format_number(v, prec); };
+  std::ostringstream o;
+  o << "\n## Streaming over time: space-time estimation\n\n"
+       "Real volumes are cropped to their central 96^3 samples (at most; `timeline_crop`). Each source is put in motion (`drift`: shifted along x by up to half a sample, `pulse`: the level set moves "
+       "in and out, period 8 s) and sent as sweeps of 32^3 boxes 0.25 s apart, each box one frame of the gateway's "
+       "fault model: every sample lost with probability p per frame, 10 % of frames losing a 6^3 sub-box, and 1 % "
+       "of sensors down for 12-frame failure windows. Each method runs in the daemon's own surface code "
+       "(LiveSurface, auto normals), starting from nothing; after each of the last 4 of 24 sweeps its surface is "
+       "measured against the complete current field and the four are averaged. `hole`: cells with a lost corner "
+       "are holes; `hold`: a lost sample keeps its last value; `spatial`: estimated from its neighbours only "
+       "(`--history-frames 0`); `space-time`: the default `--missing estimate` (its own history, moved as its "
+       "neighbours move: docs/ALGORITHMS.md); `oracle`: the least-squares linear predictor fitted on the complete "
+       "current field and handed the true neighbours (a bound for any spatial rule). *Crossings* and *area*: "
+       "fractions of the complete surface's kept; *RMS*: angle to central differences on the complete field at "
+       "the kept crossings (rad).\n\n"
+       "Targets (space-time): crossings >= 0.995 at 5 %, >= 0.99 at 20 %; RMS <= 0.03 rad at 5 %, <= 0.05 at "
+       "20 %; above the oracle.\n\n"
+       "| dataset | motion | p | crossings hole | hold | spatial | **space-time** | oracle | area space-time | "
+       "RMS hold | spatial | **space-time** | oracle |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const std::string& d : order)
+    for (const auto& [key, methods] : rows) {
+      if (key.first != d) continue;
+      const std::string& param = key.second;
+      const auto field = [&](const std::string& name) {
+        const auto at = param.find(name + "=");
+        const auto end = param.find(';', at);
+        return param.substr(at + name.size() + 1, end == std::string::npos ? std::string::npos : end - at - name.size() - 1);
+      };
+      auto get = [&](const char* m, const char* k) {
+        const auto mi = methods.find(m);
+        if (mi == methods.end()) return std::nan("");
+        const auto ki = mi->second.find(k);
+        return ki == mi->second.end() ? std::nan("") : ki->second;
+      };
+      o << "| " << d << " (iso " << field("iso") << ") | " << field("evolve") << " | "
+        << num(100 * std::stod(field("p"))) << " % | " << num(get("hole", "crossings_kept")) << " | "
+        << num(get("hold", "crossings_kept")) << " | " << num(get("spatial", "crossings_kept")) << " | **"
+        << num(get("space-time", "crossings_kept")) << "** | " << num(get("oracle", "crossings_kept")) << " | "
+        << num(get("space-time", "area_kept")) << " | " << num(get("hold", "rms_vs_cd")) << " | "
+        << num(get("spatial", "rms_vs_cd")) << " | **" << num(get("space-time", "rms_vs_cd")) << "** | "
+        << num(get("oracle", "rms_vs_cd")) << " |\n";
+    }
+  return o.str();
+}
+
+}  // namespace isostream::eval
