@@ -406,13 +406,17 @@ void register_incremental(const Options& o) {
     })->Unit(benchmark::kMillisecond)->UseRealTime()->Repetitions(5)->ReportAggregatesOnly(true)->MinTime(0.2);
   }
   // The cost of estimation: the same one-brick frames (12^3 interior samples,
-  // 5 % of them dropouts, fixed) on a grid with 5 % dropouts, with holes and
-  // with estimation, in the same run.
+  // 5 % of them dropouts, fixed) on a grid with 5 % dropouts, with holes,
+  // with estimation (space-time, the default) and with spatial estimation
+  // alone (--history-frames 0), in the same run.
   auto dropped = std::make_shared<const Grid>(dropout_d2(*base, 0.05, 7));
-  for (MissingPolicy policy : {MissingPolicy::Hole, MissingPolicy::Estimate}) {
-    const std::string name = std::string("incremental/1brick-5pct/") + std::string(missing_policy_name(policy));
+  const std::pair<const char*, int> variants[] = {{"hole", -1}, {"estimate", server::kDefaultHistoryFrames}, {"spatial", 0}};
+  for (const auto& [variant, history] : variants) {
+    const MissingPolicy policy = history < 0 ? MissingPolicy::Hole : MissingPolicy::Estimate;
+    const std::string name = std::string("incremental/1brick-5pct/") + variant;
     server::MissingOptions mo;
     mo.policy = policy;
+    mo.history_frames = std::max(0, history);
     NormalOptions opt;
     opt.method = Estimator::Auto;
     auto s5 = std::make_shared<server::LiveSurface>(*dropped, 0, opt, 16, mo);
@@ -830,7 +834,7 @@ Durable run_durable(const Options& o, StoreMode mode, int n, int port_base) {
     Grid restored = field_geometry(Field::MarschnerLobb, n);  // as isostreamd does with a stored state
     float iso = 0;
     NormalOptions opt;
-    std::vector<std::size_t> held;
+    server::RestoredSamples held;
     server::restore_grid(*d.restored, d.store->data_file(), 16, restored, iso, opt.method, held);
     server::Metrics metrics;
     server::Daemon daemon(ctx, cfg, server::LiveSurface(std::move(restored), iso, opt, 16), log, metrics, std::move(d));
@@ -1097,6 +1101,10 @@ int main(int argc, char** argv) {
                   refill, 100 * refill / e->second, h->second / hbr, e->second / ebr,
                   100 * ((e->second / ebr) / (h->second / hbr) - 1));
     }
+    auto sp = m.find("incremental/1brick-5pct/spatial");
+    if (sp != m.end() && e != m.end())
+      std::printf("  sample histories (space-time estimation): estimate %.3f ms, spatial only %.3f ms: %.2fx\n",
+                  e->second, sp->second, e->second / sp->second);
   }
   if (m.count("incremental/full"))
     for (const char* k : {"1brick", "1pct", "10pct"}) {
