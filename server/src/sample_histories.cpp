@@ -39,13 +39,8 @@ void LiveSurface::histories_before(const PointBox& box, std::span<const float> s
           }
           continue;
         }
-        if (grid_.valid.get(p)) {
-          rebase_.push_back({p, double(grid_.values[p]), -1});  // dropped now: its last value
-        } else if (has_history(h)) {
-          double spatial = 0;
-          const bool ok = spatial_estimate(grid_, p, kriging_, spatial);
-          rebase_.push_back({p, ok ? spatial + double(history_residual(h)) : std::nan(""), int(history_age(h))});
-        }
+        if (grid_.valid.get(p)) rebase_.push_back({p, -1});  // dropped now
+        else if (has_history(h)) rebase_.push_back({p, int(history_age(h))});
       }
     }
   if (rebase_.empty()) return;
@@ -59,52 +54,69 @@ void LiveSurface::histories_before(const PointBox& box, std::span<const float> s
                   std::size_t(box.size[0]) * sizeof(float));
 }
 
-bool LiveSurface::rebase_estimate(const PointBox& box, std::size_t p, double& out) const {
+float LiveSurface::value_before(const PointBox& box, int x, int y, int z) const {
+  const int lx = x - box.lo[0], ly = y - box.lo[1], lz = z - box.lo[2];
+  if (lx < 0 || ly < 0 || lz < 0 || lx >= box.size[0] || ly >= box.size[1] || lz >= box.size[2])
+    return grid_.values[grid_.index(x, y, z)];  // outside the frame: unchanged
+  return box_before_[(std::size_t(lz) * std::size_t(box.size[1]) + std::size_t(ly)) * std::size_t(box.size[0]) +
+                     std::size_t(lx)];
+}
+
+void LiveSurface::rebase_taps(const PointBox& box, std::size_t p, std::uint32_t& before, std::uint32_t& after,
+                              double* values) const {
   const Index3 c = grid_.coords(p);
-  std::uint32_t present = 0;
-  double values[kKrigingTaps];
+  before = after = 0;
   for (int t = 0; t < kKrigingTaps; ++t) {
     const auto& o = kriging_taps()[std::size_t(t)];
     const int x = c[0] + o[0], y = c[1] + o[1], z = c[2] + o[2];
     values[t] = 0;
     if (x < 0 || y < 0 || z < 0 || x >= grid_.dims[0] || y >= grid_.dims[1] || z >= grid_.dims[2]) continue;
     const std::size_t q = grid_.index(x, y, z);
-    if (!grid_.valid.get(q)) continue;
-    present |= 1u << t;
-    float v = grid_.values[q];
-    const int lx = x - box.lo[0], ly = y - box.lo[1], lz = z - box.lo[2];
-    if (lx >= 0 && ly >= 0 && lz >= 0 && lx < box.size[0] && ly < box.size[1] && lz < box.size[2]) {
-      const float before = box_before_[(std::size_t(lz) * std::size_t(box.size[1]) + std::size_t(ly)) * std::size_t(box.size[0]) +
-                                       std::size_t(lx)];
-      if (std::isfinite(before)) v = before;  // a tap new in this frame has only its value now
-    }
-    values[t] = double(v);
+    const float was = value_before(box, x, y, z);
+    const bool had = std::isfinite(was), has = grid_.valid.get(q);
+    before |= std::uint32_t(had) << t;
+    after |= std::uint32_t(has) << t;
+    // Before the frame where the tap had a value; a tap new in this frame
+    // has only its value now (so its arrival moves nothing).
+    values[t] = had ? double(was) : has ? double(grid_.values[q]) : 0.0;
   }
-  return kriging_.estimate(present, values, out);
 }
 
 std::size_t LiveSurface::histories_after(const PointBox& box) {
   std::size_t changed = 0;
+  double values[kKrigingTaps];
   for (const Rebase& r : rebase_) {
     const std::uint32_t old = history_[r.p];
-    const int age = r.age + 1;  // 0 for a sample dropped now
+    const bool dropped_now = r.age < 0;  // its write already counted and noted it
+    const int age = r.age + 1;           // 0 for a sample dropped now
     std::uint32_t now = kNoHistory;
-    double k = 0;
-    if (age > missing_.history_frames) {
-      now = kNoHistory;  // too old to predict
-    } else if (std::isfinite(r.before) && rebase_estimate(box, r.p, k)) {
-      now = pack_history(r.before - k, unsigned(age));
-    } else if (has_history(old)) {
-      // No data taps before or after the frame (inside a lost region): the
-      // residual is kept, one frame older, for when the data comes back.
-      now = (old & 0xFFFFFF00u) | std::min(unsigned(age), kMaxHistoryAge);
+    if (age <= missing_.history_frames) {
+      std::uint32_t before = 0, after = 0;
+      rebase_taps(box, r.p, before, after, values);
+      double k_after = 0, k_before = 0;
+      if (!dropped_now && before == after) {
+        // The same taps before and after: the same weights, so the residual
+        // stands (the estimate moves by the weighted change of the taps).
+        now = (old & 0xFFFFFF00u) | std::min(unsigned(age), kMaxHistoryAge);
+      } else if (kriging_.estimate(after, values, k_after) &&
+                 (dropped_now || kriging_.estimate(before, values, k_before))) {
+        // Its estimate before the frame: its last value, or the estimate
+        // from the taps it had plus its residual.
+        const Index3 c = grid_.coords(r.p);
+        const double was = dropped_now ? double(value_before(box, c[0], c[1], c[2]))
+                                       : k_before + double(history_residual(old));
+        now = pack_history(was - k_after, unsigned(age));
+      } else if (has_history(old)) {
+        // No data taps before or after the frame (inside a lost region): the
+        // residual is kept, one frame older, for when the data comes back.
+        now = (old & 0xFFFFFF00u) | std::min(unsigned(age), kMaxHistoryAge);
+      }
     }
     if (now == old) continue;
     history_count_ += std::size_t(has_history(now)) - std::size_t(has_history(old));
     history_[r.p] = now;
-    const Index3 c = grid_.coords(r.p);
-    const bool dropped_now = r.age < 0;  // its write already counted and noted it
     if (dropped_now) continue;
+    const Index3 c = grid_.coords(r.p);
     if ((now & 0xFFFFFF00u) != (old & 0xFFFFFF00u) || has_history(now) != has_history(old)) {
       note_changed(c[0], c[0], c[1], c[2]);  // its estimate moves
       ++changed;

@@ -60,8 +60,8 @@ Index3 block_counts(const Index3& dims, int edge);
 PointBox block_box(const Index3& dims, int edge, int block);
 
 // How many frames a missing sample's history is used for (sample_history.hpp)
-// unless told otherwise: docs/ALGORITHMS.md ("Space-time estimation") has
-// the measurement that chose it.
+// unless told otherwise: docs/RESULTS.md ("Error by the age of a history")
+// measures the history still helping at 63 frames on every real volume.
 inline constexpr int kDefaultHistoryFrames = 32;
 
 struct MissingOptions {
@@ -202,19 +202,20 @@ class LiveSurface {
   std::vector<std::uint32_t> history_;  // per sample, space-time estimation only (sample_history.hpp)
   std::size_t history_count_ = 0;       // samples with a history
   // Space-time estimation around a frame (sample_histories.cpp): the missing
-  // samples the frame covers, with their estimate before it (age -1: the
-  // frame drops them, `before` is their last value), and the box's values
-  // before it.
+  // samples the frame covers with their history's age (-1: the frame drops
+  // them), and the box's values before it (NaN where missing).
   struct Rebase {
     std::size_t p;
-    double before;
     int age;
   };
   std::vector<Rebase> rebase_;
   std::vector<float> box_before_;
   void histories_before(const PointBox& box, std::span<const float> samples);
   std::size_t histories_after(const PointBox& box);  // returns the samples whose estimate moved
-  bool rebase_estimate(const PointBox& box, std::size_t p, double& out) const;
+  float value_before(const PointBox& box, int x, int y, int z) const;
+  // p's kriging taps present before and after the frame, and their values
+  // before it (now, for a tap the frame brought).
+  void rebase_taps(const PointBox& box, std::size_t p, std::uint32_t& before, std::uint32_t& after, double* values) const;
   BitMask estimated_, held_; // per sample; held_ only with MissingPolicy::Hold
   std::unordered_map<std::size_t, std::int64_t> held_until_;
   std::deque<std::pair<std::int64_t, std::size_t>> hold_queue_;  // (expiry, sample), in write order
