@@ -110,6 +110,7 @@ TEST(Daemon, EstimatedSurfaceStreamsWithVertexFlagsThatAnIndependentDecoderSees)
   EXPECT_TRUE(test::same_surface(c.store().merged(), full));
   EXPECT_TRUE(test::same_flags(c.store().merged(), full));
   EXPECT_GT(d.metrics.estimated_samples, 0u);
+  EXPECT_EQ(d.metrics.history_samples, twin.history_samples());
   // Straight off the wire with the generated protobuf code, not our codec.
   std::size_t bricks = 0, flagged = 0;
   while (auto msg = test::next_message(sub)) {

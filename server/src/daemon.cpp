@@ -300,6 +300,7 @@ void Daemon::surface_gauges() {
   metrics_.triangles = surface_.total_triangles();
   metrics_.held_samples = surface_.held_samples();
   metrics_.estimated_samples = surface_.estimated_samples();
+  metrics_.history_samples = surface_.history_samples();
 }
 
 void Daemon::restore_published() {

@@ -85,6 +85,8 @@ std::string Metrics::render() const {
   gauge("dirty_bricks", "Bricks waiting to be re-extracted.", dirty_bricks);
   gauge("held_samples", "Samples that dropped out and keep their last measured value (--missing hold).", held_samples);
   gauge("estimated_samples", "Missing samples given a value from their neighbours.", estimated_samples);
+  gauge("history_samples", "Missing samples estimated from their own history (--missing estimate, --history-frames).",
+        history_samples);
   counter("holds_expired_total", "Held samples whose --hold-ms ran out.", holds_expired);
   counter("acks_published_total", "Acks published to gateways (one per stream per tick with news).", acks_published);
   counter("store_commits_total", "State store commits (one per publish tick with changes).", store_commits);

@@ -57,6 +57,7 @@ struct Metrics {
   std::atomic<std::uint64_t> dirty_bricks{0};
   std::atomic<std::uint64_t> held_samples{0};
   std::atomic<std::uint64_t> estimated_samples{0};
+  std::atomic<std::uint64_t> history_samples{0};
   std::atomic<std::uint64_t> holds_expired{0};
   std::atomic<std::uint64_t> acks_published{0};
   std::atomic<std::uint64_t> store_commits{0};
