@@ -70,6 +70,15 @@ Results run_all(const EvalConfig& cfg) {
     if (cfg.streaming)
       for (const auto& c : timeline_cases(v.name, v.stream[1], cfg.quick))
         tasks.push_back([g, c](Results& r) { timeline_study(*gateway::make_volume_source(timeline_crop(*g), c.evolve, c.period_s), c, r); });
+    if (cfg.streaming && !cfg.quick)
+      for (const auto& c : timeline_cases(v.name, v.stream[1], false)) {
+        if (c.p != 0.05) continue;
+        tasks.push_back([g, c](Results& r) {
+          TimelineCase h = c;
+          h.sweeps = 96;
+          history_age_study(*gateway::make_volume_source(timeline_crop(*g), h.evolve, h.period_s), h, r);
+        });
+      }
     if (cfg.streaming)
       for (float iso : v.stream) {
         if (cfg.quick && iso != v.stream[0]) continue;

@@ -2,6 +2,7 @@
 #include "isostream/eval/timeline.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <map>
@@ -173,14 +174,74 @@ void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, 
       out.add({"timeline", c.dataset, ps.str(), method, metric, sum / std::max(1, measured)});
 }
 
+void history_age_study(const gateway::SampleSource& source, const TimelineCase& c, Results& out) {
+  const Grid& geo = source.geometry();
+  gateway::FaultModel faults;
+  faults.dropout = c.p;
+  faults.seed = c.seed;
+  faults.sensor_failure = 0.05;
+  faults.failure_frames = 64;
+  const gateway::FaultModel none;
+  gateway::FrameBuilder fb;
+  fb.box = c.box;
+  const std::size_t tiles = gateway::tiles_in_part(geo.dims, fb);
+  const double dt = c.period_s / 32;
+  Grid start = geo;
+  start.valid.assign(start.size(), false);
+  for (float& v : start.values) v = std::numeric_limits<float>::quiet_NaN();
+  Grid truth = start;
+  server::LiveSurface spatial(start, c.iso, NormalOptions{}, 16, options(MissingPolicy::Estimate, 0, 0));
+  server::LiveSurface st(start, c.iso, NormalOptions{}, 16,
+                         options(MissingPolicy::Estimate, int(kMaxHistoryAge) - 1, 0));
+  const int edges[] = {0, 1, 4, 8, 16, 32, 64, 1 << 30};
+  constexpr int kBuckets = 7;
+  double sum_st[kBuckets] = {}, sum_sp[kBuckets] = {};
+  std::size_t count[kBuckets] = {};
+  for (int sweep = 0; sweep < c.sweeps; ++sweep) {
+    const double t = dt * sweep;
+    for (std::size_t i = 0; i < tiles; ++i) {
+      const std::uint64_t index = std::uint64_t(sweep) * tiles + i;
+      const proto::SensorFrame f = gateway::build_frame(source, faults, fb, index, t, index + 1);
+      gateway::apply_frame(truth, gateway::build_frame(source, none, fb, index, t, index + 1));
+      spatial.write(f.box, f.samples);
+      st.write(f.box, f.samples);
+    }
+    spatial.remesh(1);
+    st.remesh(1);
+    if (sweep < 8) continue;
+    for (std::size_t q = 0; q < truth.size(); ++q) {
+      const std::uint32_t h = st.history(q);
+      if (!has_history(h) || !st.surface_grid().valid.get(q) || !spatial.surface_grid().valid.get(q)) continue;
+      const int age = int(history_age(h));
+      int b = 0;
+      while (age >= edges[b + 1]) ++b;
+      const double e1 = double(st.surface_grid().values[q]) - double(truth.values[q]);
+      const double e2 = double(spatial.surface_grid().values[q]) - double(truth.values[q]);
+      sum_st[b] += e1 * e1;
+      sum_sp[b] += e2 * e2;
+      ++count[b];
+    }
+  }
+  for (int b = 0; b < kBuckets; ++b) {
+    if (!count[b]) continue;
+    std::ostringstream ps;
+    ps << "age=" << edges[b] << "-" << (b + 1 < kBuckets ? std::to_string(edges[b + 1] - 1) : std::string("")) << ";evolve="
+       << evolution_name(c.evolve);
+    out.add({"history_age", c.dataset, ps.str(), "space-time", "rms_error", std::sqrt(sum_st[b] / double(count[b]))});
+    out.add({"history_age", c.dataset, ps.str(), "spatial", "rms_error", std::sqrt(sum_sp[b] / double(count[b]))});
+    out.add({"history_age", c.dataset, ps.str(), "space-time", "samples", double(count[b])});
+  }
+}
+
 std::string timeline_report(const Results& r) {
   // (dataset, param) -> method -> metric -> value
   std::map<std::pair<std::string, std::string>, std::map<std::string, std::map<std::string, double>>> rows;
   std::vector<std::string> order;
   for (const Row& row : r.rows()) {
+    if (row.experiment != "timeline" && row.experiment != "history_age") continue;
+    if (std::find(order.begin(), order.end(), row.dataset) == order.end()) order.push_back(row.dataset);
     if (row.experiment != "timeline") continue;
     rows[{row.dataset, row.param}][row.method][row.metric] = row.value;
-    if (std::find(order.begin(), order.end(), row.dataset) == order.end()) order.push_back(row.dataset);
   }
   if (rows.empty()) return "";
   auto num = [](double v, int prec = 3) { return format_number(v, prec); };
@@ -225,6 +286,43 @@ std::string timeline_report(const Results& r) {
         << num(get("spatial", "rms_vs_cd")) << " | **" << num(get("space-time", "rms_vs_cd")) << "** | "
         << num(get("oracle", "rms_vs_cd")) << " |\n";
     }
+  // Error by the age of a history, where measured.
+  std::map<std::pair<std::string, std::string>, std::map<std::string, std::array<double, 3>>> ages;  // (dataset, evolve) -> bucket -> st, sp, n
+  std::vector<std::string> buckets;
+  for (const Row& row : r.rows()) {
+    if (row.experiment != "history_age") continue;
+    const std::string bucket = row.param.substr(4, row.param.find(';') - 4);
+    const std::string evolve = row.param.substr(row.param.find("evolve=") + 7);
+    auto& cell = ages[{row.dataset, evolve}][bucket];
+    if (row.metric == "rms_error") cell[row.method == "space-time" ? 0 : 1] = row.value;
+    if (row.metric == "samples") cell[2] = row.value;
+    if (std::find(buckets.begin(), buckets.end(), bucket) == buckets.end()) buckets.push_back(bucket);
+  }
+  if (!ages.empty()) {
+    std::sort(buckets.begin(), buckets.end(), [](const std::string& a, const std::string& b) { return std::stoi(a) < std::stoi(b); });
+    o << "\nError by the age of a history (`history_age` rows): 5 % of sensors down for 64-frame windows "
+         "beside 5 % transient dropouts, histories never dropped, 96 sweeps; per age (frames the sample has "
+         "been missing), the space-time estimate's RMS error against the complete current field over the "
+         "spatial-only estimate's at the same samples (below 1: the history helps). `--history-frames`' default, "
+         "32, lies inside the ages at which it helps on every real volume in both motions; where a field moves "
+         "a sample or more per frame (the analytic fields' drift above) the neighbours alone do better from the "
+         "first frame, and `--history-frames 0` is the setting.\n\n| dataset | motion |";
+    for (const std::string& b : buckets) o << " age " << b << " |";
+    o << "\n|---|---|";
+    for (std::size_t i = 0; i < buckets.size(); ++i) o << "---|";
+    o << "\n";
+    for (const std::string& d : order)
+      for (const auto& [key, cells] : ages) {
+        if (key.first != d) continue;
+        o << "| " << d << " | " << key.second << " |";
+        for (const std::string& b : buckets) {
+          const auto it = cells.find(b);
+          if (it == cells.end() || !(it->second[1] > 0)) o << " |";
+          else o << " " << num(it->second[0] / it->second[1], 2) << " |";
+        }
+        o << "\n";
+      }
+  }
   return o.str();
 }
 

@@ -55,6 +55,17 @@ inline constexpr const char* kTimelineMethods[] = {"hole", "hold", "spatial", "s
 // with auto normals, each the mean over the measured sweeps.
 void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, Results& out);
 
+// How the space-time estimate's error grows with the age of a history, the
+// measurement behind --history-frames' default: sensors down for windows of
+// 64 frames (5 % of them, beside the case's transient dropouts), histories
+// never dropped (bound kMaxHistoryAge - 1), and at every sweep after the 8th
+// the RMS error against the complete current field of every estimated
+// sample with a history, by its age (buckets 0, 1-3, 4-7, 8-15, 16-31,
+// 32-63, 64+), beside the spatial-only estimate's at the same samples. Rows:
+// experiment "history_age", param "age=LO-HI;evolve=..", methods
+// "space-time" and "spatial", metric "rms_error" (data units; also "samples").
+void history_age_study(const gateway::SampleSource& source, const TimelineCase& c, Results& out);
+
 // The report section: per dataset, motion and p, each method's crossings and
 // area kept and auto RMS, beside the targets. Markdown; empty without rows.
 std::string timeline_report(const Results& r);
