@@ -201,6 +201,31 @@ TEST_F(EndToEnd, RecordedFramesReplayToTheSameSurface) {
   EXPECT_FALSE(same_ply(path("replayed.ply"), path("spatial.ply")));
 }
 
+// `isostream extract --state-dir` names what is wrong instead of making a
+// store: a folder without one, and a store a running daemon holds.
+TEST_F(EndToEnd, ExtractingAStateDirThatIsNotAStoppedDaemonsStoreIsAClearError) {
+  auto extract = [&](const std::string& state, const std::string& tag) {
+    Process x = Process::start({test::bin("client/isostream"), "extract", "--state-dir", state, "-o", path(tag + ".ply")},
+                               path(tag));
+    const int rc = x.wait(30s);
+    EXPECT_NE(rc, 0) << tag;
+    EXPECT_FALSE(fs::exists(path(tag + ".ply"))) << tag;
+    return x.read_err();
+  };
+  fs::create_directories(path("empty"));
+  EXPECT_NE(extract(path("empty"), "empty").find("no isostream state store in " + path("empty")), std::string::npos);
+  EXPECT_FALSE(fs::exists(path("empty") + "/data.mdb")) << "extract made a store";
+  Process d = daemon("daemon", {"--state-dir", path("held")});
+  zmq::context_t ctx;
+  subscriber::CloneClient c(ctx, {pub, snap, 10000ms});
+  c.sync();  // the daemon has opened its store
+  const std::string err = extract(path("held"), "held");
+  EXPECT_NE(err.find("held"), std::string::npos) << err;
+  EXPECT_NE(err.find("another"), std::string::npos) << err;
+  d.signal(SIGTERM);
+  EXPECT_EQ(d.wait(5s), 0);
+}
+
 TEST_F(EndToEnd, DaemonSettingsComeFromFlagsThenEnvironmentThenConfigFile) {
   std::ofstream(path("isostreamd.toml")) << "field = \"sphere\"\nn = 20\niso = 0.3\nbrick = 4\n";
   auto iso_of = [&](const std::string& tag, std::vector<std::string> extra_env, std::vector<std::string> extra_args) {
