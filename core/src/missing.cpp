@@ -503,22 +503,6 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
   return changed;
 }
 
-bool spatial_estimate(const Grid& data, std::size_t p, const KrigingModel& model, double& out) {
-  const Index3 c = data.coords(p);
-  std::uint32_t present = 0;
-  double values[kKrigingTaps];
-  for (int t = 0; t < kKrigingTaps; ++t) {
-    const auto& o = kriging_taps()[std::size_t(t)];
-    const int x = c[0] + o[0], y = c[1] + o[1], z = c[2] + o[2];
-    const bool inside = x >= 0 && y >= 0 && z >= 0 && x < data.dims[0] && y < data.dims[1] && z < data.dims[2];
-    const std::size_t q = inside ? data.index(x, y, z) : p;
-    const bool has = inside && data.valid.get(q);
-    present |= std::uint32_t(has) << t;
-    values[t] = has ? double(data.values[q]) : 0.0;
-  }
-  return model.estimate(present, values, out);
-}
-
 Grid fill_missing(const Grid& data, int radius, BitMask* estimated, int threads, const std::uint32_t* history) {
   // The box version reads valid samples as data: a valid sample that is not
   // finite is made missing first (on a copy, and only if there is one).

@@ -88,9 +88,4 @@ std::size_t fill_missing(const Grid& data, const PointBox& box, int radius, cons
 Grid fill_missing(const Grid& data, int radius, BitMask* estimated = nullptr, int threads = 1,
                   const std::uint32_t* history = nullptr);
 
-// The kriging estimate at p from the taps around it that are valid in
-// `data` (p itself is not a tap): the spatial estimate a sample's history
-// is the residual of (sample_history.hpp). False when no tap is valid.
-bool spatial_estimate(const Grid& data, std::size_t p, const KrigingModel& model, double& out);
-
 }  // namespace isostream
