@@ -5,25 +5,6 @@
 
 namespace isostream::cluster {
 
-Grid crop_grid(const Grid& whole, const PointBox& box) {
-  Grid g;
-  g.dims = box.size;
-  g.spacing = whole.spacing;
-  g.origin = whole.origin;
-  for (int a = 0; a < 3; ++a) g.first[a] = whole.first[a] + box.lo[a];
-  g.values.resize(g.size());
-  g.valid.assign(g.size(), false);
-  std::size_t q = 0;
-  for (int k = 0; k < box.size[2]; ++k)
-    for (int j = 0; j < box.size[1]; ++j)
-      for (int i = 0; i < box.size[0]; ++i, ++q) {
-        const std::size_t p = whole.index(box.lo[0] + i, box.lo[1] + j, box.lo[2] + k);
-        g.values[q] = whole.values[p];
-        g.valid.set(q, whole.valid.get(p));
-      }
-  return g;
-}
-
 namespace {
 const ShardMap& checked(const ShardMap& map, int shard) {
   if (const std::string why = check_shard_map(map); !why.empty()) throw std::invalid_argument("bad shard map: " + why);

@@ -44,6 +44,25 @@ Grid make_grid(Index3 dims, std::array<double, 3> spacing, std::array<double, 3>
   return g;
 }
 
+Grid crop_grid(const Grid& whole, const PointBox& box) {
+  Grid g;
+  g.dims = box.size;
+  g.spacing = whole.spacing;
+  g.origin = whole.origin;
+  for (int a = 0; a < 3; ++a) g.first[a] = whole.first[a] + box.lo[a];
+  g.values.resize(g.size());
+  g.valid.assign(g.size(), false);
+  std::size_t q = 0;
+  for (int k = 0; k < box.size[2]; ++k)
+    for (int j = 0; j < box.size[1]; ++j)
+      for (int i = 0; i < box.size[0]; ++i, ++q) {
+        const std::size_t p = whole.index(box.lo[0] + i, box.lo[1] + j, box.lo[2] + k);
+        g.values[q] = whole.values[p];
+        g.valid.set(q, whole.valid.get(p));
+      }
+  return g;
+}
+
 namespace {
 
 // Known and below bits of the samples v[0..count) (count <= 64) for one word.

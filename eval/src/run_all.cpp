@@ -118,11 +118,7 @@ Results run_all(const EvalConfig& cfg) {
     for (Field f : {Field::MarschnerLobb, Field::SixPeaks}) {
       const int n = cfg.quick ? 32 : 64;
       for (const auto& c : timeline_cases(std::string(field_info(f).name), 0, cfg.quick))
-        tasks.push_back([f, n, c](Results& r) {
-          TimelineCase fc = c;
-          fc.field = int(f);
-          timeline_study(*gateway::make_field_source(f, n, c.evolve, c.period_s), fc, r);
-        });
+        tasks.push_back([f, n, c](Results& r) { timeline_study(*gateway::make_field_source(f, n, c.evolve, c.period_s), c, r); });
     }
   for (Field f : {Field::MarschnerLobb, Field::SixPeaks}) {
     for (double p : {0.01, 0.05, 0.1, 0.2, 0.5, 1.0})

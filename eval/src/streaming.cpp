@@ -34,7 +34,6 @@ double surface_area(const Mesh& m) {
 
 SurfaceReference surface_reference(const Grid& complete, float iso) {
   SurfaceReference r;
-  r.iso = iso;
   r.classes = classify(complete, iso);
   r.mesh = extract(complete, r.classes, iso);
   r.cd = reference_central(complete, iso, r.mesh);

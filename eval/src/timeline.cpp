@@ -56,26 +56,56 @@ server::MissingOptions options(MissingPolicy policy, int history_frames, std::in
   return mo;
 }
 
+// A case's frames, sweep by sweep: every box of the grid built by the
+// gateway's own fault model at the sweep's time, and the truth (the same
+// frames without faults, as last sent; what --save-truth writes). The daemon
+// surfaces and the truth start knowing nothing (start()).
+class Sweeps {
+ public:
+  Sweeps(const gateway::SampleSource& source, const gateway::FaultModel& faults, const TimelineCase& c)
+      : source_(source), faults_(faults), dt_(c.period_s / 32), truth_(start()) {
+    fb_.box = c.box;
+    tiles_ = gateway::tiles_in_part(source.geometry().dims, fb_);
+  }
+  // The source's geometry with every sample missing.
+  Grid start() const {
+    Grid g = source_.geometry();
+    g.valid.assign(g.size(), false);
+    for (float& v : g.values) v = std::numeric_limits<float>::quiet_NaN();
+    return g;
+  }
+  double time(int sweep) const { return dt_ * sweep; }
+  // Sends sweep `sweep`: write(frame) for each of its frames, in tile order.
+  template <class Write>
+  void send(int sweep, Write&& write) {
+    const double t = time(sweep);
+    for (std::size_t i = 0; i < tiles_; ++i) {
+      const std::uint64_t index = std::uint64_t(sweep) * tiles_ + i;
+      gateway::apply_frame(truth_, gateway::build_frame(source_, gateway::FaultModel{}, fb_, index, t, index + 1));
+      write(gateway::build_frame(source_, faults_, fb_, index, t, index + 1));
+    }
+  }
+  const Grid& truth() const { return truth_; }
+
+ private:
+  const gateway::SampleSource& source_;
+  gateway::FaultModel faults_;
+  gateway::FrameBuilder fb_;
+  std::size_t tiles_ = 0;
+  double dt_;
+  Grid truth_;
+};
+
 }  // namespace
 
 Grid timeline_crop(const Grid& g, int max_edge) {
-  Index3 lo{0, 0, 0}, n = g.dims;
+  PointBox box{{0, 0, 0}, g.dims};
   for (int a = 0; a < 3; ++a)
-    if (n[a] > max_edge) {
-      lo[a] = (g.dims[a] - max_edge) / 2;
-      n[a] = max_edge;
+    if (g.dims[a] > max_edge) {
+      box.lo[a] = (g.dims[a] - max_edge) / 2;
+      box.size[a] = max_edge;
     }
-  if (n == g.dims) return g;
-  const Vec3 first = g.position(lo[0], lo[1], lo[2]);
-  Grid out = make_grid(n, g.spacing, {first.x, first.y, first.z});
-  for (int z = 0; z < n[2]; ++z)
-    for (int y = 0; y < n[1]; ++y)
-      for (int x = 0; x < n[0]; ++x) {
-        const std::size_t p = g.index(lo[0] + x, lo[1] + y, lo[2] + z), q = out.index(x, y, z);
-        out.values[q] = g.values[p];
-        out.valid.set(q, g.valid.get(p));
-      }
-  return out;
+  return crop_grid(g, box);
 }
 
 std::vector<TimelineCase> timeline_cases(const std::string& dataset, float iso, bool quick) {
@@ -95,7 +125,6 @@ std::vector<TimelineCase> timeline_cases(const std::string& dataset, float iso, 
 }
 
 void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, Results& out) {
-  const Grid& geo = source.geometry();
   gateway::FaultModel faults;
   faults.dropout = c.p;
   faults.seed = c.seed;
@@ -105,18 +134,9 @@ void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, 
     faults.sensor_failure = 0.01;
     faults.failure_frames = 12;
   }
-  const gateway::FaultModel none;
-  gateway::FrameBuilder fb;
-  fb.box = c.box;
-  const std::size_t tiles = gateway::tiles_in_part(geo.dims, fb);
-  const double dt = c.period_s / 32;
-  const std::int64_t forever = std::int64_t(1000 * dt * (c.sweeps + 1)) + 1000;
-
-  // The daemon starts knowing nothing; so does the truth.
-  Grid start = geo;
-  start.valid.assign(start.size(), false);
-  for (float& v : start.values) v = std::numeric_limits<float>::quiet_NaN();
-  Grid truth = start;
+  Sweeps sweeps(source, faults, c);
+  const std::int64_t forever = std::int64_t(1000 * sweeps.time(c.sweeps + 1)) + 1000;
+  const Grid start = sweeps.start();
   NormalOptions auto_normals;
   auto_normals.method = Estimator::Auto;
   const int history = c.history_frames >= 0 ? c.history_frames : server::kDefaultHistoryFrames;
@@ -127,6 +147,8 @@ void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, 
   followers.push_back({"spatial", server::LiveSurface(start, c.iso, auto_normals, 16, options(MissingPolicy::Estimate, 0, 0)), {}});
   followers.push_back(
       {"space-time", server::LiveSurface(start, c.iso, auto_normals, 16, options(MissingPolicy::Estimate, history, 0)), {}});
+  const Follower& hole = followers[0];
+  const Follower& spatial = followers[2];
 
   std::map<std::string, std::map<std::string, double>> sums;  // method -> metric -> sum over measured sweeps
   auto add = [&](const std::string& method, const SurfaceScore& s) {
@@ -140,28 +162,24 @@ void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, 
   };
   int measured = 0;
   for (int sweep = 0; sweep < c.sweeps; ++sweep) {
-    const double t = dt * sweep;
-    const std::int64_t now_ms = std::int64_t(std::llround(t * 1000));
-    for (std::size_t i = 0; i < tiles; ++i) {
-      const std::uint64_t index = std::uint64_t(sweep) * tiles + i;
-      const proto::SensorFrame f = gateway::build_frame(source, faults, fb, index, t, index + 1);
-      gateway::apply_frame(truth, gateway::build_frame(source, none, fb, index, t, index + 1));
+    const std::int64_t now_ms = std::int64_t(std::llround(sweeps.time(sweep) * 1000));
+    sweeps.send(sweep, [&](const proto::SensorFrame& f) {
       for (Follower& w : followers) w.surface.write(f.box, f.samples, now_ms);
-    }
+    });
     for (Follower& w : followers) {
       w.surface.expire_holds(now_ms);
       w.remesh();
     }
     if (sweep < c.sweeps - c.measured) continue;
     ++measured;
+    const Grid& truth = sweeps.truth();
     const SurfaceReference ref = surface_reference(truth, c.iso);
     for (const Follower& w : followers) add(w.method, score_surface(ref, w.merged()));
     // The spatial oracle on the same lost samples: the least-squares linear
     // predictor fitted on the complete current field and handed the
     // neighbours' true values; samples it cannot reach keep our estimate.
-    const Grid& dropped = followers[0].surface.grid();
-    const Grid oracle = apply_linear_predictor(fit_linear_predictor(truth), truth, dropped,
-                                               followers[2].surface.surface_grid());
+    const Grid oracle = apply_linear_predictor(fit_linear_predictor(truth), truth, hole.surface.grid(),
+                                               spatial.surface.surface_grid());
     const Classes cls = classify(oracle, c.iso);
     Mesh m = extract(oracle, cls, c.iso);
     estimate_mesh_normals(oracle, cls, c.iso, m, auto_normals);
@@ -175,21 +193,13 @@ void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, 
 }
 
 void history_age_study(const gateway::SampleSource& source, const TimelineCase& c, Results& out) {
-  const Grid& geo = source.geometry();
   gateway::FaultModel faults;
   faults.dropout = c.p;
   faults.seed = c.seed;
   faults.sensor_failure = 0.05;
   faults.failure_frames = 64;
-  const gateway::FaultModel none;
-  gateway::FrameBuilder fb;
-  fb.box = c.box;
-  const std::size_t tiles = gateway::tiles_in_part(geo.dims, fb);
-  const double dt = c.period_s / 32;
-  Grid start = geo;
-  start.valid.assign(start.size(), false);
-  for (float& v : start.values) v = std::numeric_limits<float>::quiet_NaN();
-  Grid truth = start;
+  Sweeps sweeps(source, faults, c);
+  const Grid start = sweeps.start();
   server::LiveSurface spatial(start, c.iso, NormalOptions{}, 16, options(MissingPolicy::Estimate, 0, 0));
   server::LiveSurface st(start, c.iso, NormalOptions{}, 16,
                          options(MissingPolicy::Estimate, int(kMaxHistoryAge) - 1, 0));
@@ -198,17 +208,14 @@ void history_age_study(const gateway::SampleSource& source, const TimelineCase& 
   double sum_st[kBuckets] = {}, sum_sp[kBuckets] = {};
   std::size_t count[kBuckets] = {};
   for (int sweep = 0; sweep < c.sweeps; ++sweep) {
-    const double t = dt * sweep;
-    for (std::size_t i = 0; i < tiles; ++i) {
-      const std::uint64_t index = std::uint64_t(sweep) * tiles + i;
-      const proto::SensorFrame f = gateway::build_frame(source, faults, fb, index, t, index + 1);
-      gateway::apply_frame(truth, gateway::build_frame(source, none, fb, index, t, index + 1));
+    sweeps.send(sweep, [&](const proto::SensorFrame& f) {
       spatial.write(f.box, f.samples);
       st.write(f.box, f.samples);
-    }
+    });
     spatial.remesh(1);
     st.remesh(1);
     if (sweep < 8) continue;
+    const Grid& truth = sweeps.truth();
     for (std::size_t q = 0; q < truth.size(); ++q) {
       const std::uint32_t h = st.history(q);
       if (!has_history(h) || !st.surface_grid().valid.get(q) || !spatial.surface_grid().valid.get(q)) continue;

@@ -69,6 +69,11 @@ std::size_t checked_grid_size(const Index3& dims, std::size_t max_samples = kMax
 Grid make_grid(Index3 dims, std::array<double, 3> spacing = {1, 1, 1},
                std::array<double, 3> origin = {0, 0, 0});
 
+// The part `box` of `whole` (which must lie inside it): a copy of its samples
+// and validity, with the same spacing and origin and first = whole.first +
+// box.lo, so its samples keep their world positions.
+Grid crop_grid(const Grid& whole, const PointBox& box);
+
 // Every producer keeps one rule the estimators rely on: a sample that is
 // both valid and known has a finite value (classify() knows only valid
 // finite samples; the sparse conversion adds removed ones, which are not

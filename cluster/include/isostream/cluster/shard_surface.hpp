@@ -15,9 +15,8 @@
 
 namespace isostream::cluster {
 
-// The window `box` of `whole` (a copy of its samples and validity, with
-// first = box.lo and the same spacing and origin).
-Grid crop_grid(const Grid& whole, const PointBox& box);
+// A shard's window of the whole grid: isostream::crop_grid (grid.hpp).
+using isostream::crop_grid;
 
 // The GridWindow of shard k's window, and the owned bricks in the window's
 // brick coordinates (for LiveSurface::extract_only).

@@ -53,7 +53,6 @@ double surface_area(const Mesh& m);
 // measure against: its mesh, central differences on the complete grid at
 // each crossing, the crossings by vertex key, its area.
 struct SurfaceReference {
-  float iso = 0;
   Classes classes;
   Mesh mesh;
   std::vector<Vec3> cd;

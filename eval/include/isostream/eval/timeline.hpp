@@ -31,11 +31,10 @@ struct TimelineCase {
   int box = 32;                  // box edge, samples
   std::uint64_t seed = 7;
   int history_frames = -1;       // space-time's bound; -1 = the daemon's default
-  int field = -1;                // the built-in Field the source samples, or -1 for a volume
 };
 
-// A volume's central box of at most `max_edge` samples a side (the same
-// spacing; the origin moved to the box's first sample): the timeline runs
+// A volume's central box of at most `max_edge` samples a side (crop_grid:
+// its samples keep their world positions): the timeline runs
 // four daemon surfaces for 24 sweeps, which on a whole 256^3 scan takes
 // minutes per case.
 inline constexpr int kTimelineMaxEdge = 96;
@@ -45,12 +44,10 @@ Grid timeline_crop(const Grid& g, int max_edge = kTimelineMaxEdge);
 // 20 % (quick: drift only).
 std::vector<TimelineCase> timeline_cases(const std::string& dataset, float iso, bool quick);
 
-// The methods, as their rows name them: holes; hold (the last value for as
-// long as the case runs); spatial-only estimation (--history-frames 0); the
-// daemon's estimation (space-time); the spatial oracle.
-inline constexpr const char* kTimelineMethods[] = {"hole", "hold", "spatial", "space-time", "oracle"};
-
-// One case: rows under experiment "timeline", method one of kTimelineMethods,
+// One case: rows under experiment "timeline", method one of "hole"; "hold"
+// (the last value for as long as the case runs); "spatial" (estimation
+// from the neighbours only, --history-frames 0); "space-time" (the daemon's
+// estimation); "oracle" (the spatial oracle),
 // param "iso=..;p=..;evolve=..", metrics those of score_surface (streaming.hpp)
 // with auto normals, each the mean over the measured sweeps.
 void timeline_study(const gateway::SampleSource& source, const TimelineCase& c, Results& out);
