@@ -21,7 +21,25 @@ cleanup() {
   rm -rf "$tmp"
 }
 trap cleanup EXIT
-free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
+# A random loopback port below the ephemeral range that binds now (as
+# tests/support/process.hpp's free_tcp_port: a kernel-chosen port can be
+# taken by another test's outgoing connection before the server binds it).
+free_port() {
+  python3 -c '
+import random, socket
+low = int(open("/proc/sys/net/ipv4/ip_local_port_range").read().split()[0])
+for _ in range(1000):
+    port = random.randrange(10000, max(11000, low))
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", port))
+    except OSError:
+        continue
+    finally:
+        s.close()
+    print(port)
+    break'
+}
 fail() { echo "FAIL: $*" >&2; exit 1; }
 
 promtool check config "$src/deploy/prometheus.yml"

@@ -9,7 +9,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cstdint>
+#include <random>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -76,17 +79,29 @@ struct Process {
   }
 };
 
-// A loopback TCP port free a moment ago (for a child's --metrics).
+// A loopback TCP port free now, for a server a test starts. Not one the
+// kernel hands out (bind to port 0): those come from the ephemeral range,
+// where every outgoing connection on the machine also takes its source
+// port, so another test's client could hold it by the time the server binds
+// (a nats-server route port was lost that way). Instead a random port below
+// that range that binds now.
 inline int free_tcp_port() {
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  socklen_t len = sizeof a;
-  getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  close(fd);
-  return ntohs(a.sin_port);
+  int low = 32768;  // the start of the ephemeral range (Linux's default unless the file says otherwise)
+  if (std::ifstream r("/proc/sys/net/ipv4/ip_local_port_range"); r) r >> low;
+  const int lo = 10000, hi = std::max(lo + 1000, low);
+  std::random_device random;
+  for (int attempt = 0; attempt < 1000; ++attempt) {
+    const int port = lo + int(random() % unsigned(hi - lo));
+    const int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    a.sin_port = htons(std::uint16_t(port));
+    const bool free = bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+    close(fd);
+    if (free) return port;
+  }
+  return 0;  // nothing free below the ephemeral range: the caller's server fails to bind, loudly
 }
 
 inline std::string bin(const std::string& rel) { return std::string(ISOSTREAM_BINARY_DIR) + "/" + rel; }
